@@ -1,0 +1,1 @@
+//! Visual-servoing agents and the perception they use.

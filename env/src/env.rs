@@ -1,0 +1,364 @@
+//! The gym-like environment: `reset(seed)` and `step(&Twist)`.
+
+use std::sync::Arc;
+
+use mpcvs_scenes::Scene;
+use nalgebra::Isometry3;
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use crate::dynamics::{CameraBody, DynamicsConfig};
+use crate::metrics::photometric_error;
+use crate::se3::pose_error;
+use crate::{DepthImage, EnvError, FlowField, Intrinsics, Renderer, RgbImage, Twist, exact_flow};
+
+/// Control period of the benchmark protocol: Habitat's 1/240 s physics step.
+pub const DEFAULT_DT_S: f64 = 1.0 / 240.0;
+/// Episodes are truncated after this many steps.
+pub const DEFAULT_MAX_STEPS: usize = 1500;
+/// Converged when the photometric error falls below this.
+pub const DEFAULT_CONVERGENCE_THRESHOLD: f64 = 500.0;
+
+/// Every parameter of the environment (the benchmark protocol by default).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvConfig {
+    pub intrinsics: Intrinsics,
+    /// Control period, seconds.
+    pub dt_s: f64,
+    pub max_steps: usize,
+    /// Actuator limit per linear component, m/s.
+    pub linear_limit_mps: f64,
+    /// Actuator limit per angular component, rad/s.
+    pub angular_limit_radps: f64,
+    /// Standard deviation of the Gaussian actuation noise added to each of the
+    /// six commanded components (in their units) before integration.
+    pub noise_sigma: f64,
+    pub convergence_threshold: f64,
+    /// Compute the privileged exact flow to the goal at every step.
+    pub privileged_flow: bool,
+    pub dynamics: DynamicsConfig,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            intrinsics: Intrinsics::default(),
+            dt_s: DEFAULT_DT_S,
+            max_steps: DEFAULT_MAX_STEPS,
+            linear_limit_mps: 1.0,
+            angular_limit_radps: 1.0,
+            noise_sigma: 0.0,
+            convergence_threshold: DEFAULT_CONVERGENCE_THRESHOLD,
+            privileged_flow: true,
+            dynamics: DynamicsConfig::default(),
+        }
+    }
+}
+
+impl EnvConfig {
+    /// Reject values no experiment can mean.
+    pub fn validate(&self) -> Result<(), EnvError> {
+        self.intrinsics.validate()?;
+        let bad = |field: &str, message: String| {
+            Err(EnvError::Config {
+                field: field.to_string(),
+                message,
+            })
+        };
+        if !(self.dt_s.is_finite() && self.dt_s > 0.0 && self.dt_s <= 1.0) {
+            return bad("dt_s", format!("{} must be in (0, 1] s", self.dt_s));
+        }
+        if self.max_steps == 0 {
+            return bad("max_steps", "must be at least 1".into());
+        }
+        for (f, v) in [
+            ("linear_limit_mps", self.linear_limit_mps),
+            ("angular_limit_radps", self.angular_limit_radps),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(f, format!("{v} must be finite and > 0"));
+            }
+        }
+        if !(self.noise_sigma.is_finite() && self.noise_sigma >= 0.0) {
+            return bad(
+                "noise_sigma",
+                format!("{} must be finite and >= 0", self.noise_sigma),
+            );
+        }
+        if !(self.convergence_threshold.is_finite() && self.convergence_threshold > 0.0) {
+            return bad(
+                "convergence_threshold",
+                format!("{} must be finite and > 0", self.convergence_threshold),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Initial and goal camera poses in a scene.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodePoses {
+    pub world_from_initial: Isometry3<f64>,
+    pub world_from_goal: Isometry3<f64>,
+}
+
+/// What an agent may not see on a real robot: depth, exact flow, poses.
+#[derive(Clone, Debug)]
+pub struct Privileged {
+    pub depth: DepthImage,
+    pub goal_depth: Arc<DepthImage>,
+    /// Exact flow `F(I_t, I*)` from the current to the goal view, if enabled.
+    pub flow_to_goal: Option<FlowField>,
+    pub world_from_camera: Isometry3<f64>,
+    pub world_from_goal: Isometry3<f64>,
+}
+
+/// What the agent sees.
+#[derive(Clone, Debug)]
+pub struct Observation {
+    pub rgb: RgbImage,
+    pub goal_rgb: Arc<RgbImage>,
+    pub intrinsics: Intrinsics,
+    /// Steps taken so far in this episode.
+    pub step: usize,
+    pub privileged: Privileged,
+}
+
+/// Why an episode ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StopReason {
+    Converged,
+    StepLimit,
+    Collision,
+    NonFiniteCommand,
+}
+
+impl StopReason {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StopReason::Converged => "converged",
+            StopReason::StepLimit => "step-limit",
+            StopReason::Collision => "collision",
+            StopReason::NonFiniteCommand => "non-finite-command",
+        }
+    }
+}
+
+/// Diagnostics after `reset` or a step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Info {
+    pub step: usize,
+    pub world_from_camera: Isometry3<f64>,
+    pub t_error_m: f64,
+    pub r_error_deg: f64,
+    pub photometric_error: f64,
+    /// The command as the agent gave it.
+    pub commanded: Twist,
+    /// The command after actuator limits, before noise.
+    pub limited: Twist,
+    /// What the body actually flew (limited plus noise).
+    pub applied: Twist,
+    /// True if any component hit its actuator limit.
+    pub saturated: bool,
+    pub collided: bool,
+    /// Camera-centre displacement of this step, metres.
+    pub displacement_m: f64,
+    pub reason: Option<StopReason>,
+}
+
+/// The result of one `step`.
+#[derive(Clone, Debug)]
+pub struct Step {
+    pub observation: Observation,
+    /// Minus the photometric error.
+    pub reward: f64,
+    /// The goal was reached.
+    pub terminated: bool,
+    /// Stopped for another reason (step limit, collision).
+    pub truncated: bool,
+    pub info: Info,
+}
+
+/// A visual-servoing episode in one scene.
+pub struct Env {
+    config: EnvConfig,
+    renderer: Renderer,
+    body: CameraBody,
+    poses: EpisodePoses,
+    goal_rgb: Arc<RgbImage>,
+    goal_depth: Arc<DepthImage>,
+    noise: Normal<f64>,
+    rng: StdRng,
+    step: usize,
+    done: bool,
+}
+
+impl Env {
+    /// Build the environment: prepares the renderer and the physics world and
+    /// renders the goal view.
+    pub fn new(scene: &Scene, poses: EpisodePoses, config: EnvConfig) -> Result<Self, EnvError> {
+        config.validate()?;
+        let renderer = Renderer::new(scene)?;
+        let body = CameraBody::new(scene, poses.world_from_initial, &config.dynamics)?;
+        let goal = renderer.render(&poses.world_from_goal, &config.intrinsics);
+        let noise = Normal::new(0.0, config.noise_sigma).map_err(|e| EnvError::Config {
+            field: "noise_sigma".into(),
+            message: e.to_string(),
+        })?;
+        Ok(Env {
+            config,
+            renderer,
+            body,
+            poses,
+            goal_rgb: Arc::new(goal.rgb),
+            goal_depth: Arc::new(goal.depth),
+            noise,
+            rng: StdRng::seed_from_u64(0),
+            step: 0,
+            done: false,
+        })
+    }
+
+    pub fn config(&self) -> &EnvConfig {
+        &self.config
+    }
+
+    pub fn poses(&self) -> &EpisodePoses {
+        &self.poses
+    }
+
+    pub fn renderer(&self) -> &Renderer {
+        &self.renderer
+    }
+
+    /// Start the episode again from the initial pose; `seed` seeds the
+    /// actuation noise.
+    pub fn reset(&mut self, seed: u64) -> (Observation, Info) {
+        self.body.set_pose(self.poses.world_from_initial);
+        self.rng = StdRng::seed_from_u64(seed);
+        self.step = 0;
+        self.done = false;
+        let (observation, photometric) = self.observe();
+        let pose = self.body.pose();
+        let (t_error_m, r_error_deg) = pose_error(&pose, &self.poses.world_from_goal);
+        let info = Info {
+            step: 0,
+            world_from_camera: pose,
+            t_error_m,
+            r_error_deg,
+            photometric_error: photometric,
+            commanded: Twist::ZERO,
+            limited: Twist::ZERO,
+            applied: Twist::ZERO,
+            saturated: false,
+            collided: false,
+            displacement_m: 0.0,
+            reason: None,
+        };
+        (observation, info)
+    }
+
+    /// Apply a body twist for one control period. A non-finite command is an
+    /// error and leaves the state unchanged.
+    pub fn step(&mut self, command: &Twist) -> Result<Step, EnvError> {
+        if self.done {
+            return Err(EnvError::State(
+                "the episode has ended; call reset before step".into(),
+            ));
+        }
+        if !command.is_finite() {
+            return Err(EnvError::NonFiniteCommand(command.to_array()));
+        }
+        let (limited, saturated) = command.clamped(
+            self.config.linear_limit_mps,
+            self.config.angular_limit_radps,
+        );
+        let applied = if self.config.noise_sigma > 0.0 {
+            let mut a = limited.to_array();
+            for v in a.iter_mut() {
+                *v += self.noise.sample(&mut self.rng);
+            }
+            Twist::from_array(a)
+        } else {
+            limited
+        };
+        let before = self.body.pose();
+        let outcome = self.body.step(&applied, self.config.dt_s)?;
+        self.step += 1;
+        let (observation, photometric) = self.observe();
+        let pose = outcome.world_from_camera;
+        let (t_error_m, r_error_deg) = pose_error(&pose, &self.poses.world_from_goal);
+        let terminated = photometric < self.config.convergence_threshold;
+        let reason = if terminated {
+            Some(StopReason::Converged)
+        } else if outcome.collided {
+            Some(StopReason::Collision)
+        } else if self.step >= self.config.max_steps {
+            Some(StopReason::StepLimit)
+        } else {
+            None
+        };
+        let truncated = !terminated && reason.is_some();
+        self.done = reason.is_some();
+        Ok(Step {
+            observation,
+            reward: -photometric,
+            terminated,
+            truncated,
+            info: Info {
+                step: self.step,
+                world_from_camera: pose,
+                t_error_m,
+                r_error_deg,
+                photometric_error: photometric,
+                commanded: *command,
+                limited,
+                applied,
+                saturated,
+                collided: outcome.collided,
+                displacement_m: (pose.translation.vector - before.translation.vector).norm(),
+                reason,
+            },
+        })
+    }
+
+    fn observe(&self) -> (Observation, f64) {
+        let pose = self.body.pose();
+        let k = &self.config.intrinsics;
+        let frame = self.renderer.render(&pose, k);
+        let flow_to_goal = if self.config.privileged_flow {
+            exact_flow(
+                &frame.depth,
+                &pose,
+                &self.goal_depth,
+                &self.poses.world_from_goal,
+                k,
+            )
+            .ok()
+        } else {
+            None
+        };
+        // Both images come from the same intrinsics, so sizes always match.
+        let photometric = photometric_error(&frame.rgb, &self.goal_rgb).unwrap_or(f64::INFINITY);
+        (
+            Observation {
+                rgb: frame.rgb,
+                goal_rgb: Arc::clone(&self.goal_rgb),
+                intrinsics: *k,
+                step: self.step,
+                privileged: Privileged {
+                    depth: frame.depth,
+                    goal_depth: Arc::clone(&self.goal_depth),
+                    flow_to_goal,
+                    world_from_camera: pose,
+                    world_from_goal: self.poses.world_from_goal,
+                },
+            },
+            photometric,
+        )
+    }
+}

@@ -1,0 +1,1 @@
+//! Episode files (TOML). (Filled in by the episode-file work.)
