@@ -1,1 +1,20 @@
-fn main() {}
+//! `mpcvs`: the command line of the mpcvs toolkit.
+
+mod commands;
+mod error;
+mod resolve;
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    let cli = commands::Cli::parse();
+    match commands::run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("mpcvs: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

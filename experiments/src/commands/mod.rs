@@ -1,0 +1,36 @@
+//! Subcommands. Adding one is a file here and one line in [`Command`].
+
+mod render;
+mod scenes;
+
+use clap::{Parser, Subcommand};
+
+use crate::error::CliError;
+
+#[derive(Parser)]
+#[command(name = "mpcvs", version, about = "Deep model-predictive visual servoing toolkit")]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List every built-in scene with its split and initial error.
+    Scenes(scenes::ScenesArgs),
+    /// Render the initial or goal view: rgb.png, depth.pfm, depth.png, pose.json.
+    Render(render::RenderArgs),
+    /// Exact flow from the initial to the goal view: flow.flo, flow.png, valid.png.
+    Flow(render::FlowArgs),
+    /// A PNG grid of an episode: initial, goal, |initial - goal|.
+    Episode(render::EpisodeArgs),
+}
+
+pub fn run(cli: Cli) -> Result<(), CliError> {
+    match cli.command {
+        Command::Scenes(a) => scenes::run(&a),
+        Command::Render(a) => render::run_render(&a),
+        Command::Flow(a) => render::run_flow(&a),
+        Command::Episode(a) => render::run_episode(&a),
+    }
+}

@@ -1,0 +1,121 @@
+//! The gym-like API: reset/step semantics, determinism, bad commands.
+
+use mpcvs_env::episodes::builtin_episode;
+use mpcvs_env::{Env, EnvConfig, EnvError, Intrinsics, StopReason, Twist};
+use mpcvs_scenes::builtin;
+use mpcvs_tests::small_config;
+
+fn first_test_scene() -> String {
+    builtin::suite()
+        .into_iter()
+        .find(|s| s.split == builtin::Split::Test)
+        .map(|s| s.name)
+        .expect("a test scene")
+}
+
+fn make_env(config: EnvConfig) -> Env {
+    let e = builtin_episode(&first_test_scene(), 0, &Intrinsics::default()).unwrap();
+    Env::new(&e.scene, e.episode.poses, config).unwrap()
+}
+
+fn rollout(env: &mut Env, seed: u64, steps: usize) -> Vec<(Vec<u8>, f64, [f64; 7])> {
+    env.reset(seed);
+    let cmd = Twist::from_array([0.2, -0.1, 0.3, 0.1, 0.2, -0.1]);
+    (0..steps)
+        .map(|_| {
+            let s = env.step(&cmd).unwrap();
+            let p = s.info.world_from_camera;
+            let q = p.rotation.coords;
+            let t = p.translation.vector;
+            (
+                s.observation.rgb.rgb,
+                s.reward,
+                [t.x, t.y, t.z, q.x, q.y, q.z, q.w],
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn same_seed_same_episode_other_seed_other_noise() {
+    let config = EnvConfig {
+        noise_sigma: 0.1,
+        ..small_config()
+    };
+    let mut env = make_env(config);
+    let a = rollout(&mut env, 7, 20);
+    let b = rollout(&mut env, 7, 20);
+    assert!(a == b, "same seed must give bit-identical observations, rewards and poses");
+    let c = rollout(&mut env, 8, 20);
+    assert!(a.iter().zip(c.iter()).any(|(x, y)| x.2 != y.2), "another seed changes the noise");
+}
+
+#[test]
+fn non_finite_command_is_an_error_and_changes_nothing() {
+    let mut env = make_env(small_config());
+    let (_, info0) = env.reset(0);
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let r = env.step(&Twist::from_array([0.0, bad, 0.0, 0.0, 0.0, 0.0]));
+        assert!(matches!(r, Err(EnvError::NonFiniteCommand(_))));
+    }
+    let s = env.step(&Twist::ZERO).unwrap();
+    assert_eq!(s.info.step, 1, "the rejected commands did not count as steps");
+    assert_eq!(s.info.world_from_camera, info0.world_from_camera);
+}
+
+#[test]
+fn limits_saturate_and_are_reported() {
+    let mut env = make_env(small_config());
+    env.reset(0);
+    let s = env.step(&Twist::from_array([5.0, 0.0, 0.0, 0.0, 0.0, -3.0])).unwrap();
+    assert!(s.info.saturated);
+    assert_eq!(s.info.limited.to_array(), [1.0, 0.0, 0.0, 0.0, 0.0, -1.0]);
+    let moved = s.info.displacement_m;
+    assert!((moved - 1.0 / 240.0).abs() < 1e-4, "moved {moved} m in one 1/240 s step at 1 m/s");
+}
+
+#[test]
+fn reward_is_minus_photometric_error_and_goal_converges() {
+    let e = builtin_episode(&first_test_scene(), 0, &Intrinsics::default()).unwrap();
+    // Start at the goal: converged on the first step.
+    let mut poses = e.episode.poses;
+    poses.world_from_initial = poses.world_from_goal;
+    let mut env = Env::new(&e.scene, poses, small_config()).unwrap();
+    let (_, info) = env.reset(0);
+    assert_eq!(info.photometric_error, 0.0);
+    let s = env.step(&Twist::ZERO).unwrap();
+    assert!(s.terminated && !s.truncated);
+    assert_eq!(s.info.reason, Some(StopReason::Converged));
+    assert_eq!(s.reward, -s.info.photometric_error);
+    assert!(env.step(&Twist::ZERO).is_err(), "stepping after the end is an error");
+}
+
+#[test]
+fn step_limit_truncates() {
+    let mut env = make_env(EnvConfig {
+        max_steps: 3,
+        ..small_config()
+    });
+    env.reset(0);
+    let mut last = None;
+    for _ in 0..3 {
+        last = Some(env.step(&Twist::ZERO).unwrap());
+    }
+    let s = last.unwrap();
+    assert!(s.truncated && !s.terminated);
+    assert_eq!(s.info.reason, Some(StopReason::StepLimit));
+}
+
+#[test]
+fn bad_config_is_rejected() {
+    let e = builtin_episode(&first_test_scene(), 0, &Intrinsics::default()).unwrap();
+    for config in [
+        EnvConfig { dt_s: 0.0, ..EnvConfig::default() },
+        EnvConfig { dt_s: f64::NAN, ..EnvConfig::default() },
+        EnvConfig { noise_sigma: -1.0, ..EnvConfig::default() },
+        EnvConfig { linear_limit_mps: 0.0, ..EnvConfig::default() },
+        EnvConfig { max_steps: 0, ..EnvConfig::default() },
+    ] {
+        assert!(Env::new(&e.scene, e.episode.poses, config).is_err());
+    }
+}
