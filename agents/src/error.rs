@@ -1,0 +1,13 @@
+/// Everything an agent can refuse; an agent never returns a NaN command.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    /// Inputs of the wrong size or kind.
+    #[error("bad input: {0}")]
+    Input(String),
+    /// Inputs that carry no information (all-invalid flow, zero depth...).
+    #[error("degenerate input: {0}")]
+    Degenerate(String),
+    /// A configuration value out of range or an unknown name.
+    #[error("invalid configuration `{field}`: {message}")]
+    Config { field: String, message: String },
+}
