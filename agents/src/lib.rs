@@ -1,5 +1,6 @@
 //! Visual-servoing agents and the perception they use.
 
+pub mod depth;
 mod error;
 pub mod interaction;
 
