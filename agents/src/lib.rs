@@ -1,7 +1,17 @@
 //! Visual-servoing agents and the perception they use.
+//!
+//! Every agent implements [`Agent`]: `reset(seed)` for a new goal and
+//! `act(&Observation) -> Result<Twist, AgentError>`. Agents are built by name
+//! from [`REGISTRY`] with a TOML configuration whose missing keys take defaults.
 
+pub mod agent;
+pub mod agents;
 pub mod depth;
 mod error;
 pub mod interaction;
+pub mod mpc;
+pub mod nn;
+pub mod percept;
 
+pub use agent::{Agent, AgentEntry, REGISTRY, agent_names, build_agent};
 pub use error::AgentError;

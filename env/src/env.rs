@@ -122,6 +122,8 @@ pub struct Observation {
     pub rgb: RgbImage,
     pub goal_rgb: Arc<RgbImage>,
     pub intrinsics: Intrinsics,
+    /// The control period the next command will be applied for, seconds.
+    pub dt_s: f64,
     /// Steps taken so far in this episode.
     pub step: usize,
     pub privileged: Privileged,
@@ -349,6 +351,7 @@ impl Env {
                 rgb: frame.rgb,
                 goal_rgb: Arc::clone(&self.goal_rgb),
                 intrinsics: *k,
+                dt_s: self.config.dt_s,
                 step: self.step,
                 privileged: Privileged {
                     depth: frame.depth,

@@ -18,9 +18,9 @@ impl Aabb {
 
     /// Extend the box to contain `p`.
     pub fn grow(&mut self, p: [f32; 3]) {
-        for k in 0..3 {
-            self.min_m[k] = self.min_m[k].min(p[k]);
-            self.max_m[k] = self.max_m[k].max(p[k]);
+        for (k, v) in p.iter().enumerate() {
+            self.min_m[k] = self.min_m[k].min(*v);
+            self.max_m[k] = self.max_m[k].max(*v);
         }
     }
 

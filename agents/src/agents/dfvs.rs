@@ -1,0 +1,105 @@
+//! `dfvs`: flow-based IBVS with Levenberg-Marquardt damping (SPEC section 2):
+//! `v = lambda * (H + mu diag(H))^-1 L^T F(I_t, I*)`, `H = L^T L`.
+
+use mpcvs_env::{Observation, Twist};
+use nalgebra::{Matrix6, Vector6};
+use serde::{Deserialize, Serialize};
+
+use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
+use crate::percept::{Perception, PerceptionConfig};
+use crate::AgentError;
+
+pub const NAME: &str = "dfvs";
+
+pub const ENTRY: AgentEntry = AgentEntry {
+    name: NAME,
+    summary: "flow IBVS with Levenberg-Marquardt damping (DFVS)",
+    build: |table| Ok(Box::new(Dfvs::new(parse_config(NAME, table)?)?)),
+};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DfvsConfig {
+    /// Gain, 1/s: the flow error decays as `exp(-lambda t)` while unsaturated.
+    pub lambda_per_s: f64,
+    /// Levenberg-Marquardt damping on the diagonal of `H`.
+    pub mu: f64,
+    pub perception: PerceptionConfig,
+}
+
+impl Default for DfvsConfig {
+    fn default() -> Self {
+        DfvsConfig {
+            lambda_per_s: 1.0,
+            mu: 0.05,
+            perception: PerceptionConfig::default(),
+        }
+    }
+}
+
+pub struct Dfvs {
+    config: DfvsConfig,
+    perception: Perception,
+    last_command: Option<Twist>,
+}
+
+impl Dfvs {
+    pub fn new(config: DfvsConfig) -> Result<Self, AgentError> {
+        if !(config.lambda_per_s.is_finite() && config.lambda_per_s > 0.0) {
+            return Err(AgentError::Config {
+                field: "lambda_per_s".into(),
+                message: format!("{} must be finite and > 0", config.lambda_per_s),
+            });
+        }
+        if !(config.mu.is_finite() && config.mu >= 0.0) {
+            return Err(AgentError::Config {
+                field: "mu".into(),
+                message: format!("{} must be finite and >= 0", config.mu),
+            });
+        }
+        let perception = Perception::new(config.perception.clone())?;
+        Ok(Dfvs {
+            config,
+            perception,
+            last_command: None,
+        })
+    }
+}
+
+/// Solve `(H + mu diag(H)) s = g`; an error if the system is singular.
+pub fn damped_solve(h: &Matrix6<f64>, g: &Vector6<f64>, mu: f64) -> Result<Vector6<f64>, AgentError> {
+    let mut a = *h;
+    for i in 0..6 {
+        a[(i, i)] *= 1.0 + mu;
+    }
+    a.cholesky()
+        .map(|c| c.solve(g))
+        .ok_or_else(|| AgentError::Degenerate("the interaction matrix has no full rank".into()))
+}
+
+impl Agent for Dfvs {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+
+    fn reset(&mut self, _seed: u64) {
+        self.perception.reset();
+        self.last_command = None;
+    }
+
+    fn act(&mut self, obs: &Observation) -> Result<Twist, AgentError> {
+        let p = self.perception.perceive(obs, self.last_command.as_ref())?;
+        let s = damped_solve(&p.form.h, &p.form.g, self.config.mu)?;
+        let v = s * self.config.lambda_per_s;
+        let t = finite_command(
+            Twist::from_array([v[0], v[1], v[2], v[3], v[4], v[5]]),
+            NAME,
+        )?;
+        self.last_command = Some(t);
+        Ok(t)
+    }
+
+    fn config(&self) -> toml::Table {
+        config_table(&self.config)
+    }
+}

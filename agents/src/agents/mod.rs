@@ -1,0 +1,5 @@
+//! The agents, one file each; register new ones in [`crate::agent::REGISTRY`].
+
+pub mod dfvs;
+pub mod mpc_lstm;
+pub mod mpc_mlp;

@@ -1,0 +1,335 @@
+//! The MPC loop shared by `mpc-lstm` and `mpc-mlp` (SPEC section 3): at every
+//! control step, train the control network for M Adam iterations on the flow
+//! loss `|dt * sum_k L v_k - F(I_t, I*)|^2` (the exact 6x6 quadratic form),
+//! warm-starting weights and optimiser state, then execute one velocity.
+
+use nalgebra::Vector6;
+use serde::{Deserialize, Serialize};
+
+use crate::AgentError;
+use crate::interaction::FlowQuadraticForm;
+use crate::nn::adam::{Adam, AdamConfig};
+use crate::nn::{ControlNetwork, Velocity};
+
+/// How the pixel-summed loss is scaled before differentiation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LossScaling {
+    /// Mean squared flow error per valid pixel (px^2): independent of resolution.
+    Mean,
+    /// The plain sum over pixels (as the original code).
+    Sum,
+}
+
+/// Settings of the MPC optimisation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MpcConfig {
+    /// Planning horizon T.
+    pub horizon: usize,
+    /// Adam iterations per control step, M.
+    pub iterations: usize,
+    pub adam: AdamConfig,
+    /// Which predicted velocity to execute: 0 is the first (the paper), 1 the
+    /// second (the original code).
+    pub execute_index: usize,
+    pub loss_scaling: LossScaling,
+    /// Network outputs in (-1, 1) are multiplied by this: m/s for the three
+    /// linear components, rad/s for the angular ones.
+    pub velocity_scale: [f64; 6],
+    /// Magnitude of the seeded random initial velocity v0 fed to the network
+    /// at the first step (in network units, i.e. a fraction of the scale).
+    pub initial_velocity: f64,
+}
+
+impl Default for MpcConfig {
+    fn default() -> Self {
+        MpcConfig {
+            horizon: 5,
+            iterations: 100,
+            adam: AdamConfig::default(),
+            execute_index: 0,
+            loss_scaling: LossScaling::Mean,
+            velocity_scale: [1.0; 6],
+            initial_velocity: 0.01,
+        }
+    }
+}
+
+impl MpcConfig {
+    pub fn validate(&self) -> Result<(), AgentError> {
+        let bad = |field: &str, message: String| {
+            Err(AgentError::Config {
+                field: field.into(),
+                message,
+            })
+        };
+        if self.horizon == 0 || self.horizon > 100 {
+            return bad("horizon", format!("{} must be in 1..=100", self.horizon));
+        }
+        if self.execute_index >= self.horizon {
+            return bad(
+                "execute_index",
+                format!("{} must be below the horizon {}", self.execute_index, self.horizon),
+            );
+        }
+        if self.velocity_scale.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            return bad("velocity_scale", "components must be finite and > 0".into());
+        }
+        let lr = self.adam.learning_rate;
+        if !(lr.is_finite() && lr > 0.0) {
+            return bad("adam.learning_rate", format!("{lr} must be finite and > 0"));
+        }
+        if !(self.initial_velocity.is_finite() && self.initial_velocity.abs() < 1.0) {
+            return bad("initial_velocity", "must be finite and in (-1, 1)".into());
+        }
+        Ok(())
+    }
+}
+
+/// The result of one MPC step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    /// The optimised velocity sequence, in m/s and rad/s.
+    pub velocities: Vec<Velocity>,
+    pub loss_before: f64,
+    pub loss_after: f64,
+}
+
+/// A control network with its persistent optimiser.
+pub struct MpcOptimizer<N: ControlNetwork> {
+    pub network: N,
+    adam: Adam,
+    grad: Vec<f64>,
+    d_outputs: Vec<Velocity>,
+}
+
+impl<N: ControlNetwork> MpcOptimizer<N> {
+    pub fn new(network: N, adam: AdamConfig) -> Self {
+        let n = network.parameters().len();
+        MpcOptimizer {
+            adam: Adam::new(adam, n),
+            grad: vec![0.0; n],
+            d_outputs: vec![[0.0; 6]; network.horizon()],
+            network,
+        }
+    }
+
+    /// Loss of an output sequence (network units) and dLoss/ds.
+    fn loss_and_gradient(
+        outputs: &[Velocity],
+        form: &FlowQuadraticForm,
+        scale: &[f64; 6],
+        dt_s: f64,
+        norm: f64,
+    ) -> (f64, Vector6<f64>) {
+        let mut s = Vector6::zeros();
+        for o in outputs {
+            for a in 0..6 {
+                s[a] += dt_s * o[a] * scale[a];
+            }
+        }
+        (form.loss(&s) / norm, form.gradient(&s) / norm)
+    }
+
+    /// Train for `config.iterations` on `form` and return the plan.
+    pub fn plan(
+        &mut self,
+        form: &FlowQuadraticForm,
+        previous: &Velocity,
+        dt_s: f64,
+        config: &MpcConfig,
+    ) -> Plan {
+        let norm = match config.loss_scaling {
+            LossScaling::Mean => form.pixel_count.max(1) as f64,
+            LossScaling::Sum => 1.0,
+        };
+        let scale = config.velocity_scale;
+        let mut loss_before = f64::NAN;
+        for it in 0..config.iterations {
+            let outputs = self.network.forward(previous);
+            let (loss, ds) = Self::loss_and_gradient(outputs, form, &scale, dt_s, norm);
+            if it == 0 {
+                loss_before = loss;
+            }
+            for d in self.d_outputs.iter_mut() {
+                for a in 0..6 {
+                    d[a] = dt_s * scale[a] * ds[a];
+                }
+            }
+            self.network.backward(&self.d_outputs, &mut self.grad);
+            self.adam.step(self.network.parameters_mut(), &self.grad);
+        }
+        let outputs = self.network.forward(previous).to_vec();
+        let (loss_after, _) = Self::loss_and_gradient(&outputs, form, &scale, dt_s, norm);
+        if config.iterations == 0 {
+            loss_before = loss_after;
+        }
+        Plan {
+            velocities: outputs
+                .iter()
+                .map(|o| std::array::from_fn(|a| o[a] * scale[a]))
+                .collect(),
+            loss_before,
+            loss_after,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::lstm::Lstm;
+    use crate::nn::mlp::Mlp;
+    use nalgebra::Matrix6;
+
+    fn random_form(seed: u64) -> FlowQuadraticForm {
+        use rand::rngs::StdRng;
+        use rand::{RngExt, SeedableRng};
+        let mut rng = StdRng::seed_from_u64(seed);
+        let a = Matrix6::from_fn(|_, _| rng.random_range(-100.0..100.0));
+        FlowQuadraticForm {
+            h: a.transpose() * a + Matrix6::identity() * 10.0,
+            g: Vector6::from_fn(|_, _| rng.random_range(-50.0..50.0)),
+            c: 1000.0,
+            pixel_count: 1,
+        }
+    }
+
+    /// Finite differences of the full loss against backpropagation.
+    fn check_gradients<N: ControlNetwork>(mut net: N) {
+        let form = random_form(3);
+        let scale = [1.0, 0.5, 1.0, 0.8, 1.0, 1.0];
+        let dt = 0.05;
+        let prev = [0.1, -0.2, 0.05, 0.0, 0.3, -0.1];
+        let loss_of = |net: &mut N| {
+            let o = net.forward(&prev).to_vec();
+            MpcOptimizer::<N>::loss_and_gradient(&o, &form, &scale, dt, 1.0)
+        };
+        let (_, ds) = loss_of(&mut net);
+        let d_out: Vec<Velocity> = (0..net.horizon())
+            .map(|_| std::array::from_fn(|a| dt * scale[a] * ds[a]))
+            .collect();
+        let mut grad = vec![0.0; net.parameters().len()];
+        net.backward(&d_out, &mut grad);
+        let eps = 1e-6;
+        // Relative to each entry, floored at a small fraction of the largest
+        // gradient: finite differences cannot resolve entries far below it.
+        let floor = 1e-3 * grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+        let mut worst: f64 = 0.0;
+        for p in (0..grad.len()).step_by((grad.len() / 60).max(1)) {
+            let orig = net.parameters()[p];
+            net.parameters_mut()[p] = orig + eps;
+            let (lp, _) = loss_of(&mut net);
+            net.parameters_mut()[p] = orig - eps;
+            let (lm, _) = loss_of(&mut net);
+            net.parameters_mut()[p] = orig;
+            let fd = (lp - lm) / (2.0 * eps);
+            let rel = (fd - grad[p]).abs() / fd.abs().max(grad[p].abs()).max(floor);
+            worst = worst.max(rel);
+        }
+        eprintln!("worst relative gradient error {worst:.2e} (floor {floor:.2e})");
+        assert!(worst < 1e-5, "worst relative gradient error {worst}");
+    }
+
+    #[test]
+    fn lstm_gradients_match_finite_differences() {
+        check_gradients(Lstm::new(5, 6, 5, 1));
+        check_gradients(Lstm::new(1, 16, 5, 2));
+    }
+
+    #[test]
+    fn mlp_gradients_match_finite_differences() {
+        check_gradients(Mlp::new(2, 16, 5, 1));
+    }
+
+    #[test]
+    fn planning_reduces_the_loss() {
+        let form = random_form(5);
+        let mut opt = MpcOptimizer::new(Lstm::new(2, 16, 5, 1), AdamConfig {
+            learning_rate: 1e-2,
+            ..AdamConfig::default()
+        });
+        let config = MpcConfig::default();
+        let plan = opt.plan(&form, &[0.0; 6], 0.05, &config);
+        assert!(plan.loss_after < plan.loss_before, "{plan:?}");
+    }
+}
+
+/// An MPC agent around any control network: perception, planning, execution.
+pub struct MpcAgent<N: ControlNetwork> {
+    name: &'static str,
+    pub config: MpcConfig,
+    perception: crate::percept::Perception,
+    make_network: Box<dyn Fn(u64) -> N + Send>,
+    optimizer: MpcOptimizer<N>,
+    last_command: Option<mpcvs_env::Twist>,
+    initial_velocity: Velocity,
+    /// The last plan, for diagnostics.
+    pub last_plan: Option<Plan>,
+}
+
+impl<N: ControlNetwork> MpcAgent<N> {
+    pub fn new(
+        name: &'static str,
+        config: MpcConfig,
+        perception: crate::percept::PerceptionConfig,
+        make_network: Box<dyn Fn(u64) -> N + Send>,
+    ) -> Result<Self, AgentError> {
+        config.validate()?;
+        let perception = crate::percept::Perception::new(perception)?;
+        let optimizer = MpcOptimizer::new(make_network(0), config.adam.clone());
+        let mut agent = MpcAgent {
+            name,
+            config,
+            perception,
+            make_network,
+            optimizer,
+            last_command: None,
+            initial_velocity: [0.0; 6],
+            last_plan: None,
+        };
+        agent.reset(0);
+        Ok(agent)
+    }
+
+    pub fn perception_config(&self) -> &crate::percept::PerceptionConfig {
+        self.perception.config()
+    }
+
+    /// Start over: fresh seeded weights, optimiser state and v0.
+    pub fn reset(&mut self, seed: u64) {
+        use rand::rngs::StdRng;
+        use rand::{RngExt, SeedableRng};
+        self.optimizer = MpcOptimizer::new((self.make_network)(seed), self.config.adam.clone());
+        self.perception.reset();
+        self.last_command = None;
+        self.last_plan = None;
+        let mut rng = StdRng::seed_from_u64(seed ^ 0x0F0F_F0F0);
+        let m = self.config.initial_velocity;
+        self.initial_velocity = std::array::from_fn(|_| if m > 0.0 { rng.random_range(-m..m) } else { 0.0 });
+    }
+
+    /// One MPC step.
+    pub fn act(&mut self, obs: &mpcvs_env::Observation) -> Result<mpcvs_env::Twist, AgentError> {
+        let p = self.perception.perceive(obs, self.last_command.as_ref())?;
+        let scale = self.config.velocity_scale;
+        let previous: Velocity = match &self.last_command {
+            Some(t) => {
+                let a = t.to_array();
+                std::array::from_fn(|k| (a[k] / scale[k]).clamp(-1.0, 1.0))
+            }
+            None => self.initial_velocity,
+        };
+        let plan = self.optimizer.plan(&p.form, &previous, obs.dt_s, &self.config);
+        let v = plan
+            .velocities
+            .get(self.config.execute_index)
+            .copied()
+            .ok_or_else(|| AgentError::Degenerate("empty plan".into()))?;
+        let t = crate::agent::finite_command(mpcvs_env::Twist::from_array(v), self.name)?;
+        self.last_plan = Some(plan);
+        self.last_command = Some(t);
+        Ok(t)
+    }
+}
