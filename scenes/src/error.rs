@@ -20,6 +20,13 @@ pub enum SceneError {
         field: String,
         message: String,
     },
+    /// An episode file is not valid TOML (the message gives line and column).
+    #[error("episode file {path}: invalid TOML: {message}")]
+    EpisodeSyntax { path: PathBuf, message: String },
+    /// A camera pose cannot be resolved (e.g. a zero quaternion, or a look-at
+    /// target equal to the position).
+    #[error("invalid camera pose: {message}")]
+    Pose { message: String },
     /// A texture image is malformed.
     #[error("texture `{name}`: {message}")]
     Texture { name: String, message: String },

@@ -1,1 +1,947 @@
-//! glTF 2.0 / GLB loading. (Filled in by the glTF work.)
+//! glTF 2.0 / GLB loading into a [`Scene`].
+//!
+//! [`load_gltf`] reads a `.gltf` (JSON, with external or `data:` URI buffers and
+//! images) or a `.glb` (binary container) file and flattens the default scene's
+//! node hierarchy into world-frame triangle meshes.
+//!
+//! # Up axis
+//! glTF says +y is up, but Gibson and Matterport scans store z-up geometry in
+//! their `.glb` files (Habitat rotates them on load), so the caller chooses with
+//! [`UpAxis`]. Positions are converted into the project's world frame
+//! (right-handed, metres, z up) after all node transforms:
+//! - with [`UpAxis::Y`] (the glTF spec's convention; the default),
+//!   `(x, y, z)_gltf -> (x, -z, y)_world`, a +90 deg rotation about x;
+//! - with [`UpAxis::Z`], the identity.
+//!
+//! # What is read
+//! - The default scene (`scene`), else the first scene, else every root node.
+//!   Node transforms (matrix or TRS) are composed down the hierarchy; a node
+//!   reached twice (a cycle or a shared child) is an error, since glTF
+//!   requires the hierarchy to be a forest.
+//! - Primitives of mode TRIANGLES (indexed or not). TRIANGLE_STRIP and
+//!   TRIANGLE_FAN are converted to triangles with the spec's vertex order
+//!   (strip triangle `i` is `(i, i + 1 + i % 2, i + 2 - i % 2)`, fan triangle
+//!   `i` is `(i + 1, i + 2, 0)`); POINTS and LINES* primitives are skipped.
+//!   Where a node's transform mirrors (negative determinant), the winding is
+//!   flipped so that triangles stay counter-clockwise seen from the front.
+//! - POSITION and the texture-coordinate set named by the material's
+//!   base-colour texture (normally TEXCOORD_0; zeros if absent). Float and
+//!   normalised-integer components are accepted; sparse accessors and
+//!   accessors without a buffer view are rejected.
+//! - Materials: the base-colour texture (PNG or JPEG, decoded to RGB8, alpha
+//!   dropped) times the base-colour factor, or a solid colour from the factor
+//!   when untextured. The factor is linear RGB and the texture sRGB, so the
+//!   product is taken in linear space (a factor of 1 leaves texels unchanged).
+//!   Samplers, vertex colours, normals and the other PBR terms are ignored (the
+//!   renderer is unlit and always wraps). Primitives without a material get a
+//!   grey default material.
+//!
+//! Malformed input (truncated or garbage files, broken references, indices out
+//! of range, non-finite positions, absurd sizes) gives [`SceneError::Gltf`]
+//! naming the file; a missing top-level file gives [`SceneError::Io`].
+
+use std::borrow::Cow;
+use std::io::Cursor;
+use std::path::Path;
+
+use gltf::accessor::{DataType, Dimensions};
+use gltf::mesh::Mode;
+use gltf::{Document, Semantic};
+use nalgebra::{Matrix4, Quaternion, UnitQuaternion, Vector3, Vector4};
+use serde::{Deserialize, Serialize};
+
+use crate::{Material, Mesh, Scene, SceneError, TextureSource};
+
+/// Which file axis points up in a glTF file (see the module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum UpAxis {
+    /// +y up, as the glTF spec says.
+    #[default]
+    Y,
+    /// +z up, as in Gibson and Matterport `.glb` scans.
+    Z,
+}
+
+impl UpAxis {
+    /// The spelling used in episode files and on the command line.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            UpAxis::Y => "y",
+            UpAxis::Z => "z",
+        }
+    }
+
+    /// Convert a point (or direction) from the file's frame into the world frame.
+    pub fn to_world(self, p_file: [f64; 3]) -> [f64; 3] {
+        match self {
+            UpAxis::Y => [p_file[0], -p_file[2], p_file[1]],
+            UpAxis::Z => p_file,
+        }
+    }
+
+    /// The homogeneous world-from-file transform.
+    fn world_from_file(self) -> Matrix4<f64> {
+        match self {
+            UpAxis::Y => Matrix4::new(
+                1.0, 0.0, 0.0, 0.0, //
+                0.0, 0.0, -1.0, 0.0, //
+                0.0, 1.0, 0.0, 0.0, //
+                0.0, 0.0, 0.0, 1.0,
+            ),
+            UpAxis::Z => Matrix4::identity(),
+        }
+    }
+}
+
+impl std::str::FromStr for UpAxis {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "y" | "Y" => Ok(UpAxis::Y),
+            "z" | "Z" => Ok(UpAxis::Z),
+            other => Err(format!(
+                "unknown up axis `{other}`; expected \"y\" or \"z\""
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for UpAxis {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+const GLB_MAGIC: &[u8; 4] = b"glTF";
+const GLB_VERSION: u32 = 2;
+const GLB_HEADER_BYTES: usize = 12;
+const GLB_CHUNK_HEADER_BYTES: usize = 8;
+const GLB_CHUNK_JSON: u32 = 0x4E4F_534A;
+const GLB_CHUNK_BIN: u32 = 0x004E_4942;
+/// GLB lengths are u32, so no legitimate input file is larger than this.
+const MAX_FILE_BYTES: u64 = u32::MAX as u64;
+/// Texture side limit; larger images are almost certainly hostile headers.
+const MAX_TEXTURE_SIDE_PX: u32 = 16_384;
+/// Memory the image decoder may use for one texture.
+const MAX_TEXTURE_DECODE_BYTES: u64 = 1 << 30;
+/// Total vertices over all mesh instances (node instancing can multiply a
+/// small file's geometry); a large building scan has a few million.
+const MAX_TOTAL_VERTICES: usize = 50_000_000;
+/// Colour of primitives that have no material.
+const DEFAULT_GREY_RGB: [u8; 3] = [128, 128, 128];
+/// Rotation quaternions shorter than this cannot be normalised meaningfully.
+const MIN_QUATERNION_NORM: f64 = 1e-12;
+
+type Res<T> = Result<T, String>;
+
+/// Load a `.gltf` or `.glb` file into a world-frame [`Scene`] named after the
+/// file stem (see the module docs for what is read and how axes convert).
+pub fn load_gltf(path: &Path, up: UpAxis) -> Result<Scene, SceneError> {
+    let bytes = read_file(path).map_err(|source| SceneError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let gltf_error = |message: String| SceneError::Gltf {
+        path: path.to_path_buf(),
+        message,
+    };
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "gltf".to_string());
+    let base = path.parent().unwrap_or_else(|| Path::new("."));
+    let scene = build_scene(&bytes, base, name, up).map_err(gltf_error)?;
+    scene.validate()?;
+    Ok(scene)
+}
+
+fn build_scene(bytes: &[u8], base: &Path, name: String, up: UpAxis) -> Res<Scene> {
+    let (json, blob) = split_container(bytes)?;
+    let root: gltf::json::Root = gltf::json::deserialize::from_slice(json)
+        .map_err(|e| format!("not a glTF 2.0 document: {e}"))?;
+    let major = root.asset.version.split('.').next().unwrap_or("");
+    if major != "2" {
+        return Err(format!(
+            "glTF version {} is not supported (need 2.x)",
+            root.asset.version
+        ));
+    }
+    let doc = Document::from_json(root).map_err(|e| format!("invalid glTF: {e}"))?;
+    let buffers = load_buffers(&doc, base, blob)?;
+    let mut loader = Loader {
+        doc: &doc,
+        base,
+        buffers,
+        up,
+        scene_name: &name,
+        material_slots: vec![None; doc.materials().len()],
+        default_slot: None,
+        materials: Vec::new(),
+        meshes: Vec::new(),
+        total_vertices: 0,
+    };
+    loader.walk_nodes()?;
+    let Loader {
+        meshes, materials, ..
+    } = loader;
+    if meshes.is_empty() {
+        return Err("the default scene has no triangles".to_string());
+    }
+    Ok(Scene {
+        name,
+        meshes,
+        materials,
+        solids: Vec::new(),
+        interior: None,
+    })
+}
+
+/// Read a whole file, refusing sizes no glTF asset can have.
+fn read_file(path: &Path) -> std::io::Result<Vec<u8>> {
+    let len = std::fs::metadata(path)?.len();
+    if len > MAX_FILE_BYTES {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("file is {len} bytes, more than the {MAX_FILE_BYTES}-byte limit"),
+        ));
+    }
+    std::fs::read(path)
+}
+
+fn read_u32_le(bytes: &[u8], at: usize) -> Option<u32> {
+    let b = bytes.get(at..at.checked_add(4)?)?;
+    Some(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+}
+
+/// Split a GLB container into its JSON chunk and optional BIN chunk; any other
+/// input is taken to be a JSON document.
+fn split_container(bytes: &[u8]) -> Res<(&[u8], Option<&[u8]>)> {
+    if bytes.is_empty() {
+        return Err("the file is empty".to_string());
+    }
+    if !bytes.starts_with(GLB_MAGIC) {
+        return Ok((bytes, None));
+    }
+    if bytes.len() < GLB_HEADER_BYTES {
+        return Err(format!(
+            "truncated GLB: {} bytes, shorter than the {GLB_HEADER_BYTES}-byte header",
+            bytes.len()
+        ));
+    }
+    let version = read_u32_le(bytes, 4).unwrap_or(0);
+    if version != GLB_VERSION {
+        return Err(format!("GLB version {version} is not supported (need 2)"));
+    }
+    let declared = read_u32_le(bytes, 8).unwrap_or(0) as usize;
+    if declared > bytes.len() {
+        return Err(format!(
+            "truncated GLB: the header declares {declared} bytes but the file has {}",
+            bytes.len()
+        ));
+    }
+    if declared < GLB_HEADER_BYTES + GLB_CHUNK_HEADER_BYTES {
+        return Err(format!(
+            "GLB header declares {declared} bytes, too short for a JSON chunk"
+        ));
+    }
+    let body = &bytes[..declared];
+    let mut at = GLB_HEADER_BYTES;
+    let mut json = None;
+    let mut bin = None;
+    while at < body.len() {
+        let (Some(len), Some(kind)) = (read_u32_le(body, at), read_u32_le(body, at + 4)) else {
+            return Err(format!(
+                "truncated GLB: chunk header at byte {at} is cut off"
+            ));
+        };
+        let start = at + GLB_CHUNK_HEADER_BYTES;
+        let end = start
+            .checked_add(len as usize)
+            .filter(|&end| end <= body.len())
+            .ok_or_else(|| {
+                format!(
+                    "truncated GLB: chunk at byte {at} declares {len} bytes but only {} remain",
+                    body.len().saturating_sub(start)
+                )
+            })?;
+        let data = &body[start..end];
+        match kind {
+            GLB_CHUNK_JSON if json.is_none() && at == GLB_HEADER_BYTES => json = Some(data),
+            GLB_CHUNK_BIN if json.is_some() && bin.is_none() => bin = Some(data),
+            GLB_CHUNK_JSON | GLB_CHUNK_BIN => {
+                return Err(format!(
+                    "GLB chunk at byte {at} is out of order or repeated"
+                ));
+            }
+            // The spec says unknown chunk types must be ignored.
+            _ => {}
+        }
+        // Chunks are 4-byte aligned; tolerate writers that forgot the padding.
+        at = end.saturating_add(3) & !3;
+    }
+    let json = json.ok_or("GLB has no JSON chunk first")?;
+    Ok((json, bin))
+}
+
+/// Resolve every buffer's bytes (GLB BIN chunk, `data:` URI or a file).
+fn load_buffers<'a>(
+    doc: &Document,
+    base: &Path,
+    mut blob: Option<&'a [u8]>,
+) -> Res<Vec<Cow<'a, [u8]>>> {
+    let mut out = Vec::with_capacity(doc.buffers().len());
+    for buffer in doc.buffers() {
+        let i = buffer.index();
+        let data: Cow<'a, [u8]> = match buffer.source() {
+            gltf::buffer::Source::Bin => Cow::Borrowed(blob.take().ok_or_else(|| {
+                format!(
+                    "buffer {i} refers to the GLB BIN chunk, but there is none (or it is taken)"
+                )
+            })?),
+            gltf::buffer::Source::Uri(uri) => {
+                Cow::Owned(read_uri(base, uri).map_err(|e| format!("buffer {i}: {e}"))?)
+            }
+        };
+        if data.len() < buffer.length() {
+            return Err(format!(
+                "buffer {i} declares {} bytes but only {} are present",
+                buffer.length(),
+                data.len()
+            ));
+        }
+        out.push(data);
+    }
+    Ok(out)
+}
+
+/// The bytes behind a URI: a base64 `data:` URI or a path relative to `base`.
+fn read_uri(base: &Path, uri: &str) -> Res<Vec<u8>> {
+    if let Some(rest) = uri.strip_prefix("data:") {
+        let (meta, payload) = rest
+            .split_once(',')
+            .ok_or("malformed data URI (no comma)")?;
+        if !meta.ends_with(";base64") {
+            return Err("only base64 data URIs are supported".to_string());
+        }
+        return decode_base64(payload).ok_or_else(|| "invalid base64 in data URI".to_string());
+    }
+    if has_uri_scheme(uri) {
+        let scheme = uri.split(':').next().unwrap_or("");
+        return Err(format!(
+            "URI scheme `{scheme}:` is not supported (only relative paths and data URIs)"
+        ));
+    }
+    let relative = percent_decode(uri).ok_or_else(|| format!("malformed URI `{uri}`"))?;
+    let file = base.join(relative);
+    read_file(&file).map_err(|e| format!("cannot read `{}`: {e}", file.display()))
+}
+
+/// Whether a URI starts with `scheme:` (two or more letters, so that Windows
+/// drive letters are not mistaken for schemes).
+fn has_uri_scheme(uri: &str) -> bool {
+    match uri.split_once(':') {
+        Some((scheme, _)) => {
+            scheme.len() > 1
+                && scheme
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "+-.".contains(c))
+                && scheme.starts_with(|c: char| c.is_ascii_alphabetic())
+        }
+        None => false,
+    }
+}
+
+fn percent_decode(s: &str) -> Option<String> {
+    let bytes = s.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        if bytes[i] == b'%' {
+            let hex = std::str::from_utf8(bytes.get(i + 1..i + 3)?).ok()?;
+            out.push(u8::from_str_radix(hex, 16).ok()?);
+            i += 3;
+        } else {
+            out.push(bytes[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).ok()
+}
+
+/// Standard-alphabet base64, padding optional.
+fn decode_base64(text: &str) -> Option<Vec<u8>> {
+    let body = text.trim_end_matches('=');
+    if text.len() - body.len() > 2 || body.len() % 4 == 1 {
+        return None;
+    }
+    let mut out = Vec::with_capacity(body.len() / 4 * 3 + 2);
+    let mut acc: u32 = 0;
+    let mut bits = 0u32;
+    for c in body.bytes() {
+        let v = match c {
+            b'A'..=b'Z' => c - b'A',
+            b'a'..=b'z' => c - b'a' + 26,
+            b'0'..=b'9' => c - b'0' + 52,
+            b'+' => 62,
+            b'/' => 63,
+            _ => return None,
+        };
+        acc = (acc << 6) | u32::from(v);
+        bits += 6;
+        if bits >= 8 {
+            bits -= 8;
+            out.push((acc >> bits) as u8);
+            acc &= (1 << bits) - 1;
+        }
+    }
+    Some(out)
+}
+
+/// An RGB8 image, top row first.
+#[derive(Clone)]
+struct DecodedImage {
+    width: u32,
+    height: u32,
+    rgb: Vec<u8>,
+}
+
+struct Loader<'d, 'b> {
+    doc: &'d Document,
+    base: &'d Path,
+    buffers: Vec<Cow<'b, [u8]>>,
+    up: UpAxis,
+    scene_name: &'d str,
+    /// glTF material index -> index into `materials`, once converted.
+    material_slots: Vec<Option<usize>>,
+    default_slot: Option<usize>,
+    materials: Vec<Material>,
+    meshes: Vec<Mesh>,
+    total_vertices: usize,
+}
+
+impl Loader<'_, '_> {
+    fn walk_nodes(&mut self) -> Res<()> {
+        let doc = self.doc;
+        let roots: Vec<gltf::Node> = match doc.default_scene().or_else(|| doc.scenes().next()) {
+            Some(scene) => scene.nodes().collect(),
+            None => {
+                let mut is_child = vec![false; doc.nodes().len()];
+                for child in doc.nodes().flat_map(|n| n.children()) {
+                    is_child[child.index()] = true;
+                }
+                doc.nodes().filter(|n| !is_child[n.index()]).collect()
+            }
+        };
+        let mut visited = vec![false; doc.nodes().len()];
+        let world_from_file = self.up.world_from_file();
+        let mut stack: Vec<(gltf::Node, Matrix4<f64>)> = roots
+            .into_iter()
+            .rev()
+            .map(|n| (n, world_from_file))
+            .collect();
+        while let Some((node, parent)) = stack.pop() {
+            let i = node.index();
+            if std::mem::replace(&mut visited[i], true) {
+                return Err(format!(
+                    "node {i} is reached twice; a glTF node hierarchy must be a forest"
+                ));
+            }
+            let global = parent * local_transform(&node)?;
+            if let Some(mesh) = node.mesh() {
+                self.add_mesh(&mesh, &global, i)?;
+            }
+            let children: Vec<gltf::Node> = node.children().collect();
+            stack.extend(children.into_iter().rev().map(|c| (c, global)));
+        }
+        Ok(())
+    }
+
+    fn add_mesh(
+        &mut self,
+        mesh: &gltf::Mesh,
+        world_from_mesh: &Matrix4<f64>,
+        node: usize,
+    ) -> Res<()> {
+        let mirrored = world_from_mesh.fixed_view::<3, 3>(0, 0).determinant() < 0.0;
+        for primitive in mesh.primitives() {
+            let what = format!("mesh {} primitive {}", mesh.index(), primitive.index());
+            let Some(triangles) = self.read_primitive(&primitive, &what, mirrored)? else {
+                continue;
+            };
+            let (positions, uvs, triangles) = triangles;
+            if triangles.is_empty() {
+                continue;
+            }
+            self.total_vertices = self.total_vertices.saturating_add(positions.len());
+            if self.total_vertices > MAX_TOTAL_VERTICES {
+                return Err(format!(
+                    "more than {MAX_TOTAL_VERTICES} vertices in total; refusing to load"
+                ));
+            }
+            let mut positions_m = Vec::with_capacity(positions.len());
+            for p in positions {
+                let v = world_from_mesh
+                    * Vector4::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]), 1.0);
+                let w = [v.x as f32, v.y as f32, v.z as f32];
+                if w.iter().any(|c| !c.is_finite()) {
+                    return Err(format!(
+                        "{what}: a vertex is not finite after node {node}'s transform"
+                    ));
+                }
+                positions_m.push(w);
+            }
+            let material = self.material_slot(primitive.material())?;
+            self.meshes.push(Mesh {
+                positions_m,
+                uvs,
+                triangles,
+                material,
+            });
+        }
+        Ok(())
+    }
+
+    /// Positions (file frame), UVs and triangles of one primitive, or `None`
+    /// for primitives that are not triangles.
+    #[allow(clippy::type_complexity)]
+    fn read_primitive(
+        &self,
+        primitive: &gltf::Primitive,
+        what: &str,
+        mirrored: bool,
+    ) -> Res<Option<(Vec<[f32; 3]>, Vec<[f32; 2]>, Vec<[u32; 3]>)>> {
+        let mode = primitive.mode();
+        if !matches!(
+            mode,
+            Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
+        ) {
+            return Ok(None);
+        }
+        let position_accessor = primitive
+            .get(&Semantic::Positions)
+            .ok_or_else(|| format!("{what} has no POSITION attribute"))?;
+        let flat = self.read_floats(&position_accessor, 3, &format!("{what} POSITION"))?;
+        let positions: Vec<[f32; 3]> = flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        if positions.iter().flatten().any(|c| !c.is_finite()) {
+            return Err(format!("{what}: non-finite vertex position"));
+        }
+        let n = positions.len();
+
+        let uv_set = primitive
+            .material()
+            .pbr_metallic_roughness()
+            .base_color_texture()
+            .map_or(0, |info| info.tex_coord());
+        let uvs: Vec<[f32; 2]> = match primitive.get(&Semantic::TexCoords(uv_set)) {
+            Some(acc) => {
+                let label = format!("{what} TEXCOORD_{uv_set}");
+                let flat = self.read_floats(&acc, 2, &label)?;
+                if flat.len() != 2 * n {
+                    return Err(format!(
+                        "{label} has {} entries for {n} positions",
+                        flat.len() / 2
+                    ));
+                }
+                if flat.iter().any(|c| !c.is_finite()) {
+                    return Err(format!("{label}: non-finite texture coordinate"));
+                }
+                flat.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
+            }
+            None => vec![[0.0, 0.0]; n],
+        };
+
+        let indices: Vec<u32> = match primitive.indices() {
+            Some(acc) => self.read_indices(&acc, &format!("{what} indices"))?,
+            None => {
+                (0..u32::try_from(n).map_err(|_| format!("{what}: too many vertices"))?).collect()
+            }
+        };
+        if let Some(&bad) = indices.iter().find(|&&k| k as usize >= n) {
+            return Err(format!(
+                "{what}: index {bad} is out of range for {n} vertices"
+            ));
+        }
+        let mut triangles: Vec<[u32; 3]> = match mode {
+            Mode::Triangles => {
+                if !indices.len().is_multiple_of(3) {
+                    return Err(format!(
+                        "{what}: {} indices is not a multiple of 3 for TRIANGLES",
+                        indices.len()
+                    ));
+                }
+                indices
+                    .chunks_exact(3)
+                    .map(|t| [t[0], t[1], t[2]])
+                    .collect()
+            }
+            Mode::TriangleStrip => indices
+                .windows(3)
+                .enumerate()
+                .map(|(i, w)| {
+                    if i % 2 == 0 {
+                        [w[0], w[1], w[2]]
+                    } else {
+                        [w[1], w[0], w[2]]
+                    }
+                })
+                .collect(),
+            _ => match indices.split_first() {
+                Some((&hub, rest)) => rest.windows(2).map(|w| [w[0], w[1], hub]).collect(),
+                None => Vec::new(),
+            },
+        };
+        if mirrored {
+            for t in &mut triangles {
+                t.swap(1, 2);
+            }
+        }
+        Ok(Some((positions, uvs, triangles)))
+    }
+
+    /// The bytes of an accessor's elements and their stride, bounds-checked.
+    fn accessor_bytes(&self, acc: &gltf::Accessor, what: &str) -> Res<(&[u8], usize)> {
+        let i = acc.index();
+        if acc.sparse().is_some() {
+            return Err(format!(
+                "{what}: accessor {i} is sparse, which is not supported"
+            ));
+        }
+        let view = acc
+            .view()
+            .ok_or_else(|| format!("{what}: accessor {i} has no buffer view (not supported)"))?;
+        let buffer = self
+            .buffers
+            .get(view.buffer().index())
+            .ok_or_else(|| format!("{what}: buffer {} is missing", view.buffer().index()))?;
+        let view_bytes = view
+            .offset()
+            .checked_add(view.length())
+            .and_then(|end| buffer.get(view.offset()..end))
+            .ok_or_else(|| {
+                format!(
+                    "{what}: buffer view {} (offset {}, length {}) lies outside buffer {} of {} bytes",
+                    view.index(),
+                    view.offset(),
+                    view.length(),
+                    view.buffer().index(),
+                    buffer.len()
+                )
+            })?;
+        let element = acc.data_type().size() * acc.dimensions().multiplicity();
+        let stride = view.stride().unwrap_or(element);
+        if stride < element {
+            return Err(format!(
+                "{what}: accessor {i} has stride {stride} for {element}-byte elements"
+            ));
+        }
+        let count = acc.count();
+        if count == 0 {
+            return Ok((&[], stride));
+        }
+        let bytes = stride
+            .checked_mul(count - 1)
+            .and_then(|b| b.checked_add(element))
+            .and_then(|b| b.checked_add(acc.offset()))
+            .and_then(|end| view_bytes.get(acc.offset()..end))
+            .ok_or_else(|| {
+                format!(
+                    "{what}: accessor {i} ({count} elements at offset {}) overruns its {}-byte buffer view",
+                    acc.offset(),
+                    view_bytes.len()
+                )
+            })?;
+        Ok((bytes, stride))
+    }
+
+    /// An accessor with `dims` components per element, as f32 (normalised
+    /// integers mapped to [0, 1] or [-1, 1] as the spec says).
+    fn read_floats(&self, acc: &gltf::Accessor, dims: usize, what: &str) -> Res<Vec<f32>> {
+        if acc.dimensions().multiplicity() != dims {
+            return Err(format!(
+                "{what}: accessor {} has type {:?}, expected {dims} components",
+                acc.index(),
+                acc.dimensions()
+            ));
+        }
+        let (bytes, stride) = self.accessor_bytes(acc, what)?;
+        let ty = acc.data_type();
+        let size = ty.size();
+        let normalized = acc.normalized();
+        let mut out = Vec::with_capacity(acc.count() * dims);
+        for e in 0..acc.count() {
+            for k in 0..dims {
+                let at = e * stride + k * size;
+                let c = bytes
+                    .get(at..at + size)
+                    .ok_or_else(|| format!("{what}: element {e} is out of bounds"))?;
+                out.push(decode_component(c, ty, normalized));
+            }
+        }
+        Ok(out)
+    }
+
+    fn read_indices(&self, acc: &gltf::Accessor, what: &str) -> Res<Vec<u32>> {
+        let ty = acc.data_type();
+        if acc.dimensions() != Dimensions::Scalar
+            || !matches!(ty, DataType::U8 | DataType::U16 | DataType::U32)
+        {
+            return Err(format!(
+                "{what}: accessor {} must be scalar u8/u16/u32, found {:?} {:?}",
+                acc.index(),
+                acc.dimensions(),
+                ty
+            ));
+        }
+        let (bytes, stride) = self.accessor_bytes(acc, what)?;
+        let size = ty.size();
+        let mut out = Vec::with_capacity(acc.count());
+        for e in 0..acc.count() {
+            let at = e * stride;
+            let c = bytes
+                .get(at..at + size)
+                .ok_or_else(|| format!("{what}: element {e} is out of bounds"))?;
+            out.push(match *c {
+                [a] => u32::from(a),
+                [a, b] => u32::from(u16::from_le_bytes([a, b])),
+                [a, b, c, d] => u32::from_le_bytes([a, b, c, d]),
+                _ => return Err(format!("{what}: bad index size")),
+            });
+        }
+        Ok(out)
+    }
+
+    /// The scene material index for a glTF material, converting it on first use.
+    fn material_slot(&mut self, material: gltf::Material) -> Res<usize> {
+        let Some(index) = material.index() else {
+            if let Some(slot) = self.default_slot {
+                return Ok(slot);
+            }
+            self.materials.push(Material {
+                name: format!("{}/default", self.scene_name),
+                texture: TextureSource::Solid {
+                    rgb: DEFAULT_GREY_RGB,
+                },
+            });
+            let slot = self.materials.len() - 1;
+            self.default_slot = Some(slot);
+            return Ok(slot);
+        };
+        if let Some(Some(slot)) = self.material_slots.get(index) {
+            return Ok(*slot);
+        }
+        let pbr = material.pbr_metallic_roughness();
+        let factor = pbr.base_color_factor();
+        if factor[..3].iter().any(|f| !f.is_finite()) {
+            return Err(format!("material {index}: non-finite base colour factor"));
+        }
+        let linear = [factor[0], factor[1], factor[2]];
+        let texture = match pbr.base_color_texture() {
+            Some(info) => {
+                let image = info.texture().source();
+                let decoded = self
+                    .decode_image(&image)
+                    .map_err(|e| format!("material {index}: image {}: {e}", image.index()))?;
+                TextureSource::Image {
+                    width: decoded.width,
+                    height: decoded.height,
+                    rgb: tint(decoded.rgb, linear),
+                }
+            }
+            None => TextureSource::Solid {
+                rgb: linear.map(|c| linear_to_srgb8(f64::from(c))),
+            },
+        };
+        let label = material
+            .name()
+            .map_or_else(|| format!("material{index}"), str::to_string);
+        self.materials.push(Material {
+            name: format!("{}/{label}", self.scene_name),
+            texture,
+        });
+        let slot = self.materials.len() - 1;
+        if let Some(entry) = self.material_slots.get_mut(index) {
+            *entry = Some(slot);
+        }
+        Ok(slot)
+    }
+
+    fn decode_image(&self, image: &gltf::Image) -> Res<DecodedImage> {
+        let encoded: Cow<[u8]> = match image.source() {
+            gltf::image::Source::View { view, .. } => {
+                let buffer = self
+                    .buffers
+                    .get(view.buffer().index())
+                    .ok_or("its buffer is missing")?;
+                let bytes = view
+                    .offset()
+                    .checked_add(view.length())
+                    .and_then(|end| buffer.get(view.offset()..end))
+                    .ok_or("its buffer view lies outside the buffer")?;
+                Cow::Borrowed(bytes)
+            }
+            gltf::image::Source::Uri { uri, .. } => Cow::Owned(read_uri(self.base, uri)?),
+        };
+        let mut reader = image::ImageReader::new(Cursor::new(encoded.as_ref()))
+            .with_guessed_format()
+            .map_err(|e| format!("cannot read the image: {e}"))?;
+        if !matches!(
+            reader.format(),
+            Some(image::ImageFormat::Png | image::ImageFormat::Jpeg)
+        ) {
+            return Err("not a PNG or JPEG image".to_string());
+        }
+        let mut limits = image::Limits::default();
+        limits.max_image_width = Some(MAX_TEXTURE_SIDE_PX);
+        limits.max_image_height = Some(MAX_TEXTURE_SIDE_PX);
+        limits.max_alloc = Some(MAX_TEXTURE_DECODE_BYTES);
+        reader.limits(limits);
+        let decoded = reader
+            .decode()
+            .map_err(|e| format!("cannot decode the image: {e}"))?
+            .into_rgb8();
+        let (width, height) = decoded.dimensions();
+        Ok(DecodedImage {
+            width,
+            height,
+            rgb: decoded.into_raw(),
+        })
+    }
+}
+
+/// A node's local transform (parent-from-node).
+fn local_transform(node: &gltf::Node) -> Res<Matrix4<f64>> {
+    let i = node.index();
+    let m = match node.transform() {
+        gltf::scene::Transform::Matrix { matrix } => {
+            // glTF matrices are column-major: matrix[column][row].
+            Matrix4::from_fn(|r, c| f64::from(matrix[c][r]))
+        }
+        gltf::scene::Transform::Decomposed {
+            translation,
+            rotation,
+            scale,
+        } => {
+            let [x, y, z, w] = rotation.map(f64::from);
+            let q = Quaternion::new(w, x, y, z);
+            let norm = q.norm();
+            if !norm.is_finite() || norm < MIN_QUATERNION_NORM {
+                return Err(format!(
+                    "node {i}: rotation quaternion {rotation:?} has no direction"
+                ));
+            }
+            let r = UnitQuaternion::from_quaternion(q).to_homogeneous();
+            let t = Matrix4::new_translation(&Vector3::from(translation.map(f64::from)));
+            let s = Matrix4::new_nonuniform_scaling(&Vector3::from(scale.map(f64::from)));
+            t * r * s
+        }
+    };
+    if m.iter().any(|v| !v.is_finite()) {
+        return Err(format!("node {i}: non-finite transform"));
+    }
+    Ok(m)
+}
+
+fn decode_component(c: &[u8], ty: DataType, normalized: bool) -> f32 {
+    match (ty, c) {
+        (DataType::F32, &[a, b, cc, d]) => f32::from_le_bytes([a, b, cc, d]),
+        (DataType::U8, &[a]) if normalized => f32::from(a) / f32::from(u8::MAX),
+        (DataType::U8, &[a]) => f32::from(a),
+        (DataType::I8, &[a]) if normalized => (f32::from(a as i8) / f32::from(i8::MAX)).max(-1.0),
+        (DataType::I8, &[a]) => f32::from(a as i8),
+        (DataType::U16, &[a, b]) if normalized => {
+            f32::from(u16::from_le_bytes([a, b])) / f32::from(u16::MAX)
+        }
+        (DataType::U16, &[a, b]) => f32::from(u16::from_le_bytes([a, b])),
+        (DataType::I16, &[a, b]) if normalized => {
+            (f32::from(i16::from_le_bytes([a, b])) / f32::from(i16::MAX)).max(-1.0)
+        }
+        (DataType::I16, &[a, b]) => f32::from(i16::from_le_bytes([a, b])),
+        (DataType::U32, &[a, b, cc, d]) => u32::from_le_bytes([a, b, cc, d]) as f32,
+        // Sizes always match the data type (callers slice by `ty.size()`).
+        _ => f32::NAN,
+    }
+}
+
+fn srgb8_to_linear(v: u8) -> f64 {
+    let c = f64::from(v) / 255.0;
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+fn linear_to_srgb8(c: f64) -> u8 {
+    let c = c.clamp(0.0, 1.0);
+    let s = if c <= 0.003_130_8 {
+        c * 12.92
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    };
+    (s * 255.0).round() as u8
+}
+
+/// Multiply sRGB texels by a linear RGB factor (in linear space).
+fn tint(mut rgb: Vec<u8>, factor: [f32; 3]) -> Vec<u8> {
+    if factor == [1.0; 3] {
+        return rgb;
+    }
+    let luts: Vec<[u8; 256]> = factor
+        .iter()
+        .map(|&f| {
+            let mut lut = [0u8; 256];
+            for (v, out) in lut.iter_mut().enumerate() {
+                *out = linear_to_srgb8(srgb8_to_linear(v as u8) * f64::from(f));
+            }
+            lut
+        })
+        .collect();
+    for (k, v) in rgb.iter_mut().enumerate() {
+        *v = luts[k % 3][usize::from(*v)];
+    }
+    rgb
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn base64_round_trips_known_values() {
+        assert_eq!(decode_base64("TWFu").unwrap(), b"Man");
+        assert_eq!(decode_base64("TWE=").unwrap(), b"Ma");
+        assert_eq!(decode_base64("TQ==").unwrap(), b"M");
+        assert_eq!(decode_base64("TQ").unwrap(), b"M");
+        assert!(decode_base64("T").is_none());
+        assert!(decode_base64("TW!u").is_none());
+        assert!(decode_base64("TQ===").is_none());
+    }
+
+    #[test]
+    fn percent_decoding_and_schemes() {
+        assert_eq!(percent_decode("a%20b.bin").unwrap(), "a b.bin");
+        assert!(percent_decode("a%2").is_none());
+        assert!(percent_decode("a%zz").is_none());
+        assert!(has_uri_scheme("http://x/y.bin"));
+        assert!(!has_uri_scheme("C:/x.bin"));
+        assert!(!has_uri_scheme("dir/x.bin"));
+    }
+
+    #[test]
+    fn srgb_conversions_are_inverse_on_bytes() {
+        for v in 0..=255u8 {
+            assert_eq!(linear_to_srgb8(srgb8_to_linear(v)), v);
+        }
+    }
+
+    #[test]
+    fn y_up_maps_to_z_up() {
+        assert_eq!(UpAxis::Y.to_world([0.0, 1.0, 0.0]), [0.0, 0.0, 1.0]);
+        assert_eq!(UpAxis::Y.to_world([0.0, 0.0, 1.0]), [0.0, -1.0, 0.0]);
+        let m = UpAxis::Y.world_from_file();
+        let v = m * Vector4::new(1.0, 2.0, 3.0, 1.0);
+        assert_eq!([v.x, v.y, v.z], UpAxis::Y.to_world([1.0, 2.0, 3.0]));
+    }
+}
