@@ -131,6 +131,8 @@ const MAX_TEXTURE_DECODE_BYTES: u64 = 1 << 30;
 const MAX_TOTAL_VERTICES: usize = 50_000_000;
 /// Colour of primitives that have no material.
 const DEFAULT_GREY_RGB: [u8; 3] = [128, 128, 128];
+/// Validation problems listed in one error message.
+const MAX_REPORTED_PROBLEMS: usize = 8;
 /// Rotation quaternions shorter than this cannot be normalised meaningfully.
 const MIN_QUATERNION_NORM: f64 = 1e-12;
 
@@ -168,7 +170,8 @@ fn build_scene(bytes: &[u8], base: &Path, name: String, up: UpAxis) -> Res<Scene
             root.asset.version
         ));
     }
-    let doc = Document::from_json(root).map_err(|e| format!("invalid glTF: {e}"))?;
+    validate(&root)?;
+    let doc = Document::from_json_without_validation(root);
     let buffers = load_buffers(&doc, base, blob)?;
     let mut loader = Loader {
         doc: &doc,
@@ -196,6 +199,54 @@ fn build_scene(bytes: &[u8], base: &Path, name: String, up: UpAxis) -> Res<Scene
         solids: Vec::new(),
         interior: None,
     })
+}
+
+/// The gltf crate's validation (every index in range, enums known, required
+/// extensions supported), which its `Document` accessors rely on to not
+/// panic, minus the spec's demand for POSITION `min`/`max`, which exporters
+/// often omit and this loader does not use.
+fn validate(root: &gltf::json::Root) -> Res<()> {
+    use gltf::json::validation::{Checked, Validate};
+    // The crate's own POSITION hook indexes `accessors` unchecked.
+    let accessor_count = root.accessors.len();
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, primitive) in mesh.primitives.iter().enumerate() {
+            let positions = primitive
+                .attributes
+                .get(&Checked::Valid(gltf::json::mesh::Semantic::Positions));
+            if let Some(index) = positions.filter(|i| i.value() >= accessor_count) {
+                return Err(format!(
+                    "mesh {m} primitive {p}: POSITION accessor {} does not exist ({accessor_count} accessors)",
+                    index.value()
+                ));
+            }
+        }
+    }
+    let mut problems = Vec::new();
+    root.validate(root, gltf::json::Path::new, &mut |path, error| {
+        let path = path();
+        let p = path.as_str();
+        let optional_bound =
+            p.contains("attributes[\"POSITION\"]") && (p.ends_with(".min") || p.ends_with(".max"));
+        if !optional_bound {
+            problems.push(format!("{p}: {error}"));
+        }
+    });
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        let shown = problems.len().min(MAX_REPORTED_PROBLEMS);
+        let more = problems.len() - shown;
+        let tail = if more > 0 {
+            format!(" (and {more} more)")
+        } else {
+            String::new()
+        };
+        Err(format!(
+            "invalid glTF: {}{tail}",
+            problems[..shown].join("; ")
+        ))
+    }
 }
 
 /// Read a whole file, refusing sizes no glTF asset can have.
@@ -768,8 +819,21 @@ impl Loader<'_, '_> {
     }
 
     fn decode_image(&self, image: &gltf::Image) -> Res<DecodedImage> {
-        let encoded: Cow<[u8]> = match image.source() {
-            gltf::image::Source::View { view, .. } => {
+        // From the JSON: the crate's `Image::source` unwraps fields that
+        // validation does not guarantee.
+        let json = self
+            .doc
+            .as_json()
+            .images
+            .get(image.index())
+            .ok_or("it does not exist")?;
+        let encoded: Cow<[u8]> = match (&json.buffer_view, &json.uri) {
+            (Some(view), None) => {
+                let view = self
+                    .doc
+                    .views()
+                    .nth(view.value())
+                    .ok_or("its buffer view does not exist")?;
                 let buffer = self
                     .buffers
                     .get(view.buffer().index())
@@ -781,7 +845,8 @@ impl Loader<'_, '_> {
                     .ok_or("its buffer view lies outside the buffer")?;
                 Cow::Borrowed(bytes)
             }
-            gltf::image::Source::Uri { uri, .. } => Cow::Owned(read_uri(self.base, uri)?),
+            (None, Some(uri)) => Cow::Owned(read_uri(self.base, uri)?),
+            _ => return Err("an image needs exactly one of `bufferView` and `uri`".to_string()),
         };
         let mut reader = image::ImageReader::new(Cursor::new(encoded.as_ref()))
             .with_guessed_format()
