@@ -105,6 +105,8 @@ const MIN_LOOK_DISTANCE_M: f64 = 1e-9;
 const MIN_VIEW_UP_SINE: f64 = 1e-6;
 /// Quaternions and `up` vectors shorter than this cannot be normalised.
 const MIN_NORM: f64 = 1e-12;
+/// Quaternions whose norm is this close to 1 are kept as written.
+const UNIT_NORM_TOLERANCE: f64 = 4.0 * f64::EPSILON;
 /// A horizontal field of view must lie strictly inside (0, 180) degrees.
 const MAX_HFOV_DEG: f64 = 180.0;
 
@@ -274,17 +276,26 @@ impl EpisodeFile {
             let iso = pose
                 .resolve()
                 .map_err(|(key, message)| bad(&format!("{name}.{key}"), &message))?;
-            let t = iso.translation.vector;
-            let q = iso.rotation.quaternion();
+            // Written quaternions are kept verbatim (exact round trip).
+            let (t, q) = match pose {
+                CameraPoseSpec::Quaternion {
+                    position_m,
+                    quaternion_wxyz,
+                } => (*position_m, *quaternion_wxyz),
+                CameraPoseSpec::LookAt { position_m, .. } => {
+                    let q = iso.rotation.quaternion();
+                    (*position_m, [q.w, q.i, q.j, q.k])
+                }
+            };
             out += &format!(
                 "\n[{name}]\nposition_m = [{}, {}, {}]\nquaternion_wxyz = [{}, {}, {}, {}]\n",
-                toml_float(t.x),
-                toml_float(t.y),
-                toml_float(t.z),
-                toml_float(q.w),
-                toml_float(q.i),
-                toml_float(q.j),
-                toml_float(q.k),
+                toml_float(t[0]),
+                toml_float(t[1]),
+                toml_float(t[2]),
+                toml_float(q[0]),
+                toml_float(q[1]),
+                toml_float(q[2]),
+                toml_float(q[3]),
             );
         }
         match &self.intrinsics {
@@ -490,9 +501,12 @@ impl Parser<'_> {
                         "the quaternion has zero norm; expected a rotation (w, x, y, z)",
                     ));
                 }
+                // Leave already-unit quaternions untouched so that written and
+                // re-read files are bit-identical.
+                let unit = (norm - 1.0).abs() <= UNIT_NORM_TOLERANCE;
                 CameraPoseSpec::Quaternion {
                     position_m,
-                    quaternion_wxyz: q.map(|v| v / norm),
+                    quaternion_wxyz: if unit { q } else { q.map(|v| v / norm) },
                 }
             }
         };

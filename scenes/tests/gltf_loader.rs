@@ -549,10 +549,13 @@ fn missing_external_files_are_errors() {
     assert_gltf_error(&path, "texture that is not an image");
 }
 
+/// An in-place edit of a document and its binary buffer.
+type Edit = dyn FnOnce(&mut Value, &mut Vec<u8>);
+
 #[test]
 fn broken_references_and_data_are_errors() {
     let dir = test_dir("broken");
-    let cases: Vec<(&str, Box<dyn FnOnce(&mut Value, &mut Vec<u8>)>, &str)> = vec![
+    let cases: Vec<(&str, Box<Edit>, &str)> = vec![
         (
             "index_range.gltf",
             Box::new(|_, bytes| {
