@@ -19,9 +19,10 @@
 //!   reached twice (a cycle or a shared child) is an error, since glTF
 //!   requires the hierarchy to be a forest.
 //! - Primitives of mode TRIANGLES (indexed or not). TRIANGLE_STRIP and
-//!   TRIANGLE_FAN are converted to triangles with the spec's vertex order
-//!   (strip triangle `i` is `(i, i + 1 + i % 2, i + 2 - i % 2)`, fan triangle
-//!   `i` is `(i + 1, i + 2, 0)`); POINTS and LINES* primitives are skipped.
+//!   TRIANGLE_FAN are converted to triangles with the spec's winding (strip
+//!   triangle `i` is `(i, i + 1, i + 2)` with the first two swapped for odd
+//!   `i`; fan triangle `i` is `(i + 1, i + 2, 0)`); degenerate triangles are
+//!   kept. POINTS and LINES* primitives are skipped.
 //!   Where a node's transform mirrors (negative determinant), the winding is
 //!   flipped so that triangles stay counter-clockwise seen from the front.
 //! - POSITION and the texture-coordinate set named by the material's
