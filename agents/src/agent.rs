@@ -32,7 +32,9 @@ pub struct AgentEntry {
 pub const REGISTRY: &[AgentEntry] = &[
     agents::mpc_lstm::ENTRY,
     agents::mpc_mlp::ENTRY,
+    agents::cem_mpc::ENTRY,
     agents::dfvs::ENTRY,
+    agents::photovs::ENTRY,
 ];
 
 /// The names of all registered agents.

@@ -6,6 +6,7 @@ use std::path::Path;
 use mpcvs_env::episodes::builtin_episode;
 use mpcvs_env::{EpisodePoses, Intrinsics};
 use mpcvs_scenes::Scene;
+use mpcvs_scenes::episode::{IntrinsicsSpec, load_episode};
 
 use crate::error::CliError;
 
@@ -34,9 +35,36 @@ pub fn resolve(arg: &str, default_k: &Intrinsics) -> Result<Resolved, CliError> 
 }
 
 fn resolve_file(path: &Path, default_k: &Intrinsics) -> Result<Resolved, CliError> {
-    let _ = default_k;
-    Err(CliError::Usage(format!(
-        "{}: episode files are not supported yet",
-        path.display()
-    )))
+    let file = load_episode(path)?;
+    let scene = file.load_scene()?;
+    let intrinsics = match &file.intrinsics {
+        None => *default_k,
+        Some(IntrinsicsSpec::Hfov {
+            width,
+            height,
+            hfov_deg,
+        }) => Intrinsics::from_hfov(*width, *height, *hfov_deg)?,
+        Some(IntrinsicsSpec::Pinhole {
+            width,
+            height,
+            fx,
+            fy,
+            cx,
+            cy,
+        }) => Intrinsics::new(*width, *height, *fx, *fy, *cx, *cy)?,
+    };
+    let poses = EpisodePoses {
+        world_from_initial: file.initial.world_from_camera()?,
+        world_from_goal: file.goal.world_from_camera()?,
+    };
+    let label = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| scene.name.clone());
+    Ok(Resolved {
+        label,
+        scene,
+        poses,
+        intrinsics,
+    })
 }
