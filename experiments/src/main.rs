@@ -3,6 +3,7 @@
 mod commands;
 mod error;
 mod resolve;
+mod runner;
 
 use std::process::ExitCode;
 

@@ -10,7 +10,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
 use crate::agents::dfvs::damped_solve;
-use crate::depth::{DepthEstimate, DepthKind};
+use crate::depth::{DepthConfig, DepthEstimate, DepthKind};
+use crate::percept::PerceptionConfig;
 use crate::interaction::interaction_rows;
 use crate::AgentError;
 
@@ -32,9 +33,9 @@ pub struct PhotoVsConfig {
     pub lambda_per_s: f64,
     /// Levenberg-Marquardt damping on the diagonal.
     pub mu: f64,
-    /// `exact` (privileged) or `constant`.
-    pub depth: DepthKind,
-    pub constant_depth_m: f64,
+    /// Only `perception.depth` is used: `exact` (privileged) or `constant`
+    /// (ViSP's choice); photometric servoing needs no flow.
+    pub perception: PerceptionConfig,
 }
 
 impl Default for PhotoVsConfig {
@@ -42,8 +43,13 @@ impl Default for PhotoVsConfig {
         PhotoVsConfig {
             lambda_per_s: 1.0,
             mu: 0.01,
-            depth: DepthKind::Constant,
-            constant_depth_m: 2.0,
+            perception: PerceptionConfig {
+                depth: DepthConfig {
+                    kind: DepthKind::Constant,
+                    ..DepthConfig::default()
+                },
+                ..PerceptionConfig::default()
+            },
         }
     }
 }
@@ -54,17 +60,18 @@ pub struct PhotoVs {
 
 impl PhotoVs {
     pub fn new(config: PhotoVsConfig) -> Result<Self, AgentError> {
-        if !matches!(config.depth, DepthKind::Exact | DepthKind::Constant) {
+        config.perception.depth.validate()?;
+        if !matches!(config.perception.depth.kind, DepthKind::Exact | DepthKind::Constant) {
             return Err(AgentError::Config {
                 field: "depth".into(),
                 message: "photovs supports `exact` or `constant` depth".into(),
             });
         }
         let ok = |v: f64| v.is_finite() && v > 0.0;
-        if !(ok(config.lambda_per_s) && ok(config.constant_depth_m) && config.mu.is_finite() && config.mu >= 0.0) {
+        if !(ok(config.lambda_per_s) && config.mu.is_finite() && config.mu >= 0.0) {
             return Err(AgentError::Config {
                 field: NAME.into(),
-                message: "lambda and depth must be finite and > 0, mu finite and >= 0".into(),
+                message: "lambda must be finite and > 0, mu finite and >= 0".into(),
             });
         }
         Ok(PhotoVs { config })
@@ -111,9 +118,10 @@ impl Agent for PhotoVs {
 
     fn act(&mut self, obs: &Observation) -> Result<Twist, AgentError> {
         let k = obs.intrinsics;
-        let depth = match self.config.depth {
+        let depth_config = &self.config.perception.depth;
+        let depth = match depth_config.kind {
             DepthKind::Exact => DepthEstimate::from_depth(&obs.privileged.depth.depth_m, &obs.privileged.depth.valid),
-            _ => DepthEstimate::constant(&k, self.config.constant_depth_m),
+            _ => DepthEstimate::constant(&k, depth_config.constant_depth_m),
         };
         let grey = obs.rgb.grey();
         let goal = obs.goal_rgb.grey();

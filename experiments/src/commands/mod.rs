@@ -1,6 +1,7 @@
 //! Subcommands. Adding one is a file here and one line in [`Command`].
 
 mod render;
+mod run;
 mod scenes;
 
 use clap::{Parser, Subcommand};
@@ -24,6 +25,10 @@ enum Command {
     Flow(render::FlowArgs),
     /// A PNG grid of an episode: initial, goal, |initial - goal|.
     Episode(render::EpisodeArgs),
+    /// Run one agent on one episode: steps.csv, summary.json, final.png.
+    Run(run::RunArgs),
+    /// List the registered agents.
+    Agents,
 }
 
 pub fn run(cli: Cli) -> Result<(), CliError> {
@@ -32,5 +37,12 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Render(a) => render::run_render(&a),
         Command::Flow(a) => render::run_flow(&a),
         Command::Episode(a) => render::run_episode(&a),
+        Command::Run(a) => run::run(&a),
+        Command::Agents => {
+            for e in mpcvs_agents::REGISTRY {
+                println!("{:<16} {}", e.name, e.summary);
+            }
+            Ok(())
+        }
     }
 }

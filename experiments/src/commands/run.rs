@@ -1,0 +1,116 @@
+use std::path::PathBuf;
+
+use clap::Args;
+use mpcvs_agents::build_agent;
+use mpcvs_env::{Env, EnvConfig, Intrinsics};
+
+use crate::error::CliError;
+use crate::resolve::resolve;
+use crate::runner::{run_episode, write_episode};
+
+#[derive(Args)]
+pub struct RunArgs {
+    /// Agent name (see `mpcvs agents`).
+    #[arg(long)]
+    agent: String,
+    /// A built-in scene name or an episode file (.toml).
+    #[arg(long)]
+    scene: String,
+    /// Flow the agent servoes on: exact (oracle) or dis.
+    #[arg(long)]
+    flow: Option<String>,
+    /// Depth source: exact, flow-depth, heuristic or constant.
+    #[arg(long)]
+    depth: Option<String>,
+    /// Standard deviation of the actuation noise per twist component.
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Image width and height (default 512x384; hfov stays 90 deg).
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(u32, u32)>,
+    /// Step limit.
+    #[arg(long)]
+    max_steps: Option<usize>,
+    /// An agent configuration file (TOML): keys override the defaults.
+    #[arg(long)]
+    agent_config: Option<PathBuf>,
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once('x')
+        .ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT, e.g. 128x96"))?;
+    let p = |v: &str| v.parse::<u32>().map_err(|_| format!("`{s}`: expected WIDTHxHEIGHT, e.g. 128x96"));
+    Ok((p(w)?, p(h)?))
+}
+
+/// Apply `--flow` / `--depth` to an agent's TOML configuration.
+pub fn apply_perception_overrides(
+    table: &mut toml::Table,
+    flow: Option<&str>,
+    depth: Option<&str>,
+) -> Result<(), CliError> {
+    if flow.is_none() && depth.is_none() {
+        return Ok(());
+    }
+    let perception = table
+        .entry("perception")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let Some(perception) = perception.as_table_mut() else {
+        return Err(CliError::Usage("agent config: `perception` must be a table".into()));
+    };
+    if let Some(f) = flow {
+        perception.insert("flow".into(), toml::Value::String(f.into()));
+    }
+    if let Some(d) = depth {
+        let depth = perception
+            .entry("depth")
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        let Some(depth) = depth.as_table_mut() else {
+            return Err(CliError::Usage("agent config: `perception.depth` must be a table".into()));
+        };
+        depth.insert("kind".into(), toml::Value::String(d.into()));
+    }
+    Ok(())
+}
+
+pub fn load_agent_table(path: Option<&PathBuf>) -> Result<toml::Table, CliError> {
+    let Some(path) = path else {
+        return Ok(toml::Table::new());
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| CliError::io(path, e))?;
+    text.parse::<toml::Table>()
+        .map_err(|e| CliError::Usage(format!("{}: {}", path.display(), e.message())))
+}
+
+pub fn run(args: &RunArgs) -> Result<(), CliError> {
+    let mut k = Intrinsics::default();
+    if let Some((w, h)) = args.size {
+        k = Intrinsics::from_hfov(w, h, mpcvs_env::camera::DEFAULT_HFOV_DEG)?;
+    }
+    let r = resolve(&args.scene, &k)?;
+    let mut table = load_agent_table(args.agent_config.as_ref())?;
+    apply_perception_overrides(&mut table, args.flow.as_deref(), args.depth.as_deref())?;
+    let mut agent = build_agent(&args.agent, &table)
+        .map_err(|e| CliError::Usage(format!("agent `{}`: {e}", args.agent)))?;
+    let config = EnvConfig {
+        intrinsics: r.intrinsics,
+        noise_sigma: args.noise,
+        max_steps: args.max_steps.unwrap_or(mpcvs_env::env::DEFAULT_MAX_STEPS),
+        ..EnvConfig::default()
+    };
+    let mut env = Env::new(&r.scene, r.poses, config)?;
+    let result = run_episode(agent.as_mut(), &mut env, &r.label, args.seed);
+    write_episode(&args.out, &result)?;
+    let s = &result.summary;
+    println!(
+        "{} on {}: {} after {} steps, error {:.4} m {:.3} deg, path {:.3} m, {:.2} ms/step controller, {:.2} ms/step total",
+        s.agent, s.scene, s.reason, s.iterations, s.t_error_m, s.r_error_deg, s.traj_length_m,
+        s.ms_per_iter_controller, s.ms_per_iter_total
+    );
+    Ok(())
+}
