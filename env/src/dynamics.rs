@@ -205,17 +205,23 @@ impl CameraBody {
     }
 
     /// Teleport: rebuilds the physics world, so velocities, warm-start
-    /// impulses and contacts are reset. A non-finite pose is ignored.
+    /// impulses and contacts are reset. A non-finite pose is ignored (see
+    /// [`CameraBody::try_set_pose`] to get the error).
     pub fn set_pose(&mut self, world_from_camera: Isometry3<f64>) {
-        if check_pose(&world_from_camera).is_err() {
-            return;
-        }
+        // The only failure is a non-finite pose, which leaves the body unchanged.
+        let _ = self.try_set_pose(world_from_camera);
+    }
+
+    /// [`CameraBody::set_pose`], refusing a non-finite pose.
+    pub fn try_set_pose(&mut self, world_from_camera: Isometry3<f64>) -> Result<(), EnvError> {
+        check_pose(&world_from_camera)?;
         let (world, camera, camera_collider) =
             build_world(&self.scene_shape, &world_from_camera, &self.cfg);
         self.world = world;
         self.camera = camera;
         self.camera_collider = camera_collider;
         self.world_from_camera = world_from_camera;
+        Ok(())
     }
 
     /// Distance from the camera centre to the nearest scene surface, metres

@@ -253,13 +253,14 @@ fn flying_into_a_wall_collides_and_stops() {
         vec![grid([h, -1.0, -1.0], [0.0, 0.0, 2.0], [0.0, 2.0, 0.0], 1)],
     );
     for (name, scene) in [("room", &room), ("quad", &quad)] {
-        for dt_s in [1.0 / 240.0, 0.05] {
-            let speed = 1.0;
+        // The last case moves 0.5 m per step: rapier's continuous collision
+        // detection must stop it at a 2-triangle wall.
+        for (speed, dt_s) in [(1.0, 1.0 / 240.0), (1.0, 0.05), (10.0, 0.05)] {
             let expected = ((h - RADIUS_M) / (speed * dt_s)).ceil() as usize;
             let steps = expected + (0.5 / dt_s) as usize;
             let (first, max_x) = fly_into_wall(scene, h, speed, dt_s, steps);
             println!(
-                "{name}, dt {dt_s:.4} s: first contact at step {first} (expected ~{expected}), \
+                "{name}, {speed} m/s, dt {dt_s:.4} s: first contact at step {first} (expected ~{expected}), \
                  max centre x {max_x:.5} (wall at {h}, radius {RADIUS_M})"
             );
             assert!(
@@ -407,6 +408,10 @@ fn invalid_input_is_an_error() {
     ));
     assert!(body.step(&Twist::ZERO, 0.0).is_err());
     assert!(body.step(&Twist::ZERO, f64::NAN).is_err());
+    let mut nan_pose = Isometry3::identity();
+    nan_pose.translation.x = f64::NAN;
+    assert!(body.try_set_pose(nan_pose).is_err());
+    body.set_pose(nan_pose);
     assert_eq!(body.pose(), Isometry3::identity());
 }
 
