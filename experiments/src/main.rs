@@ -1,7 +1,11 @@
 //! `mpcvs`: the command line of the mpcvs toolkit.
 
 mod commands;
+mod config;
 mod error;
+mod font;
+mod plot;
+mod report;
 mod resolve;
 mod runner;
 

@@ -53,6 +53,9 @@ pub struct Summary {
     pub init_t_error_m: f64,
     pub init_r_error_deg: f64,
     pub final_photometric_error: f64,
+    /// The fewest control steps that cover the initial error at the actuator
+    /// limits (see [`lower_bound_steps`]).
+    pub lower_bound_steps: usize,
     pub seed: u64,
 }
 
@@ -153,11 +156,25 @@ pub fn run_episode(agent: &mut dyn Agent, env: &mut Env, scene: &str, seed: u64)
             init_t_error_m: init_t,
             init_r_error_deg: init_r,
             final_photometric_error: last.photometric_error,
+            lower_bound_steps: lower_bound_steps(env),
             seed,
         },
         steps,
         final_rgb: obs.rgb,
     }
+}
+
+/// The actuator-limited lower bound on the iterations of an episode: the
+/// relative pose `initial^-1 * goal` as a translation and an axis-angle vector
+/// in the initial camera frame; each component moves at most at its limit, so
+/// at least `max(|t|_inf / v_max, |theta u|_inf / w_max) / dt` steps are needed.
+pub fn lower_bound_steps(env: &Env) -> usize {
+    let p = env.poses();
+    let rel = p.world_from_initial.inverse() * p.world_from_goal;
+    let c = env.config();
+    let t = rel.translation.vector.amax() / c.linear_limit_mps;
+    let r = rel.rotation.scaled_axis().amax() / c.angular_limit_radps;
+    (t.max(r) / c.dt_s).ceil() as usize
 }
 
 /// Write `bytes` to `path` atomically.

@@ -1,6 +1,7 @@
 //! Subcommands. Adding one is a file here and one line in [`Command`].
 
 mod render;
+mod reproduce;
 mod run;
 mod scenes;
 
@@ -27,6 +28,8 @@ enum Command {
     Episode(render::EpisodeArgs),
     /// Run one agent on one episode: steps.csv, summary.json, final.png.
     Run(run::RunArgs),
+    /// Every agent on every benchmark episode: table.md/csv and figures (resumable).
+    Reproduce(reproduce::ReproduceArgs),
     /// List the registered agents.
     Agents,
 }
@@ -38,6 +41,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Flow(a) => render::run_flow(&a),
         Command::Episode(a) => render::run_episode(&a),
         Command::Run(a) => run::run(&a),
+        Command::Reproduce(a) => reproduce::run(&a),
         Command::Agents => {
             for e in mpcvs_agents::REGISTRY {
                 println!("{:<16} {}", e.name, e.summary);

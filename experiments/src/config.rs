@@ -1,0 +1,98 @@
+//! The experiment configuration: one TOML file fixes every parameter of a
+//! benchmark run; CLI flags override it; the resolved file is written beside
+//! the results so any table can be regenerated.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use mpcvs_env::EnvConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::error::CliError;
+
+/// One agent column of the table: a registered agent with a configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentRun {
+    /// The registered agent name (see `mpcvs agents`).
+    pub agent: String,
+    /// Configuration keys; missing keys take the agent's defaults.
+    #[serde(default)]
+    pub config: toml::Table,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExperimentConfig {
+    /// Column label -> agent and configuration. Labels order the table.
+    pub agents: BTreeMap<String, AgentRun>,
+    /// Built-in scene names or episode files; empty means the 10 test scenes.
+    pub scenes: Vec<String>,
+    /// Flow for every flow-based agent (`exact` or `dis`), unless an agent's
+    /// own config sets `perception.flow`.
+    pub flow: String,
+    /// Depth source for every agent, unless its config sets it.
+    pub depth: String,
+    /// The seed of every episode (agents and actuation noise).
+    pub seed: u64,
+    pub env: EnvConfig,
+}
+
+/// The tuned defaults live here (see README for the tuning procedure).
+fn default_agents() -> BTreeMap<String, AgentRun> {
+    let run = |agent: &str, config: &str| AgentRun {
+        agent: agent.into(),
+        config: config.parse::<toml::Table>().unwrap_or_default(),
+    };
+    let mut m = BTreeMap::new();
+    m.insert("mpc-lstm".into(), run("mpc-lstm", ""));
+    m.insert("mpc-mlp".into(), run("mpc-mlp", ""));
+    m.insert("cem-mpc".into(), run("cem-mpc", ""));
+    m.insert("dfvs".into(), run("dfvs", "lambda_per_s = 10.0"));
+    m.insert("dfvs-paper".into(), run("dfvs", "lambda_per_s = 1.0"));
+    m.insert("photovs".into(), run("photovs", ""));
+    m
+}
+
+impl Default for ExperimentConfig {
+    fn default() -> Self {
+        ExperimentConfig {
+            agents: default_agents(),
+            scenes: Vec::new(),
+            flow: "exact".into(),
+            depth: "exact".into(),
+            seed: 0,
+            env: EnvConfig::default(),
+        }
+    }
+}
+
+impl ExperimentConfig {
+    pub fn load(path: &Path) -> Result<Self, CliError> {
+        let text = std::fs::read_to_string(path).map_err(|e| CliError::io(path, e))?;
+        toml::from_str(&text).map_err(|e| CliError::Usage(format!("{}: {}", path.display(), e.message())))
+    }
+
+    pub fn to_toml(&self) -> Result<String, CliError> {
+        toml::to_string_pretty(self).map_err(|e| CliError::Usage(format!("cannot encode the configuration: {e}")))
+    }
+
+    /// An agent's table with the experiment-wide flow and depth filled in
+    /// where the agent's own config does not set them.
+    pub fn agent_table(&self, run: &AgentRun) -> toml::Table {
+        let mut t = run.config.clone();
+        let perception = t
+            .entry("perception")
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        if let Some(p) = perception.as_table_mut() {
+            p.entry("flow").or_insert_with(|| toml::Value::String(self.flow.clone()));
+            let depth = p
+                .entry("depth")
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            if let Some(d) = depth.as_table_mut() {
+                d.entry("kind").or_insert_with(|| toml::Value::String(self.depth.clone()));
+            }
+        }
+        t
+    }
+}

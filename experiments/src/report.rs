@@ -1,0 +1,327 @@
+//! Tables and figures of a finished benchmark run.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use mpcvs_env::io::{abs_diff, flow_to_color, image_grid, load_png, save_png};
+use mpcvs_env::{Intrinsics, Renderer, RgbImage, exact_flow};
+
+use crate::config::ExperimentConfig;
+use crate::error::CliError;
+use crate::plot::{Chart, PALETTE, Series, render};
+use crate::resolve::resolve;
+use crate::runner::{StepRecord, Summary, read_summary, write_atomic};
+
+/// Thumbnails in image grids are downsampled to at most this width.
+const THUMB_MAX_WIDTH_PX: u32 = 160;
+
+/// Everything recorded for one agent label.
+struct AgentRuns {
+    summaries: Vec<Summary>,
+    steps: Vec<Vec<StepRecord>>,
+}
+
+fn scene_dir(scene: &str) -> String {
+    Path::new(scene)
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| scene.to_string())
+}
+
+fn load_steps(dir: &Path) -> Vec<StepRecord> {
+    let Ok(mut r) = csv::Reader::from_path(dir.join("steps.csv")) else {
+        return Vec::new();
+    };
+    r.deserialize().filter_map(Result::ok).collect()
+}
+
+fn collect(c: &ExperimentConfig, out: &Path) -> BTreeMap<String, AgentRuns> {
+    c.agents
+        .keys()
+        .map(|label| {
+            let mut runs = AgentRuns {
+                summaries: Vec::new(),
+                steps: Vec::new(),
+            };
+            for scene in &c.scenes {
+                let dir = out.join("runs").join(label).join(scene_dir(scene));
+                if let Some(s) = read_summary(&dir) {
+                    runs.summaries.push(s);
+                    runs.steps.push(load_steps(&dir));
+                }
+            }
+            (label.clone(), runs)
+        })
+        .collect()
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    (n > 0).then(|| s / n as f64)
+}
+
+fn fmt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("-".into(), |x| format!("{x:.digits$}"))
+}
+
+/// One row of `table.csv`.
+#[derive(serde::Serialize)]
+struct TableRow {
+    approach: String,
+    converged: usize,
+    episodes: usize,
+    t_error_m: Option<f64>,
+    r_error_deg: Option<f64>,
+    traj_length_m: Option<f64>,
+    iterations: Option<f64>,
+    ms_per_iter_controller: Option<f64>,
+    ms_per_iter_total: Option<f64>,
+}
+
+pub fn write_reports(c: &ExperimentConfig, out: &Path) -> Result<(), CliError> {
+    let runs = collect(c, out);
+    write_table(c, out, &runs)?;
+    write_error_plot(out, &runs, &c.scenes)?;
+    write_trajectories(out, &runs, &c.scenes)?;
+    write_final_grid(c, out, &runs)?;
+    write_flow_examples(c, out)?;
+    Ok(())
+}
+
+fn write_table(c: &ExperimentConfig, out: &Path, runs: &BTreeMap<String, AgentRuns>) -> Result<(), CliError> {
+    let any: Vec<&Summary> = runs.values().flat_map(|r| r.summaries.iter()).collect();
+    let mut per_scene_init: BTreeMap<String, (f64, f64, usize)> = BTreeMap::new();
+    for s in &any {
+        per_scene_init.insert(s.scene.clone(), (s.init_t_error_m, s.init_r_error_deg, s.lower_bound_steps));
+    }
+    let init_t = mean(per_scene_init.values().map(|v| v.0));
+    let init_r = mean(per_scene_init.values().map(|v| v.1));
+    let bound = mean(per_scene_init.values().map(|v| v.2 as f64));
+    let mut rows = Vec::new();
+    for (label, r) in runs {
+        let conv: Vec<&Summary> = r.summaries.iter().filter(|s| s.converged).collect();
+        rows.push(TableRow {
+            approach: label.clone(),
+            converged: conv.len(),
+            episodes: r.summaries.len(),
+            t_error_m: mean(conv.iter().map(|s| s.t_error_m)),
+            r_error_deg: mean(conv.iter().map(|s| s.r_error_deg)),
+            traj_length_m: mean(conv.iter().map(|s| s.traj_length_m)),
+            iterations: mean(conv.iter().map(|s| s.iterations as f64)),
+            ms_per_iter_controller: mean(r.summaries.iter().map(|s| s.ms_per_iter_controller)),
+            ms_per_iter_total: mean(r.summaries.iter().map(|s| s.ms_per_iter_total)),
+        });
+    }
+    let mut md = String::new();
+    md.push_str(&format!(
+        "# Benchmark: {} scenes, flow `{}`, depth `{}`, noise sigma {}, {}x{} px\n\n",
+        c.scenes.len(),
+        c.flow,
+        c.depth,
+        c.env.noise_sigma,
+        c.env.intrinsics.width,
+        c.env.intrinsics.height
+    ));
+    md.push_str("Errors, trajectory length and iterations are means over the converged episodes only; times are means over all episodes.\n\n");
+    md.push_str("| approach | converged | T. error (m) | R. error (deg) | traj. length (m) | iterations | controller ms/iter | total ms/iter |\n");
+    md.push_str("| --- | --- | --- | --- | --- | --- | --- | --- |\n");
+    md.push_str(&format!(
+        "| initial pose error | - | {} | {} | - | - | - | - |\n",
+        fmt(init_t, 4),
+        fmt(init_r, 4)
+    ));
+    md.push_str(&format!(
+        "| lower bound (actuator limits) | - | - | - | - | {} | - | - |\n",
+        fmt(bound, 1)
+    ));
+    for r in &rows {
+        md.push_str(&format!(
+            "| {} | {}/{} | {} | {} | {} | {} | {} | {} |\n",
+            r.approach,
+            r.converged,
+            r.episodes,
+            fmt(r.t_error_m, 4),
+            fmt(r.r_error_deg, 4),
+            fmt(r.traj_length_m, 3),
+            fmt(r.iterations, 1),
+            fmt(r.ms_per_iter_controller, 2),
+            fmt(r.ms_per_iter_total, 2)
+        ));
+    }
+    // Per-scene iterations, with the per-episode references.
+    md.push_str("\n## Iterations per scene (`-` = did not converge: reason in runs/)\n\n| scene | init (m, deg) | lower bound |");
+    for label in runs.keys() {
+        md.push_str(&format!(" {label} |"));
+    }
+    md.push_str("\n| --- | --- | --- |");
+    for _ in runs.keys() {
+        md.push_str(" --- |");
+    }
+    md.push('\n');
+    for (scene, (t, r, b)) in &per_scene_init {
+        md.push_str(&format!("| {scene} | {t:.3}, {r:.2} | {b} |"));
+        for run in runs.values() {
+            let cell = run
+                .summaries
+                .iter()
+                .find(|s| &s.scene == scene)
+                .map_or("".to_string(), |s| {
+                    if s.converged {
+                        format!("{} ({:.3} m, {:.2} deg)", s.iterations, s.t_error_m, s.r_error_deg)
+                    } else {
+                        format!("- ({})", s.reason.split(':').next().unwrap_or(""))
+                    }
+                });
+            md.push_str(&format!(" {cell} |"));
+        }
+        md.push('\n');
+    }
+    write_atomic(&out.join("table.md"), md.as_bytes())?;
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for r in &rows {
+        w.serialize(r)
+            .map_err(|e| CliError::Usage(format!("cannot encode the table: {e}")))?;
+    }
+    let bytes = w
+        .into_inner()
+        .map_err(|e| CliError::Usage(format!("cannot encode the table: {e}")))?;
+    write_atomic(&out.join("table.csv"), &bytes)
+}
+
+fn save(out: &Path, name: &str, img: &RgbImage) -> Result<(), CliError> {
+    let tmp = out.join(format!("{name}.partial.png"));
+    save_png(&tmp, img)?;
+    let dst = out.join(name);
+    std::fs::rename(&tmp, &dst).map_err(|e| CliError::io(&dst, e))
+}
+
+fn write_error_plot(out: &Path, runs: &BTreeMap<String, AgentRuns>, scenes: &[String]) -> Result<(), CliError> {
+    let mut panels = Vec::new();
+    let mut mean_chart = Chart::new("PHOTOMETRIC ERROR, MEAN OVER SCENES", "iteration", "E");
+    mean_chart.log_y = true;
+    for (k, (label, r)) in runs.iter().enumerate() {
+        let longest = r.steps.iter().map(Vec::len).max().unwrap_or(0);
+        let points: Vec<(f64, f64)> = (0..longest)
+            .map(|i| {
+                // Finished episodes keep their final error.
+                let vals = r.steps.iter().filter_map(|s| s.get(i.min(s.len().saturating_sub(1))));
+                let m = mean(vals.map(|s| s.photometric_error)).unwrap_or(f64::NAN);
+                ((i + 1) as f64, m)
+            })
+            .collect();
+        mean_chart.series.push(Series {
+            label: label.clone(),
+            rgb: PALETTE[k % PALETTE.len()],
+            points,
+            mark_ends: false,
+        });
+    }
+    panels.push(render(&mean_chart));
+    for scene in scenes {
+        let name = scene_dir(scene);
+        let mut chart = Chart::new(&name, "iteration", "E");
+        chart.log_y = true;
+        for (k, (label, r)) in runs.iter().enumerate() {
+            if let Some(i) = r.summaries.iter().position(|s| scene_dir(&s.scene) == name) {
+                chart.series.push(Series {
+                    label: label.clone(),
+                    rgb: PALETTE[k % PALETTE.len()],
+                    points: r.steps[i].iter().map(|s| (s.step as f64, s.photometric_error)).collect(),
+                    mark_ends: false,
+                });
+            }
+        }
+        panels.push(render(&chart));
+    }
+    let refs: Vec<&RgbImage> = panels.iter().collect();
+    save(out, "photometric_error.png", &image_grid(&refs, 3, 6))
+}
+
+fn write_trajectories(out: &Path, runs: &BTreeMap<String, AgentRuns>, scenes: &[String]) -> Result<(), CliError> {
+    let mut panels = Vec::new();
+    for scene in scenes {
+        let name = scene_dir(scene);
+        for (view, (ax, ay)) in [("FROM ABOVE", ("x (m)", "y (m)")), ("FROM THE SIDE", ("x (m)", "z (m)"))] {
+            let mut chart = Chart::new(&format!("{name} {view}"), ax, ay);
+            chart.equal_aspect = true;
+            chart.width_px = 420;
+            chart.height_px = 360;
+            for (k, (label, r)) in runs.iter().enumerate() {
+                if let Some(i) = r.summaries.iter().position(|s| scene_dir(&s.scene) == name) {
+                    let pts = r.steps[i]
+                        .iter()
+                        .map(|s| (s.x_m, if view == "FROM ABOVE" { s.y_m } else { s.z_m }))
+                        .collect();
+                    chart.series.push(Series {
+                        label: label.clone(),
+                        rgb: PALETTE[k % PALETTE.len()],
+                        points: pts,
+                        mark_ends: true,
+                    });
+                }
+            }
+            panels.push(render(&chart));
+        }
+    }
+    let refs: Vec<&RgbImage> = panels.iter().collect();
+    save(out, "trajectories.png", &image_grid(&refs, 4, 6))
+}
+
+/// Box-filter an image down to at most `max_w` wide.
+pub fn thumbnail(img: &RgbImage, max_w: u32) -> RgbImage {
+    let f = img.width.div_ceil(max_w.max(1)).max(1);
+    let (w, h) = (img.width / f, img.height / f);
+    let mut t = RgbImage::new(w.max(1), h.max(1));
+    for y in 0..h as usize {
+        for x in 0..w as usize {
+            for c in 0..3 {
+                let mut s = 0u32;
+                for dy in 0..f as usize {
+                    for dx in 0..f as usize {
+                        s += u32::from(img.rgb[((y * f as usize + dy) * img.width as usize + x * f as usize + dx) * 3 + c]);
+                    }
+                }
+                t.rgb[(y * w as usize + x) * 3 + c] = (s / (f * f)) as u8;
+            }
+        }
+    }
+    t
+}
+
+fn write_final_grid(c: &ExperimentConfig, out: &Path, runs: &BTreeMap<String, AgentRuns>) -> Result<(), CliError> {
+    let mut cells = Vec::new();
+    let columns = runs.len() + 1;
+    for scene in &c.scenes {
+        let r = resolve(scene, &c.env.intrinsics)?;
+        let renderer = Renderer::new(&r.scene)?;
+        let goal = renderer.render(&r.poses.world_from_goal, &c.env.intrinsics).rgb;
+        cells.push(thumbnail(&goal, THUMB_MAX_WIDTH_PX));
+        for label in runs.keys() {
+            let p = out.join("runs").join(label).join(scene_dir(scene)).join("final.png");
+            let cell = match load_png(&p) {
+                Ok(img) => abs_diff(&img, &goal).map(|d| thumbnail(&d, THUMB_MAX_WIDTH_PX)).unwrap_or_else(|_| RgbImage::new(1, 1)),
+                Err(_) => RgbImage::new(1, 1),
+            };
+            cells.push(cell);
+        }
+    }
+    let refs: Vec<&RgbImage> = cells.iter().collect();
+    save(out, "final_error_grid.png", &image_grid(&refs, columns, 4))
+}
+
+fn write_flow_examples(c: &ExperimentConfig, out: &Path) -> Result<(), CliError> {
+    let mut cells = Vec::new();
+    let k: Intrinsics = c.env.intrinsics;
+    for scene in &c.scenes {
+        let r = resolve(scene, &k)?;
+        let renderer = Renderer::new(&r.scene)?;
+        let a = renderer.render(&r.poses.world_from_initial, &k);
+        let b = renderer.render(&r.poses.world_from_goal, &k);
+        let flow = exact_flow(&a.depth, &r.poses.world_from_initial, &b.depth, &r.poses.world_from_goal, &k)?;
+        cells.push(thumbnail(&a.rgb, THUMB_MAX_WIDTH_PX * 2));
+        cells.push(thumbnail(&b.rgb, THUMB_MAX_WIDTH_PX * 2));
+        cells.push(thumbnail(&flow_to_color(&flow, None), THUMB_MAX_WIDTH_PX * 2));
+    }
+    let refs: Vec<&RgbImage> = cells.iter().collect();
+    save(out, "flow_examples.png", &image_grid(&refs, 3, 4))
+}
