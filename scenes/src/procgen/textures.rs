@@ -1,18 +1,1074 @@
-//! Procedural texture recipes. (Placeholder; replaced by the full texture set.)
+//! Procedural texture recipes, baked into RGB8 images on demand.
+//!
+//! A recipe is small and serde-serialisable; [`ProceduralTexture::bake`] turns
+//! it into an image. Each texel is a pure function of its coordinates and the
+//! recipe (rows are baked in parallel, bit-identically for any thread count).
+//! Materials that tile (plaster, wood floors, tiles, carpet, fabric, marble,
+//! metal, leaves) wrap seamlessly; one-off images (paintings, rugs, the view
+//! through a window, screens, atlases) are mapped once over their surface.
+//!
+//! Contrast is kept at scales of two texels and more (noise cells of at least
+//! [`noise::MIN_CELL_PX`], edges antialiased over about 1.5 texels), so the
+//! textures do not alias when sampled.
 
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+
+use super::noise::{self, Fbm, Field, cellular, floor, hash_unit, hash3, sub_seed};
+
+/// An sRGB colour, 8 bits per channel.
+pub type Rgb = [u8; 3];
+
+/// Largest side a recipe may ask for; larger requests are clamped.
+pub const MAX_SIZE_PX: u32 = 4096;
 
 /// A procedural texture recipe: baked into an RGB8 image on demand.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ProceduralTexture {
+    /// Image width, texels (clamped to `1..=MAX_SIZE_PX`).
+    pub width_px: u32,
+    /// Image height, texels (clamped to `1..=MAX_SIZE_PX`).
+    pub height_px: u32,
+    /// Seed of every random choice inside the texture.
     pub seed: u64,
-    pub size_px: u32,
+    /// What the texture depicts, with its colours.
+    pub kind: TextureKind,
+}
+
+/// Wallpaper motifs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Motif {
+    /// Vertical stripes, `count` pairs across the image width.
+    Stripes { count: u32 },
+    /// A diamond lattice, `count` diamonds across the image width.
+    Diamonds { count: u32 },
+}
+
+/// Painting styles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PaintingStyle {
+    /// Soft gradient with overlapping discs, bars and strokes.
+    Abstract,
+    /// Sky, sun and layered hills.
+    Landscape,
+    /// A grid of coloured blocks separated by dark lines.
+    Blocks,
+}
+
+/// What a procedural texture depicts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "type")]
+pub enum TextureKind {
+    /// Plaster or matt paint: multi-scale mottling and trowel marks.
+    /// `contrast` is the relative brightness variation (about 0.05..0.15).
+    Plaster { base: Rgb, contrast: f32 },
+    /// Painted wood or metal: fine brush streaks along u, mild mottling.
+    Painted { base: Rgb, contrast: f32 },
+    /// Paper wallpaper with a two-colour motif.
+    Wallpaper {
+        base: Rgb,
+        accent: Rgb,
+        motif: Motif,
+    },
+    /// Wood with grain along u. `plank_rows` rows of `planks_per_row` staggered
+    /// planks; `plank_rows == 0` gives one continuous board (furniture).
+    Wood {
+        light: Rgb,
+        dark: Rgb,
+        plank_rows: u32,
+        planks_per_row: u32,
+    },
+    /// Ceramic tiles with grout; `alt` tiles alternate in a checkerboard
+    /// (equal to `tile` for a uniform floor).
+    Tiles {
+        tile: Rgb,
+        alt: Rgb,
+        grout: Rgb,
+        tiles_x: u32,
+        tiles_y: u32,
+    },
+    /// Carpet pile; with `rug_border` a rug with a border and a lattice field
+    /// (mapped once over the rug, not tiled).
+    Carpet {
+        base: Rgb,
+        accent: Rgb,
+        rug_border: bool,
+    },
+    /// Woven fabric; `checks > 0` adds a check pattern in `accent` with that
+    /// many repeats across the image.
+    Fabric {
+        base: Rgb,
+        accent: Rgb,
+        thread_px: f32,
+        checks: u32,
+    },
+    /// Polished stone with veins.
+    Marble { base: Rgb, vein: Rgb },
+    /// A painting in one of several styles with a five-colour palette.
+    Painting {
+        palette: [Rgb; 5],
+        style: PaintingStyle,
+    },
+    /// A grid of book covers (`cells_x` by `cells_y`), each with bands and a
+    /// label; small boxes map one cell onto each of their faces.
+    BookSpines { cells_x: u32, cells_y: u32 },
+    /// A grid of varied colours with subtle patterns, for small objects.
+    ColourAtlas { cells_x: u32, cells_y: u32 },
+    /// Metal, brushed along u.
+    Metal { base: Rgb },
+    /// Overlapping leaves, for plants.
+    Leaves { light: Rgb, dark: Rgb },
+    /// The bright view through a window: sky, clouds, trees and lawn.
+    OutsideView { sky: Rgb, ground: Rgb },
+    /// A switched-off display: dark, with a soft reflection.
+    Screen { tint: Rgb },
 }
 
 impl ProceduralTexture {
-    /// Bake to `(width, height, rgb8)`.
+    /// The image size this recipe bakes to, `(width, height)` in texels.
+    pub fn size_px(&self) -> (u32, u32) {
+        (
+            self.width_px.clamp(1, MAX_SIZE_PX),
+            self.height_px.clamp(1, MAX_SIZE_PX),
+        )
+    }
+
+    /// The atlas grid `(cells_x, cells_y)` if this texture is an atlas whose
+    /// cells are mapped onto separate objects.
+    pub fn atlas_cells(&self) -> Option<(u32, u32)> {
+        match self.kind {
+            TextureKind::BookSpines { cells_x, cells_y }
+            | TextureKind::ColourAtlas { cells_x, cells_y } => {
+                Some((cells_x.max(1), cells_y.max(1)))
+            }
+            _ => None,
+        }
+    }
+
+    /// Bake to `(width, height, rgb8)`, row-major, top row first.
     pub fn bake(&self) -> (u32, u32, Vec<u8>) {
-        let n = self.size_px.max(1);
-        (n, n, vec![128; n as usize * n as usize * 3])
+        let (w, h) = self.size_px();
+        let shader = Shader::new(self, w, h);
+        let mut rgb = vec![0u8; w as usize * h as usize * 3];
+        rgb.par_chunks_mut(w as usize * 3)
+            .enumerate()
+            .for_each(|(y, row)| {
+                for (x, px) in row.chunks_exact_mut(3).enumerate() {
+                    let c = shader.shade(x as f32 + 0.5, y as f32 + 0.5);
+                    for k in 0..3 {
+                        px[k] = (c[k].clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
+                    }
+                }
+            });
+        (w, h, rgb)
+    }
+}
+
+type Col = [f32; 3];
+
+fn col(c: Rgb) -> Col {
+    [
+        f32::from(c[0]) / 255.0,
+        f32::from(c[1]) / 255.0,
+        f32::from(c[2]) / 255.0,
+    ]
+}
+
+fn mix(a: Col, b: Col, t: f32) -> Col {
+    [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+    ]
+}
+
+fn scale(a: Col, k: f32) -> Col {
+    [a[0] * k, a[1] * k, a[2] * k]
+}
+
+fn smoothstep(e0: f32, e1: f32, x: f32) -> f32 {
+    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// Width over which hard edges fade, in texels (antialiasing).
+const EDGE_AA_PX: f32 = 1.5;
+
+/// Coverage of a region whose signed distance (texels, negative inside) is `d`.
+fn coverage(d_px: f32) -> f32 {
+    1.0 - smoothstep(-0.5 * EDGE_AA_PX, 0.5 * EDGE_AA_PX, d_px)
+}
+
+/// Fractional part in `[0, 1)`.
+fn fract(x: f32) -> f32 {
+    x - floor(x)
+}
+
+/// A shape in a painting, in texel coordinates.
+#[derive(Clone, Copy, Debug)]
+enum Shape {
+    Disc {
+        c: [f32; 2],
+        r: f32,
+        soft: f32,
+    },
+    Bar {
+        c: [f32; 2],
+        half: [f32; 2],
+        cos_sin: [f32; 2],
+    },
+    Stroke {
+        a: [f32; 2],
+        b: [f32; 2],
+        r: f32,
+    },
+}
+
+impl Shape {
+    /// Signed distance to the shape in texels (negative inside).
+    fn distance(&self, p: [f32; 2]) -> f32 {
+        match *self {
+            Shape::Disc { c, r, .. } => ((p[0] - c[0]).hypot(p[1] - c[1])) - r,
+            Shape::Bar { c, half, cos_sin } => {
+                let d = [p[0] - c[0], p[1] - c[1]];
+                let l = [
+                    cos_sin[0] * d[0] + cos_sin[1] * d[1],
+                    -cos_sin[1] * d[0] + cos_sin[0] * d[1],
+                ];
+                let q = [l[0].abs() - half[0], l[1].abs() - half[1]];
+                q[0].max(0.0).hypot(q[1].max(0.0)) + q[0].max(q[1]).min(0.0)
+            }
+            Shape::Stroke { a, b, r } => {
+                let ab = [b[0] - a[0], b[1] - a[1]];
+                let ap = [p[0] - a[0], p[1] - a[1]];
+                let len2 = (ab[0] * ab[0] + ab[1] * ab[1]).max(1e-6);
+                let t = ((ap[0] * ab[0] + ap[1] * ab[1]) / len2).clamp(0.0, 1.0);
+                (ap[0] - t * ab[0]).hypot(ap[1] - t * ab[1]) - r
+            }
+        }
+    }
+
+    fn softness(&self) -> f32 {
+        match *self {
+            Shape::Disc { soft, .. } => soft,
+            _ => 0.0,
+        }
+    }
+}
+
+/// Painting layout drawn once from the seed.
+#[derive(Clone, Debug, Default)]
+struct PaintingPlan {
+    shapes: Vec<(Shape, Col, f32)>,
+    gradient_dir: [f32; 2],
+    /// Hill layers (base height as a fraction of the height, amplitude, colour).
+    hills: Vec<(f32, f32, Col)>,
+    sun: [f32; 3],
+    /// Block boundaries along x and y, as fractions.
+    cuts: [Vec<f32>; 2],
+}
+
+/// Per-texture state prepared once before the texel loop.
+struct Shader<'a> {
+    recipe: &'a ProceduralTexture,
+    w: f32,
+    h: f32,
+    seed: u32,
+    /// Large-scale, medium and fine noise fields (meaning depends on the kind).
+    large: Field,
+    mid: Field,
+    fine: Field,
+    plan: PaintingPlan,
+}
+
+/// Coarsest mottling cell, as a fraction of the image's shorter side.
+const LARGE_CELL_FRACTION: f32 = 0.25;
+/// Octaves of the large-scale mottling.
+const LARGE_OCTAVES: usize = 4;
+
+impl<'a> Shader<'a> {
+    fn new(recipe: &'a ProceduralTexture, w: u32, h: u32) -> Self {
+        let seed = sub_seed(recipe.seed, 0xA11C_E5ED);
+        let size = [w, h];
+        let short = w.min(h) as f32;
+        let large_cell = (short * LARGE_CELL_FRACTION).max(noise::MIN_CELL_PX);
+        let large = Field::new(
+            Fbm::new(size, [large_cell, large_cell], LARGE_OCTAVES, 0.5, seed ^ 1),
+            size,
+        );
+        let (mid, fine) = match recipe.kind {
+            TextureKind::Wood { .. } => (
+                // Ring warp: long along the grain (u), short across it.
+                Fbm::new(size, [192.0, 24.0], 4, 0.55, seed ^ 2),
+                // Pores and streaks: thin lines along the grain.
+                Fbm::new(size, [96.0, 3.0], 3, 0.6, seed ^ 3),
+            ),
+            TextureKind::Painted { .. } | TextureKind::Metal { .. } => (
+                Fbm::new(size, [256.0, 4.0], 3, 0.6, seed ^ 2),
+                Fbm::new(size, [64.0, 3.0], 2, 0.6, seed ^ 3),
+            ),
+            TextureKind::Marble { .. } => (
+                Fbm::new(size, [short * 0.5, short * 0.5], 6, 0.55, seed ^ 2),
+                Fbm::new(size, [short * 0.125, short * 0.125], 5, 0.55, seed ^ 3),
+            ),
+            _ => (
+                Fbm::new(size, [24.0, 24.0], 3, 0.55, seed ^ 2),
+                Fbm::new(size, [4.0, 4.0], 1, 0.5, seed ^ 3),
+            ),
+        };
+        let plan = match recipe.kind {
+            TextureKind::Painting { palette, style } => {
+                plan_painting(recipe.seed, w, h, palette, style)
+            }
+            _ => PaintingPlan::default(),
+        };
+        Shader {
+            recipe,
+            w: w as f32,
+            h: h as f32,
+            seed,
+            large,
+            mid: Field::new(mid, size),
+            fine: Field::new(fine, size),
+            plan,
+        }
+    }
+
+    fn shade(&self, x: f32, y: f32) -> Col {
+        match self.recipe.kind {
+            TextureKind::Plaster { base, contrast } => self.plaster(x, y, col(base), contrast),
+            TextureKind::Painted { base, contrast } => self.painted(x, y, col(base), contrast),
+            TextureKind::Wallpaper {
+                base,
+                accent,
+                motif,
+            } => self.wallpaper(x, y, col(base), col(accent), motif),
+            TextureKind::Wood {
+                light,
+                dark,
+                plank_rows,
+                planks_per_row,
+            } => self.wood(x, y, col(light), col(dark), plank_rows, planks_per_row),
+            TextureKind::Tiles {
+                tile,
+                alt,
+                grout,
+                tiles_x,
+                tiles_y,
+            } => self.tiles(x, y, [col(tile), col(alt), col(grout)], tiles_x, tiles_y),
+            TextureKind::Carpet {
+                base,
+                accent,
+                rug_border,
+            } => self.carpet(x, y, col(base), col(accent), rug_border),
+            TextureKind::Fabric {
+                base,
+                accent,
+                thread_px,
+                checks,
+            } => self.fabric(x, y, col(base), col(accent), thread_px, checks),
+            TextureKind::Marble { base, vein } => self.marble(x, y, col(base), col(vein)),
+            TextureKind::Painting { palette, style } => self.painting(x, y, palette, style),
+            TextureKind::BookSpines { cells_x, cells_y } => self.books(x, y, cells_x, cells_y),
+            TextureKind::ColourAtlas { cells_x, cells_y } => self.atlas(x, y, cells_x, cells_y),
+            TextureKind::Metal { base } => self.metal(x, y, col(base)),
+            TextureKind::Leaves { light, dark } => self.leaves(x, y, col(light), col(dark)),
+            TextureKind::OutsideView { sky, ground } => self.outside(x, y, col(sky), col(ground)),
+            TextureKind::Screen { tint } => self.screen(x, y, col(tint)),
+        }
+    }
+
+    fn plaster(&self, x: f32, y: f32, base: Col, contrast: f32) -> Col {
+        let n = 0.5 * self.large.sample(x, y)
+            + 0.35 * self.mid.sample(x, y)
+            + 0.15 * self.fine.sample(x, y);
+        scale(base, 1.0 + contrast * 1.6 * n)
+    }
+
+    fn painted(&self, x: f32, y: f32, base: Col, contrast: f32) -> Col {
+        let n = 0.4 * self.large.sample(x, y)
+            + 0.4 * self.mid.sample(x, y)
+            + 0.2 * self.fine.sample(x, y);
+        scale(base, 1.0 + contrast * 1.6 * n)
+    }
+
+    fn wallpaper(&self, x: f32, y: f32, base: Col, accent: Col, motif: Motif) -> Col {
+        let px_per_u = self.w;
+        let t = match motif {
+            Motif::Stripes { count } => {
+                let n = count.max(1) as f32;
+                let period_px = px_per_u / n;
+                let s = fract(x / period_px) * period_px;
+                // A wide stripe and a thin pinstripe inside each period.
+                let wide = coverage((s - 0.5 * period_px).abs() - 0.22 * period_px);
+                let pin = coverage((s - 0.05 * period_px).abs() - 0.02 * period_px - 0.75);
+                (wide + 0.6 * pin).min(1.0)
+            }
+            Motif::Diamonds { count } => {
+                let n = count.max(1) as f32;
+                let cell_px = px_per_u / n;
+                let rows = (self.h / cell_px).round().max(1.0);
+                let cell_y = self.h / rows;
+                let fx = fract(x / cell_px) - 0.5;
+                let fy = fract(y / cell_y) - 0.5;
+                // L1 distance makes a diamond; its outline and a centre dot.
+                let d = (fx.abs() + fy.abs()) * cell_px;
+                let outline = coverage((d - 0.42 * cell_px).abs() - 0.03 * cell_px);
+                let dot = coverage(fx.hypot(fy) * cell_px - 0.08 * cell_px);
+                (outline + dot).min(1.0)
+            }
+        };
+        let paper = 1.0
+            + 0.06 * self.large.sample(x, y)
+            + 0.04 * self.mid.sample(x, y)
+            + 0.02 * self.fine.sample(x, y);
+        scale(mix(base, accent, t * 0.85), paper)
+    }
+
+    fn wood(&self, x: f32, y: f32, light: Col, dark: Col, rows: u32, per_row: u32) -> Col {
+        let mut plank_id = 0u32;
+        let mut seam = 0.0f32;
+        if rows > 0 {
+            let row_h = self.h / rows as f32;
+            let row = (floor(y / row_h) as u32).min(rows - 1);
+            let per = per_row.max(1);
+            let plank_w = self.w / per as f32;
+            let stagger = hash_unit(row, 0, self.seed) * self.w;
+            let a = (x + stagger).rem_euclid(self.w);
+            let k = (floor(a / plank_w) as u32).min(per - 1);
+            plank_id = hash3(row, k, self.seed ^ 0x77);
+            let dv = (y - row as f32 * row_h).min((row as f32 + 1.0) * row_h - y);
+            let du = (a - k as f32 * plank_w).min((k as f32 + 1.0) * plank_w - a);
+            seam = 1.0 - smoothstep(0.6, 2.2, dv.min(du));
+        }
+        let pid = noise::unit(plank_id);
+        // Growth rings: a warped sine across the grain, phase per plank.
+        let ring_px = 9.0 + 6.0 * pid;
+        let warp = self.mid.sample(x, y) * 3.5;
+        let rings = (std::f32::consts::TAU * (y / ring_px + warp + pid * 7.0)).sin();
+        let ring_t = smoothstep(-0.2, 1.0, rings);
+        let streak = self.fine.sample(x, y);
+        let tone = 0.45 * ring_t
+            + 0.25 * (streak * 0.5 + 0.5)
+            + 0.3 * (self.large.sample(x, y) * 0.5 + 0.5);
+        let mut c = mix(light, dark, tone.clamp(0.0, 1.0));
+        // Each plank is cut from a different board.
+        c = scale(c, 0.88 + 0.24 * noise::unit(plank_id.rotate_left(7)));
+        scale(c, 1.0 - 0.55 * seam)
+    }
+
+    fn tiles(&self, x: f32, y: f32, cols: [Col; 3], tx: u32, ty: u32) -> Col {
+        let (tx, ty) = (tx.max(1), ty.max(1));
+        let tw = self.w / tx as f32;
+        let th = self.h / ty as f32;
+        let i = (floor(x / tw) as u32).min(tx - 1);
+        let j = (floor(y / th) as u32).min(ty - 1);
+        let lx = x - i as f32 * tw;
+        let ly = y - j as f32 * th;
+        let edge = lx.min(tw - lx).min(ly).min(th - ly);
+        const GROUT_HALF_PX: f32 = 2.5;
+        let inside = smoothstep(GROUT_HALF_PX - 0.75, GROUT_HALF_PX + 0.75, edge);
+        let bevel = smoothstep(GROUT_HALF_PX, GROUT_HALF_PX + 5.0, edge);
+        let h = hash3(i, j, self.seed);
+        let base = if (i + j) % 2 == 0 { cols[0] } else { cols[1] };
+        let glaze = 1.0
+            + 0.07 * (noise::unit(h) - 0.5) * 2.0
+            + 0.05 * self.mid.sample(x, y)
+            + 0.04 * self.large.sample(x, y);
+        let tile = scale(base, glaze * (0.9 + 0.1 * bevel));
+        let grout = scale(
+            cols[2],
+            1.0 + 0.12 * self.fine.sample(x, y) + 0.08 * self.mid.sample(x, y),
+        );
+        mix(grout, tile, inside)
+    }
+
+    fn carpet(&self, x: f32, y: f32, base: Col, accent: Col, rug: bool) -> Col {
+        // Pile: tufts at ~3-4 texels, mottling at larger scales.
+        let pile = 1.0
+            + 0.1 * self.fine.sample(x, y)
+            + 0.06 * self.mid.sample(x, y)
+            + 0.07 * self.large.sample(x, y);
+        let mut c = base;
+        if rug {
+            let u = x / self.w;
+            let v = y / self.h;
+            let edge = u.min(1.0 - u).min(v).min(1.0 - v);
+            let short = self.w.min(self.h);
+            let band = coverage((edge * short - 0.09 * short).abs() - 0.025 * short);
+            let line = coverage((edge * short - 0.15 * short).abs() - 0.006 * short);
+            // Lattice field inside the border.
+            let cell = short / 8.0;
+            let fx = fract(x / cell) - 0.5;
+            let fy = fract(y / cell) - 0.5;
+            let lattice = coverage(((fx.abs() + fy.abs()) - 0.35).abs() * cell - 0.05 * cell);
+            let field = if edge * short > 0.17 * short {
+                lattice * 0.55
+            } else {
+                0.0
+            };
+            c = mix(c, accent, (band + line + field).min(1.0));
+        }
+        scale(c, pile)
+    }
+
+    fn fabric(&self, x: f32, y: f32, base: Col, accent: Col, thread_px: f32, checks: u32) -> Col {
+        let t = thread_px.max(2.0);
+        let tau = std::f32::consts::TAU;
+        let ix = floor(x / t) as i64;
+        let iy = floor(y / t) as i64;
+        // Plain weave: warp over weft on alternate crossings.
+        let warp_on_top = (ix + iy).rem_euclid(2) == 0;
+        let across = if warp_on_top { x } else { y };
+        let profile = 0.5 - 0.5 * (tau * across / t).cos();
+        let mut c = base;
+        if checks > 0 {
+            let n = checks as f32;
+            let cu = fract(x / self.w * n);
+            let cv = fract(y / self.h * n);
+            let su = coverage(((cu - 0.5).abs() - 0.12) * self.w / n);
+            let sv = coverage(((cv - 0.5).abs() - 0.12) * self.h / n);
+            c = mix(c, accent, 0.5 * su + 0.5 * sv);
+        } else {
+            // Heathered yarn: slow drift towards the accent colour.
+            let drift = smoothstep(0.1, 0.7, self.large.sample(x, y) * 0.5 + 0.5);
+            c = mix(c, accent, 0.25 * drift);
+        }
+        let k = 0.9 + 0.12 * profile + 0.06 * self.mid.sample(x, y) + 0.04 * self.fine.sample(x, y);
+        scale(c, k)
+    }
+
+    fn marble(&self, x: f32, y: f32, base: Col, vein: Col) -> Col {
+        let u = x / self.w;
+        let v = y / self.h;
+        let tau = std::f32::consts::TAU;
+        let warp = self.mid.sample(x, y);
+        let main = (tau * (2.0 * u + v + 2.2 * warp)).sin();
+        let fine = (tau * (3.0 * u - 2.0 * v + 3.0 * self.fine.sample(x, y) + warp)).sin();
+        let veins = (1.0 - main.abs()).powi(10) + 0.5 * (1.0 - fine.abs()).powi(16);
+        let cloud = 1.0 + 0.06 * self.large.sample(x, y);
+        scale(mix(base, vein, veins.min(1.0) * 0.8), cloud)
+    }
+
+    fn painting(&self, x: f32, y: f32, palette: [Rgb; 5], style: PaintingStyle) -> Col {
+        let p = &self.plan;
+        let u = x / self.w;
+        let v = y / self.h;
+        let mut c;
+        match style {
+            PaintingStyle::Abstract => {
+                let g = (u - 0.5) * p.gradient_dir[0] + (v - 0.5) * p.gradient_dir[1] + 0.5;
+                c = mix(col(palette[0]), col(palette[1]), g.clamp(0.0, 1.0));
+            }
+            PaintingStyle::Landscape => {
+                let sky = smoothstep(0.0, 0.6, v);
+                c = mix(col(palette[0]), col(palette[1]), sky);
+                let sun_d = (x - p.sun[0]).hypot(y - p.sun[1]) - p.sun[2];
+                c = mix(c, col(palette[4]), coverage(sun_d) * 0.9);
+                for (k, &(base, amp, hc)) in p.hills.iter().enumerate() {
+                    let ridge = base
+                        + amp
+                            * noise::gradient(
+                                u * 6.0 + k as f32 * 3.1,
+                                k as f32 * 1.7,
+                                1 << 12,
+                                1 << 12,
+                                self.seed,
+                            );
+                    let d = (ridge - v) * self.h;
+                    c = mix(c, hc, coverage(d));
+                }
+            }
+            PaintingStyle::Blocks => {
+                let ci = p.cuts[0].iter().filter(|&&f| f < u).count() as u32;
+                let cj = p.cuts[1].iter().filter(|&&f| f < v).count() as u32;
+                let h = hash3(ci, cj, self.seed);
+                let pick = (h % 7) as usize;
+                c = if pick < 5 {
+                    col(palette[pick])
+                } else {
+                    [0.93, 0.92, 0.88]
+                };
+                let mut line_d = f32::MAX;
+                for &f in &p.cuts[0] {
+                    line_d = line_d.min((u - f).abs() * self.w);
+                }
+                for &f in &p.cuts[1] {
+                    line_d = line_d.min((v - f).abs() * self.h);
+                }
+                let line_half = 0.008 * self.w.min(self.h);
+                c = mix(c, [0.08, 0.08, 0.09], coverage(line_d - line_half));
+            }
+        }
+        for &(shape, sc, alpha) in &p.shapes {
+            let d = shape.distance([x, y]);
+            let soft = shape.softness();
+            let a = if soft > 0.0 {
+                1.0 - smoothstep(-soft, soft, d)
+            } else {
+                coverage(d)
+            };
+            if a > 0.0 {
+                c = mix(c, sc, a * alpha);
+            }
+        }
+        // Canvas weave and brush texture.
+        let weave = 0.5 - 0.25 * ((x * 1.2).sin() + (y * 1.2).sin());
+        let brush = self.mid.sample(x, y);
+        scale(c, 0.94 + 0.05 * weave + 0.07 * brush)
+    }
+
+    fn cell_of(&self, x: f32, y: f32, nx: u32, ny: u32) -> (u32, f32, f32) {
+        let (nx, ny) = (nx.max(1), ny.max(1));
+        let cw = self.w / nx as f32;
+        let ch = self.h / ny as f32;
+        let i = (floor(x / cw) as u32).min(nx - 1);
+        let j = (floor(y / ch) as u32).min(ny - 1);
+        (
+            hash3(i, j, self.seed),
+            (x - i as f32 * cw) / cw,
+            (y - j as f32 * ch) / ch,
+        )
+    }
+
+    fn books(&self, x: f32, y: f32, nx: u32, ny: u32) -> Col {
+        const COVERS: [Rgb; 12] = [
+            [120, 28, 30],
+            [28, 44, 92],
+            [30, 78, 52],
+            [170, 120, 40],
+            [36, 34, 36],
+            [210, 200, 176],
+            [96, 60, 36],
+            [150, 60, 90],
+            [60, 110, 140],
+            [190, 80, 40],
+            [84, 90, 50],
+            [230, 220, 200],
+        ];
+        let (h, cu, cv) = self.cell_of(x, y, nx, ny);
+        let cover = scale(
+            col(COVERS[(h % COVERS.len() as u32) as usize]),
+            0.8 + 0.35 * noise::unit(h.rotate_left(5)),
+        );
+        let ink = if cover[0] + cover[1] + cover[2] > 1.6 {
+            [0.15, 0.12, 0.1]
+        } else {
+            [0.85, 0.72, 0.4]
+        };
+        let ch = self.h / ny.max(1) as f32;
+        let cw = self.w / nx.max(1) as f32;
+        let band_at = 0.08 + 0.06 * noise::unit(h.rotate_left(11));
+        let band = coverage(((cv - band_at).abs() - 0.015) * ch)
+            + coverage(((cv - (1.0 - band_at)).abs() - 0.015) * ch);
+        let label = coverage((((cu - 0.5).abs() - 0.28) * cw).max(((cv - 0.45).abs() - 0.17) * ch));
+        let mut c = mix(cover, ink, (band.min(1.0)) * 0.8);
+        if h & 1 == 0 {
+            c = mix(c, ink, label * 0.6);
+        }
+        scale(
+            c,
+            1.0 + 0.06 * self.mid.sample(x, y) + 0.04 * self.fine.sample(x, y),
+        )
+    }
+
+    fn atlas(&self, x: f32, y: f32, nx: u32, ny: u32) -> Col {
+        let (h, cu, cv) = self.cell_of(x, y, nx, ny);
+        let hue = noise::unit(h);
+        let sat = 0.25 + 0.6 * noise::unit(h.rotate_left(9));
+        let val = 0.35 + 0.6 * noise::unit(h.rotate_left(17));
+        let base = hsv(hue, sat, val);
+        let accent = hsv(fract(hue + 0.5), sat * 0.6, (val + 0.4).min(1.0));
+        let cw = self.w / nx.max(1) as f32;
+        let pattern = match h % 4 {
+            0 => coverage(((fract(cv * 4.0) - 0.5).abs() - 0.15) * cw / 4.0),
+            1 => coverage(((fract(cu * 4.0) - 0.5).hypot(fract(cv * 4.0) - 0.5) - 0.18) * cw / 4.0),
+            _ => 0.0,
+        };
+        scale(
+            mix(base, accent, pattern * 0.7),
+            1.0 + 0.08 * self.mid.sample(x, y) + 0.05 * self.large.sample(x, y),
+        )
+    }
+
+    fn metal(&self, x: f32, y: f32, base: Col) -> Col {
+        let k = 1.0
+            + 0.1 * self.mid.sample(x, y)
+            + 0.06 * self.fine.sample(x, y)
+            + 0.1 * self.large.sample(x, y);
+        scale(base, k)
+    }
+
+    fn leaves(&self, x: f32, y: f32, light: Col, dark: Col) -> Col {
+        const LEAF_PX: f32 = 28.0;
+        let px = (self.w / LEAF_PX).round().max(1.0);
+        let py = (self.h / LEAF_PX).round().max(1.0);
+        let cx = x * px / self.w;
+        let cy = y * py / self.h;
+        let cell = cellular(cx, cy, px as u32, py as u32, self.seed);
+        let shade = noise::unit(cell.id);
+        let mut c = mix(dark, light, 0.3 + 0.7 * shade);
+        // Leaf body brighter in the middle, dark gaps between leaves.
+        let gap = smoothstep(0.0, 0.12, cell.f2 - cell.f1);
+        let ang = noise::unit(cell.id.rotate_left(3)) * std::f32::consts::PI;
+        let (s, co) = ang.sin_cos();
+        let across = (-s * cell.offset[0] + co * cell.offset[1]).abs();
+        let vein = coverage(across * LEAF_PX - 0.8) * 0.25;
+        c = scale(
+            c,
+            (0.55 + 0.45 * gap) * (1.0 - 0.3 * cell.f1) * (1.0 - vein),
+        );
+        scale(c, 1.0 + 0.05 * self.fine.sample(x, y))
+    }
+
+    fn outside(&self, x: f32, y: f32, sky: Col, ground: Col) -> Col {
+        let u = x / self.w;
+        let v = y / self.h;
+        const HORIZON: f32 = 0.62;
+        let white = [0.97, 0.97, 0.96];
+        let mut c = mix(sky, white, smoothstep(0.0, HORIZON, v) * 0.7);
+        let cloud = smoothstep(
+            0.05,
+            0.45,
+            self.large.sample(x, y) * 0.7 + self.mid.sample(x, y) * 0.3,
+        );
+        c = mix(c, white, cloud * (1.0 - smoothstep(0.3, HORIZON, v)));
+        // Tree line with a bumpy top, then a lawn.
+        let top = HORIZON
+            - 0.1
+            - 0.08 * noise::gradient(u * 12.0, 0.5, 1 << 12, 1 << 12, self.seed).abs()
+            - 0.04 * noise::gradient(u * 40.0, 2.5, 1 << 12, 1 << 12, self.seed ^ 9);
+        let tree = coverage((top - v) * self.h);
+        let foliage = scale(
+            [0.22, 0.42, 0.2],
+            0.8 + 0.3 * (self.mid.sample(x, y) * 0.5 + 0.5),
+        );
+        c = mix(c, foliage, tree);
+        let lawn = coverage((HORIZON + 0.02 - v) * self.h);
+        let grass = scale(
+            ground,
+            0.9 + 0.15 * self.mid.sample(x, y) + 0.05 * self.fine.sample(x, y),
+        );
+        c = mix(c, grass, lawn);
+        // Keep the view bright: it stands for daylight.
+        scale(c, 1.08)
+    }
+
+    fn screen(&self, x: f32, y: f32, tint: Col) -> Col {
+        let u = x / self.w;
+        let v = y / self.h;
+        let g = 0.6 + 0.4 * (1.0 - v);
+        let reflection = coverage(((u + 0.6 * v - 0.55).abs() - 0.12) * self.w) * 0.12;
+        let k = g + 0.05 * self.mid.sample(x, y) + 0.03 * self.large.sample(x, y);
+        let c = scale(tint, k);
+        mix(c, [0.6, 0.62, 0.66], reflection)
+    }
+}
+
+/// HSV to RGB, all components in `[0, 1]`.
+pub(crate) fn hsv(h: f32, s: f32, v: f32) -> Col {
+    let h6 = fract(h) * 6.0;
+    let i = h6.floor() as u32 % 6;
+    let f = h6 - h6.floor();
+    let p = v * (1.0 - s);
+    let q = v * (1.0 - s * f);
+    let t = v * (1.0 - s * (1.0 - f));
+    match i {
+        0 => [v, t, p],
+        1 => [q, v, p],
+        2 => [p, v, t],
+        3 => [p, q, v],
+        4 => [t, p, v],
+        _ => [v, p, q],
+    }
+}
+
+/// HSV to an 8-bit sRGB colour.
+pub(crate) fn hsv8(h: f32, s: f32, v: f32) -> Rgb {
+    let c = hsv(h, s, v);
+    [
+        (c[0].clamp(0.0, 1.0) * 255.0 + 0.5) as u8,
+        (c[1].clamp(0.0, 1.0) * 255.0 + 0.5) as u8,
+        (c[2].clamp(0.0, 1.0) * 255.0 + 0.5) as u8,
+    ]
+}
+
+/// Shapes in an abstract painting, inclusive range.
+const ABSTRACT_SHAPES: (usize, usize) = (6, 14);
+
+fn plan_painting(
+    seed: u64,
+    w: u32,
+    h: u32,
+    palette: [Rgb; 5],
+    style: PaintingStyle,
+) -> PaintingPlan {
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x9A17_7E55);
+    let (wf, hf) = (w as f32, h as f32);
+    let short = wf.min(hf);
+    let angle: f32 = rng.random_range(0.0..std::f32::consts::TAU);
+    let mut plan = PaintingPlan {
+        gradient_dir: [angle.cos(), angle.sin()],
+        ..PaintingPlan::default()
+    };
+    let pick = |rng: &mut StdRng| col(palette[rng.random_range(0..palette.len())]);
+    match style {
+        PaintingStyle::Abstract => {
+            let n = rng.random_range(ABSTRACT_SHAPES.0..=ABSTRACT_SHAPES.1);
+            for _ in 0..n {
+                let c = [rng.random_range(0.0..wf), rng.random_range(0.0..hf)];
+                let shape = match rng.random_range(0..3) {
+                    0 => Shape::Disc {
+                        c,
+                        r: rng.random_range(0.05..0.3) * short,
+                        soft: if rng.random_bool(0.4) {
+                            rng.random_range(0.02..0.12) * short
+                        } else {
+                            0.0
+                        },
+                    },
+                    1 => {
+                        let a: f32 = rng.random_range(0.0..std::f32::consts::PI);
+                        Shape::Bar {
+                            c,
+                            half: [
+                                rng.random_range(0.05..0.35) * wf,
+                                rng.random_range(0.02..0.12) * hf,
+                            ],
+                            cos_sin: [a.cos(), a.sin()],
+                        }
+                    }
+                    _ => Shape::Stroke {
+                        a: c,
+                        b: [rng.random_range(0.0..wf), rng.random_range(0.0..hf)],
+                        r: rng.random_range(0.008..0.04) * short,
+                    },
+                };
+                let color = pick(&mut rng);
+                plan.shapes.push((shape, color, rng.random_range(0.6..1.0)));
+            }
+        }
+        PaintingStyle::Landscape => {
+            plan.sun = [
+                rng.random_range(0.15..0.85) * wf,
+                rng.random_range(0.12..0.35) * hf,
+                rng.random_range(0.05..0.1) * short,
+            ];
+            let layers = rng.random_range(3..=4);
+            for k in 0..layers {
+                let base = 0.45 + 0.14 * k as f32 + rng.random_range(-0.03..0.03);
+                let c = scale(col(palette[2 + k % 3]), 1.0 - 0.15 * k as f32);
+                plan.hills.push((base, rng.random_range(0.04..0.12), c));
+            }
+        }
+        PaintingStyle::Blocks => {
+            for axis in 0..2 {
+                let cuts = rng.random_range(2..=4);
+                let mut v: Vec<f32> = (0..cuts).map(|_| rng.random_range(0.1..0.9)).collect();
+                v.sort_by(f32::total_cmp);
+                plan.cuts[axis] = v;
+            }
+        }
+    }
+    plan
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn all_kinds() -> Vec<TextureKind> {
+        let a = [200, 180, 150];
+        let b = [90, 60, 40];
+        vec![
+            TextureKind::Plaster {
+                base: a,
+                contrast: 0.1,
+            },
+            TextureKind::Painted {
+                base: a,
+                contrast: 0.08,
+            },
+            TextureKind::Wallpaper {
+                base: a,
+                accent: b,
+                motif: Motif::Stripes { count: 8 },
+            },
+            TextureKind::Wallpaper {
+                base: a,
+                accent: b,
+                motif: Motif::Diamonds { count: 8 },
+            },
+            TextureKind::Wood {
+                light: a,
+                dark: b,
+                plank_rows: 8,
+                planks_per_row: 2,
+            },
+            TextureKind::Wood {
+                light: a,
+                dark: b,
+                plank_rows: 0,
+                planks_per_row: 0,
+            },
+            TextureKind::Tiles {
+                tile: a,
+                alt: b,
+                grout: [220, 220, 220],
+                tiles_x: 4,
+                tiles_y: 4,
+            },
+            TextureKind::Carpet {
+                base: a,
+                accent: b,
+                rug_border: true,
+            },
+            TextureKind::Fabric {
+                base: a,
+                accent: b,
+                thread_px: 4.0,
+                checks: 3,
+            },
+            TextureKind::Marble { base: a, vein: b },
+            TextureKind::Painting {
+                palette: [a, b, a, b, a],
+                style: PaintingStyle::Abstract,
+            },
+            TextureKind::Painting {
+                palette: [a, b, a, b, a],
+                style: PaintingStyle::Landscape,
+            },
+            TextureKind::Painting {
+                palette: [a, b, a, b, a],
+                style: PaintingStyle::Blocks,
+            },
+            TextureKind::BookSpines {
+                cells_x: 4,
+                cells_y: 4,
+            },
+            TextureKind::ColourAtlas {
+                cells_x: 4,
+                cells_y: 4,
+            },
+            TextureKind::Metal { base: a },
+            TextureKind::Leaves { light: a, dark: b },
+            TextureKind::OutsideView { sky: a, ground: b },
+            TextureKind::Screen { tint: b },
+        ]
+    }
+
+    #[test]
+    fn every_kind_bakes_to_its_size_with_texture() {
+        for kind in all_kinds() {
+            let t = ProceduralTexture {
+                width_px: 64,
+                height_px: 32,
+                seed: 5,
+                kind: kind.clone(),
+            };
+            let (w, h, rgb) = t.bake();
+            assert_eq!((w, h), (64, 32));
+            assert_eq!(rgb.len(), 64 * 32 * 3);
+            let min = rgb.iter().min().copied().unwrap_or(0);
+            let max = rgb.iter().max().copied().unwrap_or(0);
+            assert!(max > min, "{kind:?} is uniform");
+        }
+    }
+
+    #[test]
+    fn baking_is_deterministic_across_thread_counts() {
+        let t = ProceduralTexture {
+            width_px: 128,
+            height_px: 64,
+            seed: 11,
+            kind: TextureKind::Wood {
+                light: [200, 160, 110],
+                dark: [110, 70, 40],
+                plank_rows: 4,
+                planks_per_row: 2,
+            },
+        };
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap()
+            .install(|| t.bake());
+        let many = rayon::ThreadPoolBuilder::new()
+            .num_threads(3)
+            .build()
+            .unwrap()
+            .install(|| t.bake());
+        assert_eq!(one, many);
+    }
+
+    #[test]
+    fn tiling_textures_wrap_without_a_seam() {
+        // The jump across the wrap must look like any other neighbour step.
+        for kind in [
+            TextureKind::Plaster {
+                base: [200, 200, 200],
+                contrast: 0.1,
+            },
+            TextureKind::Wood {
+                light: [200, 160, 110],
+                dark: [110, 70, 40],
+                plank_rows: 0,
+                planks_per_row: 0,
+            },
+            TextureKind::Fabric {
+                base: [100, 120, 160],
+                accent: [60, 60, 60],
+                thread_px: 4.0,
+                checks: 2,
+            },
+            TextureKind::Marble {
+                base: [230, 230, 225],
+                vein: [90, 90, 95],
+            },
+        ] {
+            let t = ProceduralTexture {
+                width_px: 128,
+                height_px: 128,
+                seed: 2,
+                kind,
+            };
+            let (w, h, rgb) = t.bake();
+            let at = |x: u32, y: u32, c: usize| f32::from(rgb[((y * w + x) * 3) as usize + c]);
+            let mut wrap_diff = 0.0;
+            let mut inner_diff = 0.0;
+            for y in 0..h {
+                for c in 0..3 {
+                    wrap_diff += (at(w - 1, y, c) - at(0, y, c)).abs();
+                    inner_diff += (at(w / 2 - 1, y, c) - at(w / 2, y, c)).abs();
+                }
+            }
+            assert!(
+                wrap_diff <= 2.0 * inner_diff + 3.0 * h as f32,
+                "{t:?}: {wrap_diff} vs {inner_diff}"
+            );
+        }
+    }
+
+    #[test]
+    fn recipes_round_trip_through_serde() {
+        let t = ProceduralTexture {
+            width_px: 8,
+            height_px: 8,
+            seed: 1,
+            kind: TextureKind::Tiles {
+                tile: [1, 2, 3],
+                alt: [4, 5, 6],
+                grout: [7, 8, 9],
+                tiles_x: 2,
+                tiles_y: 2,
+            },
+        };
+        let s = toml::to_string(&t).unwrap();
+        let back: ProceduralTexture = toml::from_str(&s).unwrap();
+        assert_eq!(t, back);
     }
 }
