@@ -131,7 +131,7 @@ pub fn generate_room_of_kind(name: &str, kind: RoomKind, seed: u64) -> Scene {
 }
 
 /// Decorrelates the room stream from other users of the same seed.
-const SEED_SALT: u64 = 0x5EED_0F_400A;
+const SEED_SALT: u64 = 0x5EED_0F40_0A5E;
 
 /// Inner dimensions of the room shell, m.
 #[derive(Clone, Copy, Debug)]
@@ -283,8 +283,8 @@ impl Part {
 
 /// Where a group goes.
 enum Anchor {
-    /// Against wall `k` (the group's local y = 0 on the wall).
-    Wall(usize),
+    /// Against any wall, drawn per try (the group's local y = 0 on the wall).
+    AnyWall,
     /// Anywhere on the open floor, turned by a random quarter turn.
     Free,
 }
@@ -323,10 +323,11 @@ fn place_group(
     }
     for _ in 0..PLACEMENT_TRIES {
         let (frame, wall) = match anchor {
-            Anchor::Wall(k) => {
+            Anchor::AnyWall => {
+                let k = rng.random_range(0..4usize);
                 let (wf, len) = room.wall(k);
                 if gw > len - 0.1 {
-                    return None;
+                    continue;
                 }
                 let s = rng.random_range(0.05..(len - gw - 0.05).max(0.051));
                 (wf.child(s - ext[0], WALL_GAP_M - ext[1], 0), Some((k, s)))
@@ -787,7 +788,6 @@ fn furnish(
     kind: RoomKind,
     rng: &mut StdRng,
 ) {
-    let wall = |rng: &mut StdRng| Anchor::Wall(rng.random_range(0..4usize));
     // Draw the anchor, then the parts, then place (a fixed order of draws).
     macro_rules! place {
         ($anchor:expr, $parts:expr) => {{
@@ -798,68 +798,82 @@ fn furnish(
     }
     match kind {
         RoomKind::LivingRoom => {
-            place!(wall(rng), sofa_group(rng, true));
-            place!(wall(rng), tv_group(rng));
+            place!(Anchor::AnyWall, sofa_group(rng, true));
+            place!(Anchor::AnyWall, tv_group(rng));
             if rng.random_bool(0.7) {
                 place!(Anchor::Free, vec![armchair(rng, 0)]);
             }
             for _ in 0..rng.random_range(1..=2) {
-                place!(wall(rng), vec![shelf(rng)]);
+                place!(Anchor::AnyWall, vec![shelf(rng)]);
             }
-            place!(wall(rng), vec![sideboard(rng)]);
+            place!(Anchor::AnyWall, vec![sideboard(rng)]);
+            if rng.random_bool(0.5) {
+                place!(Anchor::AnyWall, vec![armchair(rng, 1)]);
+            }
+            place!(Anchor::AnyWall, vec![side_table(rng)]);
             place_rug(layout, rng, room);
         }
         RoomKind::Bedroom => {
-            place!(wall(rng), bed_group(rng));
-            place!(wall(rng), vec![wardrobe(rng)]);
+            place!(Anchor::AnyWall, bed_group(rng));
+            place!(Anchor::AnyWall, vec![wardrobe(rng)]);
             if rng.random_bool(0.6) {
-                place!(wall(rng), desk_group(rng));
+                place!(Anchor::AnyWall, desk_group(rng));
             }
             if rng.random_bool(0.5) {
-                place!(wall(rng), vec![shelf(rng)]);
+                place!(Anchor::AnyWall, vec![shelf(rng)]);
             }
-            place!(wall(rng), vec![sideboard(rng)]);
+            place!(Anchor::AnyWall, vec![sideboard(rng)]);
+            if rng.random_bool(0.5) {
+                place!(Anchor::AnyWall, vec![armchair(rng, 0)]);
+            }
             place_rug(layout, rng, room);
         }
         RoomKind::Office => {
             for _ in 0..rng.random_range(1..=3) {
-                place!(wall(rng), desk_group(rng));
+                place!(Anchor::AnyWall, desk_group(rng));
             }
             for _ in 0..rng.random_range(1..=3) {
-                place!(wall(rng), vec![shelf(rng)]);
+                place!(Anchor::AnyWall, vec![shelf(rng)]);
             }
-            place!(wall(rng), vec![sideboard(rng)]);
+            place!(Anchor::AnyWall, vec![sideboard(rng)]);
             if rng.random_bool(0.5) {
                 place!(Anchor::Free, dining_group(rng, false));
             }
             if rng.random_bool(0.4) {
-                place!(wall(rng), sofa_group(rng, false));
+                place!(Anchor::AnyWall, sofa_group(rng, false));
             }
         }
         RoomKind::Kitchen => {
-            place!(wall(rng), vec![kitchen(rng, room)]);
-            place!(wall(rng), vec![fridge(rng)]);
-            place!(Anchor::Free, dining_group(rng, true));
-            place!(wall(rng), vec![sideboard(rng)]);
+            place!(Anchor::AnyWall, vec![kitchen(rng, room)]);
+            place!(Anchor::AnyWall, vec![fridge(rng)]);
+            if place!(Anchor::Free, dining_group(rng, true)).is_none() {
+                place!(Anchor::Free, dining_group(rng, false));
+            }
+            place!(Anchor::AnyWall, vec![sideboard(rng)]);
+            if rng.random_bool(0.5) {
+                place!(Anchor::AnyWall, vec![shelf(rng)]);
+            }
         }
         RoomKind::Library => {
             for _ in 0..rng.random_range(4..=8) {
-                place!(wall(rng), vec![shelf(rng)]);
+                place!(Anchor::AnyWall, vec![shelf(rng)]);
             }
-            place!(Anchor::Free, dining_group(rng, true));
+            if place!(Anchor::Free, dining_group(rng, true)).is_none() {
+                place!(Anchor::Free, dining_group(rng, false));
+            }
             for t in 0..rng.random_range(1..=2) {
                 place!(Anchor::Free, vec![armchair(rng, t)]);
             }
             place_rug(layout, rng, room);
         }
         RoomKind::Studio => {
-            place!(wall(rng), bed_group(rng));
-            place!(wall(rng), sofa_group(rng, true));
+            place!(Anchor::AnyWall, bed_group(rng));
+            place!(Anchor::AnyWall, sofa_group(rng, true));
             let mut short = kitchen(rng, room);
             short.size[0] = short.size[0].min(2.4);
-            place!(wall(rng), vec![short]);
+            place!(Anchor::AnyWall, vec![short]);
             place!(Anchor::Free, dining_group(rng, false));
-            place!(wall(rng), vec![shelf(rng)]);
+            place!(Anchor::AnyWall, vec![shelf(rng)]);
         }
     }
     // Lamps and plants fill corners and gaps in every kind of room.
@@ -869,7 +883,7 @@ fn furnish(
         } else {
             floor_lamp(rng)
         };
-        place!(wall(rng), vec![item]);
+        place!(Anchor::AnyWall, vec![item]);
     }
     if let Some([x, y, w, d]) = layout.rug {
         furniture::rug(b, &Frame::WORLD.child(x, y, 0), m, [w, d]);
@@ -942,6 +956,17 @@ fn armchair(rng: &mut StdRng, _i: u32) -> Part {
         0,
         [w, d, rng.random_range(0.8..0.95)],
         PartKind::Sofa { seats: 1 },
+    )
+}
+
+fn side_table(rng: &mut StdRng) -> Part {
+    let s = rng.random_range(0.45..0.6);
+    Part::new(
+        0.0,
+        0.0,
+        0,
+        [s, s, rng.random_range(0.5..0.6)],
+        PartKind::Table { clutter: true },
     )
 }
 

@@ -46,23 +46,25 @@ pub(crate) fn floor(x: f32) -> f32 {
     if t > x { t - 1.0 } else { t }
 }
 
+use std::f32::consts::FRAC_1_SQRT_2;
+
 /// Sixteen unit gradient directions, 22.5 degrees apart.
 const GRADIENTS: [[f32; 2]; 16] = [
     [1.0, 0.0],
     [0.923_88, 0.382_68],
-    [0.707_11, 0.707_11],
+    [FRAC_1_SQRT_2, FRAC_1_SQRT_2],
     [0.382_68, 0.923_88],
     [0.0, 1.0],
     [-0.382_68, 0.923_88],
-    [-0.707_11, 0.707_11],
+    [-FRAC_1_SQRT_2, FRAC_1_SQRT_2],
     [-0.923_88, 0.382_68],
     [-1.0, 0.0],
     [-0.923_88, -0.382_68],
-    [-0.707_11, -0.707_11],
+    [-FRAC_1_SQRT_2, -FRAC_1_SQRT_2],
     [-0.382_68, -0.923_88],
     [0.0, -1.0],
     [0.382_68, -0.923_88],
-    [0.707_11, -0.707_11],
+    [FRAC_1_SQRT_2, -FRAC_1_SQRT_2],
     [0.923_88, -0.382_68],
 ];
 
@@ -257,7 +259,8 @@ impl CoarseField {
         let step = step_px.max(1);
         // The largest power-of-two step not above `step` that divides both sides.
         let mut s = 1u32;
-        while s * 2 <= step && size_px[0] % (s * 2) == 0 && size_px[1] % (s * 2) == 0 {
+        while s * 2 <= step && size_px[0].is_multiple_of(s * 2) && size_px[1].is_multiple_of(s * 2)
+        {
             s *= 2;
         }
         let nx = (size_px[0].max(1) / s) as usize;

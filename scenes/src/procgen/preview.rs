@@ -349,3 +349,227 @@ fn gallery() {
         .collect();
     contact_sheet(&dir.join("sheet.png"), &baked);
 }
+
+/// `cargo test -p mpcvs-scenes --release suite_stats -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn suite_stats() {
+    use crate::TextureSource;
+    for b in crate::builtin::suite() {
+        let s = crate::builtin::generate(&b.name).unwrap();
+        let i = s.interior.unwrap();
+        let texels: u64 = s
+            .materials
+            .iter()
+            .map(|m| match &m.texture {
+                TextureSource::Procedural(p) => {
+                    let (w, h) = p.size_px();
+                    u64::from(w) * u64::from(h)
+                }
+                _ => 0,
+            })
+            .sum();
+        println!(
+            "{:22} {:4.1} x {:4.1} x {:3.1} m  {:5} tris  {:2} solids  {:2} materials  {:.1} Mtexels",
+            s.name,
+            i.max_m[0],
+            i.max_m[1],
+            i.max_m[2],
+            s.triangle_count(),
+            s.solids.len(),
+            s.materials.len(),
+            texels as f64 * 1e-6
+        );
+    }
+}
+
+/// A throwaway z-buffer rasteriser for eyeballing rooms (the real renderer
+/// lives in another crate). `project` maps a world point to (px, py, depth).
+fn raster(
+    scene: &crate::Scene,
+    textures: &[crate::Texture],
+    size: (usize, usize),
+    skip: &dyn Fn(&str) -> bool,
+    to_cam: &dyn Fn([f32; 3]) -> [f32; 3],
+    perspective: Option<f32>,
+) -> Vec<u8> {
+    let (w, h) = size;
+    let mut img = vec![0u8; w * h * 3];
+    let mut zbuf = vec![f32::MAX; w * h];
+    const NEAR: f32 = 0.05;
+    for mesh in &scene.meshes {
+        if skip(&scene.materials[mesh.material].name) {
+            continue;
+        }
+        let tex = &textures[mesh.material].levels[1.min(textures[mesh.material].levels.len() - 1)];
+        for t in &mesh.triangles {
+            // Camera-space vertices with uv, clipped against the near plane.
+            let mut poly: Vec<([f32; 3], [f32; 2])> = t
+                .iter()
+                .map(|&i| (to_cam(mesh.positions_m[i as usize]), mesh.uvs[i as usize]))
+                .collect();
+            if perspective.is_some() {
+                let mut out = Vec::new();
+                for k in 0..poly.len() {
+                    let (a, b) = (poly[k], poly[(k + 1) % poly.len()]);
+                    if a.0[2] >= NEAR {
+                        out.push(a);
+                    }
+                    if (a.0[2] >= NEAR) != (b.0[2] >= NEAR) {
+                        let s = (NEAR - a.0[2]) / (b.0[2] - a.0[2]);
+                        let l = |x: f32, y: f32| x + (y - x) * s;
+                        out.push((
+                            [l(a.0[0], b.0[0]), l(a.0[1], b.0[1]), NEAR],
+                            [l(a.1[0], b.1[0]), l(a.1[1], b.1[1])],
+                        ));
+                    }
+                }
+                poly = out;
+            }
+            if poly.len() < 3 {
+                continue;
+            }
+            // Screen coordinates with 1/z for perspective-correct uv.
+            let scr: Vec<[f32; 5]> = poly
+                .iter()
+                .map(|(p, uv)| match perspective {
+                    Some(f) => {
+                        let iz = 1.0 / p[2];
+                        [
+                            f * p[0] * iz + w as f32 / 2.0,
+                            f * p[1] * iz + h as f32 / 2.0,
+                            iz,
+                            uv[0] * iz,
+                            uv[1] * iz,
+                        ]
+                    }
+                    None => [p[0], p[1], 1.0 / (p[2] + 100.0), uv[0], uv[1]],
+                })
+                .collect();
+            for k in 1..scr.len() - 1 {
+                let (a, b, c) = (scr[0], scr[k], scr[k + 1]);
+                let area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+                if area.abs() < 1e-9 {
+                    continue;
+                }
+                let x0 = a[0].min(b[0]).min(c[0]).max(0.0) as usize;
+                let x1 = (a[0].max(b[0]).max(c[0]).ceil() as usize).min(w);
+                let y0 = a[1].min(b[1]).min(c[1]).max(0.0) as usize;
+                let y1 = (a[1].max(b[1]).max(c[1]).ceil() as usize).min(h);
+                for py in y0..y1 {
+                    for px in x0..x1 {
+                        let (qx, qy) = (px as f32 + 0.5, py as f32 + 0.5);
+                        let wa = ((b[0] - qx) * (c[1] - qy) - (b[1] - qy) * (c[0] - qx)) / area;
+                        let wb = ((c[0] - qx) * (a[1] - qy) - (c[1] - qy) * (a[0] - qx)) / area;
+                        let wc = 1.0 - wa - wb;
+                        if wa < 0.0 || wb < 0.0 || wc < 0.0 {
+                            continue;
+                        }
+                        let iz = wa * a[2] + wb * b[2] + wc * c[2];
+                        let depth = 1.0 / iz;
+                        let idx = py * w + px;
+                        if depth >= zbuf[idx] {
+                            continue;
+                        }
+                        zbuf[idx] = depth;
+                        let (mut u, mut v) = (
+                            wa * a[3] + wb * b[3] + wc * c[3],
+                            wa * a[4] + wb * b[4] + wc * c[4],
+                        );
+                        if perspective.is_some() {
+                            u /= iz;
+                            v /= iz;
+                        }
+                        let tx = ((u - u.floor()) * tex.width as f32) as usize % tex.width as usize;
+                        let ty =
+                            ((v - v.floor()) * tex.height as f32) as usize % tex.height as usize;
+                        let s = (ty * tex.width as usize + tx) * 3;
+                        img[idx * 3..idx * 3 + 3].copy_from_slice(&tex.rgb[s..s + 3]);
+                    }
+                }
+            }
+        }
+    }
+    img
+}
+
+/// `cargo test -p mpcvs-scenes --release room_views -- --ignored --nocapture`
+/// (ROOMS=name,name to choose rooms).
+#[test]
+#[ignore]
+fn room_views() {
+    let dir = std::path::Path::new("/tmp/mpcvs-textures/rooms");
+    std::fs::create_dir_all(dir).unwrap();
+    let names = std::env::var("ROOMS").unwrap_or_else(|_| {
+        "test-livingroom-a,test-bedroom-a,test-kitchen-a,test-library-a".into()
+    });
+    for name in names.split(',') {
+        let s = crate::builtin::generate(name).unwrap();
+        let start = thread_cpu_ns();
+        let textures = s.bake_textures().unwrap();
+        println!(
+            "{name}: baked {} textures in {:.0} ms CPU (this thread)",
+            textures.len(),
+            (thread_cpu_ns() - start) as f64 * 1e-6
+        );
+        let i = s.interior.unwrap();
+        let (rw, rd, rh) = (i.max_m[0], i.max_m[1], i.max_m[2]);
+        // Plan view from above, ceiling and lights hidden.
+        const PLAN_PX_PER_M: f32 = 80.0;
+        let (pw, ph) = ((rw * PLAN_PX_PER_M) as usize, (rd * PLAN_PX_PER_M) as usize);
+        let plan = raster(
+            &s,
+            &textures,
+            (pw, ph),
+            &|n| n == "ceiling" || n == "lampshade",
+            &|p| [p[0] * PLAN_PX_PER_M, (rd - p[1]) * PLAN_PX_PER_M, rh - p[2]],
+            None,
+        );
+        image::save_buffer(
+            dir.join(format!("{name}-plan.png")),
+            &plan,
+            pw as u32,
+            ph as u32,
+            image::ColorType::Rgb8,
+        )
+        .unwrap();
+        // Perspective views from two corners at eye height, 90 deg hfov.
+        let (w, h) = (512usize, 384usize);
+        for (k, (cx, cy)) in [(0.3, 0.3), (rw - 0.3, rd - 0.3)].into_iter().enumerate() {
+            let (tx, ty) = (rw - cx, rd - cy);
+            let yaw = (ty - cy).atan2(tx - cx);
+            let (sy, cyw) = yaw.sin_cos();
+            let pitch: f32 = -0.25;
+            let (sp, cp) = pitch.sin_cos();
+            let fwd = [cyw * cp, sy * cp, sp];
+            let right = [sy, -cyw, 0.0];
+            let down = [
+                fwd[1] * right[2] - fwd[2] * right[1],
+                fwd[2] * right[0] - fwd[0] * right[2],
+                fwd[0] * right[1] - fwd[1] * right[0],
+            ];
+            let eye = [cx, cy, 1.6];
+            let to_cam = move |p: [f32; 3]| {
+                let d = [p[0] - eye[0], p[1] - eye[1], p[2] - eye[2]];
+                let dot = |a: [f32; 3]| a[0] * d[0] + a[1] * d[1] + a[2] * d[2];
+                [dot(right), dot(down), dot(fwd)]
+            };
+            let img = raster(
+                &s,
+                &textures,
+                (w, h),
+                &|_| false,
+                &to_cam,
+                Some(w as f32 / 2.0),
+            );
+            image::save_buffer(
+                dir.join(format!("{name}-view{k}.png")),
+                &img,
+                w as u32,
+                h as u32,
+                image::ColorType::Rgb8,
+            )
+            .unwrap();
+        }
+    }
+}

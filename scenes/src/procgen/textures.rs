@@ -474,7 +474,11 @@ impl<'a> Shader<'a> {
         let inside = smoothstep(GROUT_HALF_PX - 0.75, GROUT_HALF_PX + 0.75, edge);
         let bevel = smoothstep(GROUT_HALF_PX, GROUT_HALF_PX + 5.0, edge);
         let h = hash3(i, j, self.seed);
-        let base = if (i + j) % 2 == 0 { cols[0] } else { cols[1] };
+        let base = if (i + j).is_multiple_of(2) {
+            cols[0]
+        } else {
+            cols[1]
+        };
         let glaze = 1.0
             + 0.07 * (noise::unit(h) - 0.5) * 2.0
             + 0.05 * self.mid.sample(x, y)
@@ -679,8 +683,9 @@ impl<'a> Shader<'a> {
     fn atlas(&self, x: f32, y: f32, nx: u32, ny: u32) -> Col {
         let (h, cu, cv) = self.cell_of(x, y, nx, ny);
         let hue = noise::unit(h);
-        let sat = 0.25 + 0.6 * noise::unit(h.rotate_left(9));
-        let val = 0.35 + 0.6 * noise::unit(h.rotate_left(17));
+        // Household colours: mostly muted, a few saturated.
+        let sat = 0.15 + 0.5 * noise::unit(h.rotate_left(9)).powi(2);
+        let val = 0.35 + 0.55 * noise::unit(h.rotate_left(17));
         let base = hsv(hue, sat, val);
         let accent = hsv(fract(hue + 0.5), sat * 0.6, (val + 0.4).min(1.0));
         let cw = self.w / nx.max(1) as f32;
