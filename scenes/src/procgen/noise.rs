@@ -22,6 +22,16 @@ pub(crate) fn hash3(x: u32, y: u32, seed: u32) -> u32 {
     h
 }
 
+/// A cheaper hash for gradient lattices: only its top bits are used, and
+/// those are well mixed after two multiply-xorshift rounds.
+#[inline]
+fn lattice_hash(x: u32, y: u32, seed: u32) -> u32 {
+    let mut h = x.wrapping_mul(0x8DA6_B343) ^ y.wrapping_mul(0xD816_3841) ^ seed;
+    h = h.wrapping_mul(0x9E37_79B1);
+    h ^= h >> 15;
+    h.wrapping_mul(0x85EB_CA77)
+}
+
 /// Uniform value in `[0, 1)` from a hash.
 pub(crate) fn unit(h: u32) -> f32 {
     // The top 24 bits fit an f32 mantissa exactly.
@@ -103,7 +113,7 @@ pub(crate) fn gradient(x: f32, y: f32, period_x: u32, period_y: u32, seed: u32) 
     let y0 = wrap(iy, period_y);
     let y1 = next(y0, period_y);
     let dot = |gx: u32, gy: u32, dx: f32, dy: f32| {
-        let g = GRADIENTS[(hash3(gx, gy, seed) >> 28) as usize];
+        let g = GRADIENTS[(lattice_hash(gx, gy, seed) >> 28) as usize];
         g[0] * dx + g[1] * dy
     };
     let n00 = dot(x0, y0, tx, ty);
@@ -139,8 +149,8 @@ pub(crate) struct Fbm {
     octaves: [Octave; MAX_OCTAVES],
     count: usize,
     norm: f32,
-    /// The finest octave's smaller cell side, texels.
-    finest_cell_px: f32,
+    /// The finest octave's cell size along x and y, texels.
+    finest_cell_px: [f32; 2],
 }
 
 impl Fbm {
@@ -160,7 +170,7 @@ impl Fbm {
         let mut count = 0;
         let mut amplitude = 1.0;
         let mut norm = 0.0;
-        let mut finest_cell_px = cell_px[0].min(cell_px[1]);
+        let mut finest_cell_px = cell_px;
         for o in 0..octaves.min(MAX_OCTAVES) {
             let div = (1u32 << o) as f32;
             let cell = [cell_px[0] / div, cell_px[1] / div];
@@ -181,7 +191,7 @@ impl Fbm {
                 seed: hash3(seed, o as u32, 0x0F0F_1234),
             };
             norm += amplitude;
-            finest_cell_px = cell[0].min(cell[1]);
+            finest_cell_px = cell;
             amplitude *= gain;
             count += 1;
         }
@@ -224,9 +234,10 @@ pub(crate) enum Field {
 impl Field {
     /// Choose the cheapest faithful representation of `fbm` over the image.
     pub(crate) fn new(fbm: Fbm, size_px: [u32; 2]) -> Self {
-        let step = (fbm.finest_cell_px / SAMPLES_PER_CELL).floor() as u32;
-        if step >= 2 {
-            Field::Coarse(CoarseField::new(&fbm, size_px, step))
+        let step = |k: usize| (fbm.finest_cell_px[k] / SAMPLES_PER_CELL).floor() as u32;
+        let steps = [step(0), step(1)];
+        if steps[0] >= 2 || steps[1] >= 2 {
+            Field::Coarse(CoarseField::new(&fbm, size_px, steps))
         } else {
             Field::Direct(fbm)
         }
@@ -248,42 +259,42 @@ impl Field {
 pub(crate) struct CoarseField {
     nx: usize,
     ny: usize,
-    step_px: f32,
+    /// Reciprocal grid step along x and y, 1/texels.
+    inv_step: [f32; 2],
     values: Vec<f32>,
 }
 
 impl CoarseField {
-    /// Evaluate `fbm` every `step_px` texels (rounded to a divisor grid of the
-    /// image so the field stays periodic).
-    pub(crate) fn new(fbm: &Fbm, size_px: [u32; 2], step_px: u32) -> Self {
-        let step = step_px.max(1);
-        // The largest power-of-two step not above `step` that divides both sides.
-        let mut s = 1u32;
-        while s * 2 <= step && size_px[0].is_multiple_of(s * 2) && size_px[1].is_multiple_of(s * 2)
-        {
-            s *= 2;
+    /// Evaluate `fbm` every `step_px` texels along x and y (each rounded down
+    /// to a power of two dividing the image side, so the field stays periodic).
+    pub(crate) fn new(fbm: &Fbm, size_px: [u32; 2], step_px: [u32; 2]) -> Self {
+        let mut s = [1u32; 2];
+        for k in 0..2 {
+            while s[k] * 2 <= step_px[k] && size_px[k].max(1).is_multiple_of(s[k] * 2) {
+                s[k] *= 2;
+            }
         }
-        let nx = (size_px[0].max(1) / s) as usize;
-        let ny = (size_px[1].max(1) / s) as usize;
-        let step_px = s as f32;
+        let nx = (size_px[0].max(1) / s[0]) as usize;
+        let ny = (size_px[1].max(1) / s[1]) as usize;
+        let step = [s[0] as f32, s[1] as f32];
         let mut values = Vec::with_capacity(nx * ny);
         for j in 0..ny {
             for i in 0..nx {
-                values.push(fbm.sample(i as f32 * step_px, j as f32 * step_px));
+                values.push(fbm.sample(i as f32 * step[0], j as f32 * step[1]));
             }
         }
         CoarseField {
             nx,
             ny,
-            step_px,
+            inv_step: [1.0 / step[0], 1.0 / step[1]],
             values,
         }
     }
 
     /// Bilinear sample at texel coordinates, wrapping.
     pub(crate) fn sample(&self, x_px: f32, y_px: f32) -> f32 {
-        let gx = x_px / self.step_px;
-        let gy = y_px / self.step_px;
+        let gx = x_px * self.inv_step[0];
+        let gy = y_px * self.inv_step[1];
         let fx = floor(gx);
         let fy = floor(gy);
         let (tx, ty) = (gx - fx, gy - fy);
@@ -375,7 +386,7 @@ mod tests {
     #[test]
     fn coarse_field_follows_the_fbm() {
         let f = Fbm::new([128, 128], [64.0, 64.0], 2, 0.5, 3);
-        let c = CoarseField::new(&f, [128, 128], 4);
+        let c = CoarseField::new(&f, [128, 128], [4, 4]);
         for i in 0..128 {
             let (x, y) = (i as f32 + 0.5, (i * 7 % 128) as f32 + 0.5);
             assert!((f.sample(x, y) - c.sample(x, y)).abs() < 0.02);

@@ -573,3 +573,60 @@ fn room_views() {
         }
     }
 }
+
+/// Per-room bake cost on one thread, CPU time (the machine is shared, so wall
+/// time is reported too but means little).
+/// `cargo test -p mpcvs-scenes --release bake_times -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn bake_times() {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let mut worst: f64 = 0.0;
+    for b in crate::builtin::suite()
+        .into_iter()
+        .filter(|b| b.split == crate::builtin::Split::Test)
+    {
+        let s = crate::builtin::generate(&b.name).unwrap();
+        let (cpu_ms, wall_ms) = pool.install(|| {
+            let wall = std::time::Instant::now();
+            let start = thread_cpu_ns();
+            let t = s.bake_textures().unwrap();
+            assert_eq!(t.len(), s.materials.len());
+            (
+                (thread_cpu_ns() - start) as f64 * 1e-6,
+                wall.elapsed().as_secs_f64() * 1e3,
+            )
+        });
+        worst = worst.max(cpu_ms);
+        println!(
+            "{:20} {:2} textures: {cpu_ms:6.0} ms CPU on one thread ({wall_ms:6.0} ms wall), incl. mip pyramids",
+            b.name,
+            s.materials.len()
+        );
+    }
+    println!("worst: {worst:.0} ms");
+}
+
+/// Which textures of a room cost most (one thread, CPU time).
+#[test]
+#[ignore]
+fn bake_breakdown() {
+    use crate::TextureSource;
+    let s = crate::builtin::generate("test-studio-a").unwrap();
+    let mut total = 0.0;
+    for m in &s.materials {
+        if let TextureSource::Procedural(p) = &m.texture {
+            let ((w, h, _), ms) = bake_timed(p);
+            total += ms;
+            println!(
+                "{:12} {w}x{h} {ms:6.1} ms {:4.0} ns/texel",
+                m.name,
+                ms * 1e6 / f64::from(w * h)
+            );
+        }
+    }
+    println!("bake only: {total:.0} ms");
+}

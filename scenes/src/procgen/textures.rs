@@ -283,6 +283,8 @@ struct Shader<'a> {
     mid: Field,
     fine: Field,
     plan: PaintingPlan,
+    /// Per-column profiles (hill ridges, the tree line), layer-major.
+    columns: Vec<f32>,
 }
 
 /// Coarsest mottling cell, as a fraction of the image's shorter side.
@@ -313,7 +315,7 @@ impl<'a> Shader<'a> {
             ),
             TextureKind::Marble { .. } => (
                 Fbm::new(size, [short * 0.5, short * 0.5], 6, 0.55, seed ^ 2),
-                Fbm::new(size, [short * 0.125, short * 0.125], 5, 0.55, seed ^ 3),
+                Fbm::new(size, [short * 0.125, short * 0.125], 4, 0.55, seed ^ 3),
             ),
             _ => (
                 Fbm::new(size, [24.0, 24.0], 3, 0.55, seed ^ 2),
@@ -326,7 +328,9 @@ impl<'a> Shader<'a> {
             }
             _ => PaintingPlan::default(),
         };
+        let columns = column_profiles(recipe, w, seed, &plan);
         Shader {
+            columns,
             recipe,
             w: w as f32,
             h: h as f32,
@@ -336,6 +340,13 @@ impl<'a> Shader<'a> {
             fine: Field::new(fine, size),
             plan,
         }
+    }
+
+    /// Profile `layer` at the column of texel x-coordinate `x`.
+    fn column(&self, layer: usize, x: f32) -> f32 {
+        let w = self.w as usize;
+        let i = (x as usize).min(w.saturating_sub(1));
+        self.columns.get(layer * w + i).copied().unwrap_or(0.0)
     }
 
     fn shade(&self, x: f32, y: f32) -> Col {
@@ -574,15 +585,7 @@ impl<'a> Shader<'a> {
                 let sun_d = (x - p.sun[0]).hypot(y - p.sun[1]) - p.sun[2];
                 c = mix(c, col(palette[4]), coverage(sun_d) * 0.9);
                 for (k, &(base, amp, hc)) in p.hills.iter().enumerate() {
-                    let ridge = base
-                        + amp
-                            * noise::gradient(
-                                u * 6.0 + k as f32 * 3.1,
-                                k as f32 * 1.7,
-                                1 << 12,
-                                1 << 12,
-                                self.seed,
-                            );
+                    let ridge = base + amp * self.column(k, x);
                     let d = (ridge - v) * self.h;
                     c = mix(c, hc, coverage(d));
                 }
@@ -731,9 +734,8 @@ impl<'a> Shader<'a> {
     }
 
     fn outside(&self, x: f32, y: f32, sky: Col, ground: Col) -> Col {
-        let u = x / self.w;
         let v = y / self.h;
-        const HORIZON: f32 = 0.62;
+        const HORIZON: f32 = OUTSIDE_HORIZON;
         let white = [0.97, 0.97, 0.96];
         let mut c = mix(sky, white, smoothstep(0.0, HORIZON, v) * 0.7);
         let cloud = smoothstep(
@@ -743,10 +745,7 @@ impl<'a> Shader<'a> {
         );
         c = mix(c, white, cloud * (1.0 - smoothstep(0.3, HORIZON, v)));
         // Tree line with a bumpy top, then a lawn.
-        let top = HORIZON
-            - 0.1
-            - 0.08 * noise::gradient(u * 12.0, 0.5, 1 << 12, 1 << 12, self.seed).abs()
-            - 0.04 * noise::gradient(u * 40.0, 2.5, 1 << 12, 1 << 12, self.seed ^ 9);
+        let top = self.column(0, x);
         let tree = coverage((top - v) * self.h);
         let foliage = scale(
             [0.22, 0.42, 0.2],
@@ -773,6 +772,44 @@ impl<'a> Shader<'a> {
         mix(c, [0.6, 0.62, 0.66], reflection)
     }
 }
+
+/// Profiles that depend only on the column, computed once per texture rather
+/// than per texel: hill ridges of a landscape, the tree line outside a window.
+fn column_profiles(recipe: &ProceduralTexture, w: u32, seed: u32, plan: &PaintingPlan) -> Vec<f32> {
+    // Lattice periods far beyond the image: these profiles never tile.
+    const NO_WRAP: u32 = 1 << 12;
+    let u = |x: u32| (x as f32 + 0.5) / w as f32;
+    match recipe.kind {
+        TextureKind::Painting {
+            style: PaintingStyle::Landscape,
+            ..
+        } => (0..plan.hills.len())
+            .flat_map(|k| {
+                (0..w).map(move |x| {
+                    noise::gradient(
+                        u(x) * 6.0 + k as f32 * 3.1,
+                        k as f32 * 1.7,
+                        NO_WRAP,
+                        NO_WRAP,
+                        seed,
+                    )
+                })
+            })
+            .collect(),
+        TextureKind::OutsideView { .. } => (0..w)
+            .map(|x| {
+                OUTSIDE_HORIZON
+                    - 0.1
+                    - 0.08 * noise::gradient(u(x) * 12.0, 0.5, NO_WRAP, NO_WRAP, seed).abs()
+                    - 0.04 * noise::gradient(u(x) * 40.0, 2.5, NO_WRAP, NO_WRAP, seed ^ 9)
+            })
+            .collect(),
+        _ => Vec::new(),
+    }
+}
+
+/// Horizon of the view through a window, as a fraction of its height.
+const OUTSIDE_HORIZON: f32 = 0.62;
 
 /// HSV to RGB, all components in `[0, 1]`.
 pub(crate) fn hsv(h: f32, s: f32, v: f32) -> Col {
