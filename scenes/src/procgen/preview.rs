@@ -512,6 +512,17 @@ fn room_views() {
             textures.len(),
             (thread_cpu_ns() - start) as f64 * 1e-6
         );
+        for (m, t) in s.materials.iter().zip(&textures) {
+            let l = &t.levels[0];
+            image::save_buffer(
+                dir.join(format!("{name}-tex-{}.png", m.name)),
+                &l.rgb,
+                l.width,
+                l.height,
+                image::ColorType::Rgb8,
+            )
+            .unwrap();
+        }
         let i = s.interior.unwrap();
         let (rw, rd, rh) = (i.max_m[0], i.max_m[1], i.max_m[2]);
         // Plan view from above, ceiling and lights hidden.

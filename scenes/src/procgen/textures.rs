@@ -289,6 +289,9 @@ struct Shader<'a> {
 
 /// Coarsest mottling cell, as a fraction of the image's shorter side.
 const LARGE_CELL_FRACTION: f32 = 0.25;
+/// Cell of the finest default noise, texels: two texels per half-period keeps
+/// it from aliasing, and three grid steps per cell let it be interpolated.
+const FINE_CELL_PX: f32 = 6.0;
 /// Octaves of the large-scale mottling.
 const LARGE_OCTAVES: usize = 4;
 
@@ -319,7 +322,7 @@ impl<'a> Shader<'a> {
             ),
             _ => (
                 Fbm::new(size, [24.0, 24.0], 3, 0.55, seed ^ 2),
-                Fbm::new(size, [4.0, 4.0], 1, 0.5, seed ^ 3),
+                Fbm::new(size, [FINE_CELL_PX, FINE_CELL_PX], 1, 0.5, seed ^ 3),
             ),
         };
         let plan = match recipe.kind {
@@ -553,7 +556,13 @@ impl<'a> Shader<'a> {
             let drift = smoothstep(0.1, 0.7, self.large.sample(x, y) * 0.5 + 0.5);
             c = mix(c, accent, 0.25 * drift);
         }
-        let k = 0.9 + 0.12 * profile + 0.06 * self.mid.sample(x, y) + 0.04 * self.fine.sample(x, y);
+        // Weave at the thread scale; wear and dye drift at larger scales so
+        // upholstery has gradients at every distance.
+        let k = 0.88
+            + 0.14 * profile
+            + 0.09 * self.mid.sample(x, y)
+            + 0.1 * self.large.sample(x, y)
+            + 0.04 * self.fine.sample(x, y);
         scale(c, k)
     }
 
