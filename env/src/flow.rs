@@ -1,8 +1,27 @@
-//! Exact optical flow from depth and relative pose. (Placeholder API.)
+//! Exact optical flow from depth and relative pose, with an occlusion test.
+//!
+//! For each valid pixel centre `p` of view a with depth `Z`, the point
+//! `X_a = Z (x, y, 1)` is moved into view b and projected: `F(p) = p_b - p`.
+//! The flow is valid iff a's depth is valid, `X_b` lies in front of b's near
+//! plane, `p_b` falls inside b's image, and the point is **visible in b**: its
+//! inverse depth `1/z_b` agrees, within [`OCCLUSION_REL_TOL`] (relative), with
+//! b's rendered inverse depth interpolated bilinearly over the four pixel
+//! centres around `p_b`. Inverse depth is linear in the pixel coordinates on a
+//! plane, so this interpolation is exact on planar surfaces at any slant, and
+//! mixtures across a depth discontinuity fail the test (a one-pixel
+//! conservative band at silhouettes). When some of the four neighbours are
+//! invalid (no geometry), every valid one must agree on its own.
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Point3};
+use rayon::prelude::*;
 
-use crate::{DepthImage, EnvError, Intrinsics};
+use crate::render::NEAR_PLANE_M;
+use crate::{DepthImage, EnvError, Intrinsics, RgbImage};
+
+/// Relative tolerance on inverse depth of the visibility test. Occluders closer
+/// than 1 % of the depth are not detected; creases (where inverse depth is not
+/// linear) stay well inside it.
+pub const OCCLUSION_REL_TOL: f64 = 0.01;
 
 /// A dense flow field with a validity mask.
 #[derive(Clone, Debug, PartialEq)]
@@ -15,23 +34,186 @@ pub struct FlowField {
     pub valid: Vec<bool>,
 }
 
+fn check_depth(name: &str, d: &DepthImage, k: &Intrinsics) -> Result<(), EnvError> {
+    let n = k.pixel_count();
+    if d.width != k.width || d.height != k.height || d.depth_m.len() != n || d.valid.len() != n {
+        return Err(EnvError::Size(format!(
+            "{name} is {}x{} ({} depths, {} flags), the intrinsics are {}x{}",
+            d.width,
+            d.height,
+            d.depth_m.len(),
+            d.valid.len(),
+            k.width,
+            k.height
+        )));
+    }
+    Ok(())
+}
+
 /// Exact forward flow `F(a, b)` from view a's depth and the two poses, with an
-/// occlusion test against view b's depth.
+/// occlusion test against view b's depth (see the module docs).
+///
+/// Errors when the depth images do not both match the intrinsics' size, or the
+/// intrinsics are degenerate.
 pub fn exact_flow(
     depth_a: &DepthImage,
-    _world_from_a: &Isometry3<f64>,
+    world_from_a: &Isometry3<f64>,
     depth_b: &DepthImage,
-    _world_from_b: &Isometry3<f64>,
+    world_from_b: &Isometry3<f64>,
     k: &Intrinsics,
 ) -> Result<FlowField, EnvError> {
-    if depth_a.width != depth_b.width || depth_a.height != depth_b.height {
-        return Err(EnvError::Size("depth images differ".into()));
+    k.validate()?;
+    check_depth("depth_a", depth_a, k)?;
+    check_depth("depth_b", depth_b, k)?;
+    let width = k.width as usize;
+    let height = k.height as usize;
+    let n = width * height;
+    let mut flow_px = vec![[0.0f32; 2]; n];
+    let mut valid = vec![false; n];
+    let b_from_a = world_from_b.inverse() * world_from_a;
+    let b_from_a_ok = b_from_a.translation.vector.iter().all(|v| v.is_finite())
+        && b_from_a.rotation.coords.iter().all(|v| v.is_finite());
+    if !b_from_a_ok {
+        return Ok(FlowField {
+            width: k.width,
+            height: k.height,
+            flow_px,
+            valid,
+        });
     }
-    let n = k.pixel_count();
+    flow_px
+        .par_chunks_mut(width)
+        .zip(valid.par_chunks_mut(width))
+        .enumerate()
+        .for_each(|(j, (flow_row, valid_row))| {
+            let row_a = j * width;
+            for (i, (f, ok)) in flow_row.iter_mut().zip(valid_row.iter_mut()).enumerate() {
+                if !depth_a.valid[row_a + i] {
+                    continue;
+                }
+                let z_a = f64::from(depth_a.depth_m[row_a + i]);
+                let (x, y) = k.normalized_from_pixel(i, j);
+                let point_b = b_from_a * Point3::new(x * z_a, y * z_a, z_a);
+                if !(point_b.z > NEAR_PLANE_M) {
+                    continue;
+                }
+                let u_b = k.fx * point_b.x / point_b.z + k.cx;
+                let v_b = k.fy * point_b.y / point_b.z + k.cy;
+                if !(u_b >= 0.0 && u_b < width as f64 && v_b >= 0.0 && v_b < height as f64) {
+                    continue;
+                }
+                if !visible_in(depth_b, width, height, u_b, v_b, 1.0 / point_b.z) {
+                    continue;
+                }
+                *f = [
+                    (u_b - (i as f64 + 0.5)) as f32,
+                    (v_b - (j as f64 + 0.5)) as f32,
+                ];
+                *ok = true;
+            }
+        });
     Ok(FlowField {
         width: k.width,
         height: k.height,
-        flow_px: vec![[0.0; 2]; n],
-        valid: vec![false; n],
+        flow_px,
+        valid,
     })
+}
+
+/// The four pixel centres around continuous position `(u, v)` (clamped to the
+/// image) and their bilinear weights, in the order 00, 10, 01, 11.
+#[inline]
+fn bilinear_taps(width: usize, height: usize, u: f64, v: f64) -> ([usize; 4], [f64; 4]) {
+    let s = u - 0.5;
+    let t = v - 0.5;
+    let i0f = s.floor();
+    let j0f = t.floor();
+    let (ts, tt) = (s - i0f, t - j0f);
+    let max_i = width as f64 - 1.0;
+    let max_j = height as f64 - 1.0;
+    let i0 = i0f.clamp(0.0, max_i) as usize;
+    let i1 = (i0f + 1.0).clamp(0.0, max_i) as usize;
+    let j0 = j0f.clamp(0.0, max_j) as usize;
+    let j1 = (j0f + 1.0).clamp(0.0, max_j) as usize;
+    (
+        [
+            j0 * width + i0,
+            j0 * width + i1,
+            j1 * width + i0,
+            j1 * width + i1,
+        ],
+        [
+            (1.0 - ts) * (1.0 - tt),
+            ts * (1.0 - tt),
+            (1.0 - ts) * tt,
+            ts * tt,
+        ],
+    )
+}
+
+/// Whether a point at inverse depth `inv_z` projecting to `(u, v)` is the
+/// surface that `depth` sees there.
+fn visible_in(depth: &DepthImage, width: usize, height: usize, u: f64, v: f64, inv_z: f64) -> bool {
+    let (taps, weights) = bilinear_taps(width, height, u, v);
+    let tol = OCCLUSION_REL_TOL * inv_z;
+    let mut interpolated = 0.0;
+    let mut all_valid = true;
+    let mut any_valid = false;
+    let mut all_agree = true;
+    for (&p, &w) in taps.iter().zip(&weights) {
+        if depth.valid[p] && depth.depth_m[p] > 0.0 {
+            let inv_d = 1.0 / f64::from(depth.depth_m[p]);
+            interpolated += w * inv_d;
+            any_valid = true;
+            all_agree &= (inv_d - inv_z).abs() <= tol;
+        } else {
+            all_valid = false;
+        }
+    }
+    if all_valid {
+        (interpolated - inv_z).abs() <= tol
+    } else {
+        any_valid && all_agree
+    }
+}
+
+/// Sample `image_b` bilinearly at `p + F(p)` for every pixel `p` of the flow's
+/// view a: the image b warped back onto view a. The mask is false where the
+/// flow is invalid or `p + F(p)` falls outside b's image; there the output is
+/// black. Mismatched sizes give an all-false mask.
+pub fn warp_backward(image_b: &RgbImage, flow: &FlowField) -> (RgbImage, Vec<bool>) {
+    let width = flow.width as usize;
+    let height = flow.height as usize;
+    let n = width * height;
+    let mut out = RgbImage::new(flow.width, flow.height);
+    let mut mask = vec![false; n];
+    if image_b.width != flow.width
+        || image_b.height != flow.height
+        || image_b.rgb.len() != 3 * n
+        || flow.flow_px.len() != n
+        || flow.valid.len() != n
+    {
+        return (out, mask);
+    }
+    for (p, (f, &ok)) in flow.flow_px.iter().zip(&flow.valid).enumerate() {
+        if !ok {
+            continue;
+        }
+        let u = (p % width) as f64 + 0.5 + f64::from(f[0]);
+        let v = (p / width) as f64 + 0.5 + f64::from(f[1]);
+        if !(u >= 0.0 && u < width as f64 && v >= 0.0 && v < height as f64) {
+            continue;
+        }
+        let (taps, weights) = bilinear_taps(width, height, u, v);
+        for c in 0..3 {
+            let s: f64 = taps
+                .iter()
+                .zip(&weights)
+                .map(|(&q, &w)| w * f64::from(image_b.rgb[3 * q + c]))
+                .sum();
+            out.rgb[3 * p + c] = (s + 0.5).clamp(0.0, 255.0) as u8;
+        }
+        mask[p] = true;
+    }
+    (out, mask)
 }
