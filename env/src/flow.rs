@@ -12,7 +12,7 @@
 //! conservative band at silhouettes). When some of the four neighbours are
 //! invalid (no geometry), every valid one must agree on its own.
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::render::NEAR_PLANE_M;
@@ -81,6 +81,22 @@ pub fn exact_flow(
             valid,
         });
     }
+    // Inverse depth of b, 0 where invalid: one division per pixel, not four.
+    let inv_depth_b: Vec<f64> = depth_b
+        .depth_m
+        .iter()
+        .zip(&depth_b.valid)
+        .map(|(&d, &ok)| {
+            if ok && d > 0.0 {
+                1.0 / f64::from(d)
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let rotation: Matrix3<f64> = b_from_a.rotation.to_rotation_matrix().into_inner();
+    let translation = b_from_a.translation.vector;
+    let (inv_fx, inv_fy) = (1.0 / k.fx, 1.0 / k.fy);
     flow_px
         .par_chunks_mut(width)
         .zip(valid.par_chunks_mut(width))
@@ -92,17 +108,19 @@ pub fn exact_flow(
                     continue;
                 }
                 let z_a = f64::from(depth_a.depth_m[row_a + i]);
-                let (x, y) = k.normalized_from_pixel(i, j);
-                let point_b = b_from_a * Point3::new(x * z_a, y * z_a, z_a);
+                let x = (i as f64 + 0.5 - k.cx) * inv_fx;
+                let y = (j as f64 + 0.5 - k.cy) * inv_fy;
+                let point_b = rotation * Vector3::new(x * z_a, y * z_a, z_a) + translation;
                 if !(point_b.z > NEAR_PLANE_M) {
                     continue;
                 }
-                let u_b = k.fx * point_b.x / point_b.z + k.cx;
-                let v_b = k.fy * point_b.y / point_b.z + k.cy;
+                let inv_z_b = 1.0 / point_b.z;
+                let u_b = k.fx * point_b.x * inv_z_b + k.cx;
+                let v_b = k.fy * point_b.y * inv_z_b + k.cy;
                 if !(u_b >= 0.0 && u_b < width as f64 && v_b >= 0.0 && v_b < height as f64) {
                     continue;
                 }
-                if !visible_in(depth_b, width, height, u_b, v_b, 1.0 / point_b.z) {
+                if !visible_in(&inv_depth_b, width, height, u_b, v_b, inv_z_b) {
                     continue;
                 }
                 *f = [
@@ -124,17 +142,18 @@ pub fn exact_flow(
 /// image) and their bilinear weights, in the order 00, 10, 01, 11.
 #[inline]
 fn bilinear_taps(width: usize, height: usize, u: f64, v: f64) -> ([usize; 4], [f64; 4]) {
+    // u, v lie in [0, size), so s + 1 > 0 and truncation floors.
     let s = u - 0.5;
     let t = v - 0.5;
-    let i0f = s.floor();
-    let j0f = t.floor();
-    let (ts, tt) = (s - i0f, t - j0f);
-    let max_i = width as f64 - 1.0;
-    let max_j = height as f64 - 1.0;
-    let i0 = i0f.clamp(0.0, max_i) as usize;
-    let i1 = (i0f + 1.0).clamp(0.0, max_i) as usize;
-    let j0 = j0f.clamp(0.0, max_j) as usize;
-    let j1 = (j0f + 1.0).clamp(0.0, max_j) as usize;
+    let i0 = (s + 1.0) as i64 - 1;
+    let j0 = (t + 1.0) as i64 - 1;
+    let (ts, tt) = (s - i0 as f64, t - j0 as f64);
+    let max_i = width as i64 - 1;
+    let max_j = height as i64 - 1;
+    let i1 = (i0 + 1).clamp(0, max_i) as usize;
+    let j1 = (j0 + 1).clamp(0, max_j) as usize;
+    let i0 = i0.clamp(0, max_i) as usize;
+    let j0 = j0.clamp(0, max_j) as usize;
     (
         [
             j0 * width + i0,
@@ -152,8 +171,9 @@ fn bilinear_taps(width: usize, height: usize, u: f64, v: f64) -> ([usize; 4], [f
 }
 
 /// Whether a point at inverse depth `inv_z` projecting to `(u, v)` is the
-/// surface that `depth` sees there.
-fn visible_in(depth: &DepthImage, width: usize, height: usize, u: f64, v: f64, inv_z: f64) -> bool {
+/// surface seen there by a view with inverse depth `inv_depth` (0 = nothing).
+#[inline]
+fn visible_in(inv_depth: &[f64], width: usize, height: usize, u: f64, v: f64, inv_z: f64) -> bool {
     let (taps, weights) = bilinear_taps(width, height, u, v);
     let tol = OCCLUSION_REL_TOL * inv_z;
     let mut interpolated = 0.0;
@@ -161,8 +181,8 @@ fn visible_in(depth: &DepthImage, width: usize, height: usize, u: f64, v: f64, i
     let mut any_valid = false;
     let mut all_agree = true;
     for (&p, &w) in taps.iter().zip(&weights) {
-        if depth.valid[p] && depth.depth_m[p] > 0.0 {
-            let inv_d = 1.0 / f64::from(depth.depth_m[p]);
+        let inv_d = inv_depth.get(p).copied().unwrap_or(0.0);
+        if inv_d > 0.0 {
             interpolated += w * inv_d;
             any_valid = true;
             all_agree &= (inv_d - inv_z).abs() <= tol;

@@ -69,6 +69,12 @@ const BAND_ROWS_MIN: usize = 16;
 /// Colour of pixels that see nothing.
 const BACKGROUND_RGB: [u8; 3] = [0, 0, 0];
 
+thread_local! {
+    /// Per-thread visibility buffers (`1/z` and triangle id), reused across frames.
+    static SCRATCH: std::cell::RefCell<(Vec<f32>, Vec<u32>)> =
+        const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+}
+
 /// One rendered view.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
@@ -284,18 +290,23 @@ impl Renderer {
             .for_each(|(band, ((rgb_band, depth_band), valid_band))| {
                 let row_first = band * band_rows;
                 let rows = depth_band.len() / width;
-                let mut inv_depth = vec![0.0f32; rows * width];
-                let mut ids = vec![NO_TRIANGLE; rows * width];
-                rasterise_band(&raster, row_first, rows, width, &mut inv_depth, &mut ids);
-                self.resolve_band(
-                    &shade,
-                    row_first,
-                    width,
-                    &ids,
-                    depth_band,
-                    valid_band,
-                    colour.then_some(rgb_band),
-                );
+                SCRATCH.with_borrow_mut(|(inv_depth, ids)| {
+                    // Reused per thread: fresh megabyte buffers cost page faults.
+                    inv_depth.clear();
+                    inv_depth.resize(rows * width, 0.0);
+                    ids.clear();
+                    ids.resize(rows * width, NO_TRIANGLE);
+                    rasterise_band(&raster, row_first, rows, width, inv_depth, ids);
+                    self.resolve_band(
+                        &shade,
+                        row_first,
+                        width,
+                        ids,
+                        depth_band,
+                        valid_band,
+                        colour.then_some(rgb_band),
+                    );
+                });
             });
         (rgb, depth)
     }
@@ -358,8 +369,9 @@ impl Renderer {
             let Some(t) = shade.get(id as usize) else {
                 continue;
             };
-            let u = (p % width) as f64 + 0.5;
-            let v = (row_first + p / width) as f64 + 0.5;
+            let row = p / width;
+            let u = (p - row * width) as f64 + 0.5;
+            let v = (row_first + row) as f64 + 0.5;
             let inv_z = t.inv_depth[0] * u + t.inv_depth[1] * v + t.inv_depth[2];
             if !(inv_z > 0.0) {
                 continue;
@@ -570,8 +582,9 @@ fn rasterise_band(
                 continue;
             };
             let wa = t.inv_depth[0];
-            for (n, (w_slot, id_slot)) in wd.iter_mut().zip(idd.iter_mut()).enumerate() {
-                let u = (c0 as usize + n) as f32 + 0.5;
+            // i32 columns convert to f32 in SIMD lanes (usize would not).
+            for (col, (w_slot, id_slot)) in (c0 as i32..).zip(wd.iter_mut().zip(idd.iter_mut())) {
+                let u = col as f32 + 0.5;
                 let inside = covers(t, u, &r);
                 let w = wa * u + rw;
                 let pass = inside & (w > *w_slot) & (w < inv_near);
@@ -580,6 +593,20 @@ fn rasterise_band(
             }
         }
     }
+}
+
+/// `floor` without a libm call (the baseline x86-64 target has no rounding
+/// instruction). Exact for `|x| < 2^31`; saturates beyond, which callers clamp.
+#[inline(always)]
+pub(crate) fn floor_f32(x: f32) -> f32 {
+    let t = x as i32 as f32;
+    if t > x { t - 1.0 } else { t }
+}
+
+/// `ceil` counterpart of [`floor_f32`].
+#[inline(always)]
+fn ceil_f32(x: f32) -> f32 {
+    -floor_f32(-x)
 }
 
 /// The exact coverage test of pixel column centre `u` in a row whose edge
@@ -609,9 +636,9 @@ fn row_span(t: &RasterTri, r: &[f32; 3]) -> Option<(u32, u32)> {
         let boundary = -rk / a - 0.5;
         let pad = 1.0 + EDGE_ROUNDING_REL * (rk.abs() / a.abs() + boundary.abs());
         if a > 0.0 {
-            lo = lo.max((boundary - pad).ceil());
+            lo = lo.max(ceil_f32(boundary - pad));
         } else {
-            hi = hi.min((boundary + pad).floor());
+            hi = hi.min(floor_f32(boundary + pad));
         }
     }
     if !(lo <= hi) {

@@ -5,13 +5,22 @@
 
 use mpcvs_scenes::Texture;
 
-/// One mip level, packed.
+/// `floor` without a libm call; exact for `|x| < 2^63` (texture coordinates).
+#[inline(always)]
+fn floor_f64(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t > x { t - 1.0 } else { t }
+}
+
+/// One mip level. Texels are stored unpacked as `[r, g, b, 0]` f32 so that a
+/// lerp of two texels is one 4-lane SIMD operation (16 bytes per texel: the
+/// price of not unpacking bytes per sample).
 struct Level {
     width: u32,
     height: u32,
     width_f: f32,
     height_f: f32,
-    texels: Vec<u32>,
+    texels: Vec<[f32; 4]>,
 }
 
 /// A baked texture ready for filtered sampling.
@@ -22,40 +31,56 @@ pub(crate) struct Sampler {
     pub(crate) height0_texels: f64,
 }
 
-const BYTE_MASK: u32 = 0xff;
+/// Width, in levels, of the trilinear blend between two mip levels ("brilinear"
+/// filtering); 1 would be full trilinear.
+const LOD_BLEND_BAND: f32 = 0.3;
+
+#[inline]
+fn unpack(rgb: &[u8]) -> [f32; 4] {
+    [f32::from(rgb[0]), f32::from(rgb[1]), f32::from(rgb[2]), 0.0]
+}
+
+#[inline(always)]
+fn lerp4(a: [f32; 4], b: [f32; 4], t: f32) -> [f32; 4] {
+    [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+        a[3] + (b[3] - a[3]) * t,
+    ]
+}
 
 impl Sampler {
-    /// Pack a texture's mip pyramid. Levels with inconsistent byte counts are
+    /// Unpack a texture's mip pyramid. Levels with inconsistent byte counts are
     /// dropped (the pyramid builder never produces them); a texture with no
     /// usable level samples as mid grey.
     pub(crate) fn new(texture: &Texture) -> Self {
         let mut levels = Vec::with_capacity(texture.levels.len());
         for l in &texture.levels {
             let n = l.width as usize * l.height as usize;
+            if l.width > MAX_SIDE_TEXELS || l.height > MAX_SIDE_TEXELS {
+                // Too large for the fixed-point coordinates: start at a coarser level.
+                continue;
+            }
             if n == 0 || l.rgb.len() != 3 * n {
                 break;
             }
-            let texels = l
-                .rgb
-                .chunks_exact(3)
-                .map(|p| u32::from(p[0]) | (u32::from(p[1]) << 8) | (u32::from(p[2]) << 16))
-                .collect();
             levels.push(Level {
                 width: l.width,
                 height: l.height,
                 width_f: l.width as f32,
                 height_f: l.height as f32,
-                texels,
+                texels: l.rgb.chunks_exact(3).map(unpack).collect(),
             });
         }
-        const GREY: u32 = 0x0080_8080;
+        const GREY: [u8; 3] = [128; 3];
         if levels.is_empty() {
             levels.push(Level {
                 width: 1,
                 height: 1,
                 width_f: 1.0,
                 height_f: 1.0,
-                texels: vec![GREY],
+                texels: vec![unpack(&GREY)],
             });
         }
         let (w0, h0) = (f64::from(levels[0].width), f64::from(levels[0].height));
@@ -72,73 +97,69 @@ impl Sampler {
     #[inline]
     pub(crate) fn sample(&self, tu: f64, tv: f64, lod: f32) -> [f32; 3] {
         // Wrap once in f64 so that large coordinates keep their sub-texel precision.
-        let fu = (tu - tu.floor()) as f32;
-        let fv = (tv - tv.floor()) as f32;
+        let fu = (tu - floor_f64(tu)) as f32;
+        let fv = (tv - floor_f64(tv)) as f32;
         let max_level = (self.levels.len() - 1) as f32;
         let lod = lod.clamp(0.0, max_level);
-        let base = lod.floor();
-        let t = lod - base;
+        // lod >= 0, so truncation floors.
+        let base = (lod as i32) as f32;
+        // Blend the two levels only in a band around the midpoint between them
+        // (continuous, so the image still changes smoothly with the camera),
+        // so that most pixels need one bilinear footprint instead of two.
+        let t = ((lod - base - 0.5) * (1.0 / LOD_BLEND_BAND) + 0.5).clamp(0.0, 1.0);
         let l0 = base as usize;
-        let a = self.bilinear(l0, fu, fv);
-        if t <= 0.0 || l0 + 1 >= self.levels.len() {
-            return a;
-        }
-        let b = self.bilinear(l0 + 1, fu, fv);
-        [
-            a[0] + (b[0] - a[0]) * t,
-            a[1] + (b[1] - a[1]) * t,
-            a[2] + (b[2] - a[2]) * t,
-        ]
+        let c = if t <= 0.0 || l0 + 1 >= self.levels.len() {
+            self.bilinear(l0, fu, fv)
+        } else if t >= 1.0 {
+            self.bilinear(l0 + 1, fu, fv)
+        } else {
+            lerp4(self.bilinear(l0, fu, fv), self.bilinear(l0 + 1, fu, fv), t)
+        };
+        [c[0], c[1], c[2]]
     }
 
     /// Bilinear sample of one level at wrapped coordinates `fu, fv` in `[0, 1]`.
     #[inline]
-    fn bilinear(&self, level: usize, fu: f32, fv: f32) -> [f32; 3] {
+    fn bilinear(&self, level: usize, fu: f32, fv: f32) -> [f32; 4] {
         let Some(l) = self.levels.get(level) else {
-            return [0.0; 3];
+            return [0.0; 4];
         };
         // Texel centres sit at half-integers, as pixel centres do.
-        let (x0, x1, tx) = wrap_pair(fu * l.width_f - 0.5, l.width);
-        let (y0, y1, ty) = wrap_pair(fv * l.height_f - 0.5, l.height);
+        let (x0, x1, tx) = wrap_pair(fu, l.width_f, l.width);
+        let (y0, y1, ty) = wrap_pair(fv, l.height_f, l.height);
         let w = l.width as usize;
-        let row0 = y0 * w;
-        let row1 = y1 * w;
-        let fetch = |i: usize| l.texels.get(i).copied().unwrap_or(0);
-        let c00 = fetch(row0 + x0);
-        let c10 = fetch(row0 + x1);
-        let c01 = fetch(row1 + x0);
-        let c11 = fetch(row1 + x1);
-        let mut out = [0.0f32; 3];
-        for (ch, o) in out.iter_mut().enumerate() {
-            let shift = 8 * ch as u32;
-            let v = |c: u32| ((c >> shift) & BYTE_MASK) as f32;
-            let top = v(c00) + (v(c10) - v(c00)) * tx;
-            let bottom = v(c01) + (v(c11) - v(c01)) * tx;
-            *o = top + (bottom - top) * ty;
-        }
-        out
+        let (row0, row1) = (y0 * w, y1 * w);
+        let fetch = |i: usize| l.texels.get(i).copied().unwrap_or([0.0; 4]);
+        let top = lerp4(fetch(row0 + x0), fetch(row0 + x1), tx);
+        let bottom = lerp4(fetch(row1 + x0), fetch(row1 + x1), tx);
+        lerp4(top, bottom, ty)
     }
 }
 
-/// The two wrapped texel indices around continuous texel coordinate `x`
-/// (centres at half-integers already removed) and the weight of the second.
+/// Fractional bits of the fixed-point texel coordinates.
+const SUBTEXEL_BITS: u32 = 16;
+const SUBTEXEL_ONE: i32 = 1 << SUBTEXEL_BITS;
+/// Largest texture side the fixed-point coordinates hold in an i32.
+const MAX_SIDE_TEXELS: u32 = (i32::MAX >> SUBTEXEL_BITS) as u32;
+
+/// The two wrapped texel indices around wrapped coordinate `f` in `[0, 1]` on
+/// an axis of `size` texels (`size_f` as f32), and the weight of the second.
+/// Fixed point: one float-to-int conversion, and an arithmetic shift floors.
 #[inline]
-fn wrap_pair(x: f32, size: u32) -> (usize, usize, f32) {
-    let xf = x.floor();
-    let t = x - xf;
+fn wrap_pair(f: f32, size_f: f32, size: u32) -> (usize, usize, f32) {
+    // Texel centres sit at half-integers, as pixel centres do.
+    let x = (f * size_f * SUBTEXEL_ONE as f32) as i32 - SUBTEXEL_ONE / 2;
+    let t = (x & (SUBTEXEL_ONE - 1)) as f32 * (1.0 / SUBTEXEL_ONE as f32);
     let size_i = size as i32;
-    let mut i0 = xf as i32;
-    // x lies in [-0.5, size - 0.5], so one correction step suffices.
+    let mut i0 = x >> SUBTEXEL_BITS;
+    // x lies in [-1/2, size - 1/2] texels, so one correction step suffices.
     if i0 < 0 {
         i0 += size_i;
     }
     if i0 >= size_i {
         i0 -= size_i;
     }
-    let mut i1 = i0 + 1;
-    if i1 >= size_i {
-        i1 -= size_i;
-    }
+    let i1 = if i0 + 1 >= size_i { 0 } else { i0 + 1 };
     (i0.max(0) as usize, i1.max(0) as usize, t)
 }
 
@@ -181,9 +202,10 @@ mod tests {
 
     #[test]
     fn wrap_pair_wraps_both_ends() {
-        assert_eq!(wrap_pair(-0.25, 4).0, 3);
-        assert_eq!(wrap_pair(-0.25, 4).1, 0);
-        assert_eq!(wrap_pair(3.5, 4), (3, 0, 0.5));
+        assert_eq!(wrap_pair(0.0, 4.0, 4), (3, 0, 0.5));
+        assert_eq!(wrap_pair(1.0, 4.0, 4), (3, 0, 0.5));
+        assert_eq!(wrap_pair(0.5, 4.0, 4), (1, 2, 0.5));
+        assert_eq!(wrap_pair(0.125, 4.0, 4), (0, 1, 0.0));
     }
 
     #[test]
@@ -193,6 +215,33 @@ mod tests {
         for (u, v, lod) in [(0.1, 0.2, 0.0), (-3.7, 12.25, 1.5), (0.999, 0.0, 9.0)] {
             let c = s.sample(u, v, lod);
             assert!((c[0] - 10.0).abs() < 1e-4 && (c[2] - 30.0).abs() < 1e-4);
+        }
+    }
+}
+
+#[cfg(test)]
+mod probe {
+    use super::*;
+
+    #[test]
+    #[ignore = "timing probe"]
+    fn sample_cost() {
+        let n = 256u32;
+        let rgb: Vec<u8> = (0..n * n * 3).map(|i| (i * 7 % 251) as u8).collect();
+        let s = Sampler::new(&Texture::from_rgb8("t", n, n, rgb).unwrap());
+        for lod in [0.0f32, 0.6] {
+            let t0 = std::time::Instant::now();
+            let mut acc = 0.0;
+            let count = 2_000_000;
+            for k in 0..count {
+                let u = (k % 512) as f64 * 0.004;
+                let v = (k / 512) as f64 * 0.004;
+                acc += s.sample(u, v, lod)[0];
+            }
+            println!(
+                "lod {lod}: {:.1} ns per sample ({acc})",
+                t0.elapsed().as_nanos() as f64 / count as f64
+            );
         }
     }
 }
