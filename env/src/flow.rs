@@ -111,7 +111,7 @@ pub fn exact_flow(
                 let x = (i as f64 + 0.5 - k.cx) * inv_fx;
                 let y = (j as f64 + 0.5 - k.cy) * inv_fy;
                 let point_b = rotation * Vector3::new(x * z_a, y * z_a, z_a) + translation;
-                if !(point_b.z > NEAR_PLANE_M) {
+                if point_b.z.is_nan() || point_b.z <= NEAR_PLANE_M {
                     continue;
                 }
                 let inv_z_b = 1.0 / point_b.z;

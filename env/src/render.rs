@@ -373,7 +373,7 @@ impl Renderer {
             let u = (p - row * width) as f64 + 0.5;
             let v = (row_first + row) as f64 + 0.5;
             let inv_z = t.inv_depth[0] * u + t.inv_depth[1] * v + t.inv_depth[2];
-            if !(inv_z > 0.0) {
+            if inv_z.is_nan() || inv_z <= 0.0 {
                 continue;
             }
             let z = 1.0 / inv_z;
@@ -445,7 +445,7 @@ fn setup_triangle(
     let edges = [p[1].cross(&p[2]), p[2].cross(&p[0]), p[0].cross(&p[1])];
     let det = p[0].dot(&edges[0]);
     let scale = p[0].norm() * p[1].norm() * p[2].norm();
-    if !(det.abs() > DEGENERATE_TRIPLE_PRODUCT_REL * scale) {
+    if !det.is_finite() || det.abs() <= DEGENERATE_TRIPLE_PRODUCT_REL * scale {
         return None;
     }
     // Orient so that the inside is positive; `lambda_i / z = e_i / |D|`.
@@ -542,7 +542,7 @@ fn pixel_range(lo: f64, hi: f64, size: u32) -> Option<(u32, u32)> {
     let last = (hi - 0.5 + BOUNDS_MARGIN_PX)
         .floor()
         .min(f64::from(size) - 1.0);
-    if !(first <= last) {
+    if first.is_nan() || last.is_nan() || first > last {
         return None;
     }
     Some((first as u32, last as u32))
@@ -641,7 +641,7 @@ fn row_span(t: &RasterTri, r: &[f32; 3]) -> Option<(u32, u32)> {
             hi = hi.min(floor_f32(boundary + pad));
         }
     }
-    if !(lo <= hi) {
+    if lo.is_nan() || hi.is_nan() || lo > hi {
         return None;
     }
     Some((lo as u32, hi as u32))

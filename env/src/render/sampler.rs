@@ -168,7 +168,7 @@ fn wrap_pair(f: f32, size_f: f32, size: u32) -> (usize, usize, f32) {
 /// trilinear blend changes smoothly with the camera.
 #[inline]
 pub(crate) fn log2_approx(x: f32) -> f32 {
-    if !(x > f32::MIN_POSITIVE) {
+    if x.is_nan() || x <= f32::MIN_POSITIVE {
         return -126.0;
     }
     const MANTISSA_BITS: u32 = 23;
