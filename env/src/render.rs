@@ -30,9 +30,11 @@
 //! - **Depth** is exact metric z-depth in f32 (computed in f64 from the
 //!   triangle's plane, not from an interpolated or quantised buffer value);
 //!   `valid` is false where no triangle covers the pixel centre.
-//! - **Colour** is the unlit base colour: wrap addressing, trilinear
-//!   mipmapping with a per-pixel level of detail from analytic derivatives.
-//!   Texture coordinate `(0, 0)` is the top-left of the image.
+//! - **Colour** is the unlit base colour: wrap addressing, mipmapping with a
+//!   per-pixel level of detail from analytic derivatives, bilinear within a
+//!   level and a continuous blend between levels in a band around their
+//!   midpoint ("brilinear"), so a small camera motion changes the image
+//!   smoothly. Texture coordinate `(0, 0)` is the top-left of the image.
 //! - **Determinism**: the image does not depend on the thread count (rows are
 //!   split into bands; every pixel's computation is the same in any band).
 

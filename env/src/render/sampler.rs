@@ -1,7 +1,8 @@
-//! Mipmapped texture sampling with wrap addressing and trilinear filtering.
+//! Mipmapped texture sampling with wrap addressing, bilinear filtering within
+//! a level and a continuous blend between levels ("brilinear").
 //!
-//! Texels are stored packed as RGBA8 in one `u32` (red in the low byte), so a
-//! bilinear footprint is four 32-bit loads from two adjacent rows.
+//! Texels are stored as `[f32; 4]` rows (a lerp is one SIMD operation) and
+//! addressed in 16.16 fixed point (one float-to-int conversion per axis).
 
 use mpcvs_scenes::Texture;
 
@@ -91,7 +92,7 @@ impl Sampler {
         }
     }
 
-    /// Trilinear sample at texture coordinates `(tu, tv)` (any real value: the
+    /// Filtered sample at texture coordinates `(tu, tv)` (any real value: the
     /// texture wraps) with level of detail `lod` (log2 of the footprint in
     /// level-0 texels). Returns RGB in 0..=255 as f32.
     #[inline]
