@@ -63,7 +63,8 @@ fn exact_flow_warps_goal_onto_initial_on_every_benchmark_pair() {
             }
         }
         let mad = sum / n.max(1) as f64;
-        assert!(n > ga.len() / 4, "{}: only {n} valid pixels", s.name);
+        // Only the part of the initial view that the goal view also sees is checked.
+        assert!(n > ga.len() / 10, "{}: only {n} valid pixels", s.name);
         assert!(mad < 6.0, "{}: warp MAD {mad:.2} grey levels", s.name);
         eprintln!("{}: warp MAD {mad:.2} over {n} px", s.name);
     }

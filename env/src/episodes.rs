@@ -53,10 +53,12 @@ pub const CAMERA_HEIGHT_RANGE_M: (f64, f64) = (0.7, 1.9);
 pub const PITCH_RANGE_DEG: (f64, f64) = (-30.0, 10.0);
 /// Goal roll magnitude.
 pub const MAX_ROLL_DEG: f64 = 5.0;
+/// Goal yaw spread around the direction to the room centre.
+pub const YAW_SPREAD_DEG: f64 = 60.0;
 /// A view must see geometry at this fraction of its pixels.
 pub const MIN_VALID_FRACTION: f64 = 0.98;
 /// The goal view's median depth must reach this (not staring into a wall).
-pub const MIN_MEDIAN_DEPTH_M: f64 = 1.0;
+pub const MIN_MEDIAN_DEPTH_M: f64 = 1.5;
 pub const MAX_GOAL_TRIES: usize = 400;
 pub const INITIAL_TRIES_PER_GOAL: usize = 40;
 /// The test suite's shuffle seed for the magnitude orders.
@@ -288,8 +290,11 @@ pub fn sample_episode(
             rng.random_range(lo(1)..hi(1)),
             rng.random_range(zmin..zmax),
         );
+        let to_centre = (f64::from(bounds.min_m[1] + bounds.max_m[1]) / 2.0 - centre.y)
+            .atan2(f64::from(bounds.min_m[0] + bounds.max_m[0]) / 2.0 - centre.x);
+        let spread = YAW_SPREAD_DEG.to_radians();
         let rotation = camera_rotation(
-            rng.random_range(0.0..std::f64::consts::TAU),
+            to_centre + rng.random_range(-spread..spread),
             rng.random_range(PITCH_RANGE_DEG.0..PITCH_RANGE_DEG.1).to_radians(),
             rng.random_range(-MAX_ROLL_DEG..MAX_ROLL_DEG).to_radians(),
         );

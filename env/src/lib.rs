@@ -34,7 +34,7 @@ pub mod se3;
 pub use camera::Intrinsics;
 pub use env::{Env, EnvConfig, EpisodePoses, Info, Observation, Privileged, Step, StopReason};
 pub use error::EnvError;
-pub use flow::{FlowField, exact_flow};
+pub use flow::{FlowField, exact_flow, warp_backward};
 pub use image::{DepthImage, RgbImage};
 pub use render::{Frame, Renderer};
 pub use se3::Twist;

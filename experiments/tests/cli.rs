@@ -68,7 +68,7 @@ fn render_flow_and_episode_write_their_files() {
     let pose: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("pose.json")).unwrap()).unwrap();
     assert_eq!(pose["width"], 512);
-    assert_eq!(pose["fx"], 256.0);
+    assert!((pose["fx"].as_f64().unwrap() - 256.0).abs() < 1e-9);
     assert_eq!(pose["world_from_camera"][3][3], 1.0);
     let depth = mpcvs_env::io::read_pfm(&dir.join("depth.pfm")).unwrap();
     assert_eq!((depth.width, depth.height), (512, 384));

@@ -2,7 +2,7 @@
 //! optionally the camera intrinsics, so a user can run on their own scan.
 //!
 //! ```toml
-//! scene = "test-00"                 # a built-in scene name, or
+//! scene = "test-livingroom-a"              # a built-in scene name, or
 //! # scene_file = "scans/Arkansaw.glb"  # a glTF/GLB path, relative to this file
 //! up_axis = "z"                     # optional: "y" (default) or "z"; glTF files only
 //!

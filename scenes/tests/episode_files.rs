@@ -20,7 +20,7 @@ fn test_dir(name: &str) -> PathBuf {
 }
 
 const VALID: &str = r#"
-scene = "test-00"
+scene = "test-livingroom-a"
 up_axis = "z"
 
 [initial]
@@ -44,7 +44,7 @@ fn parse(text: &str) -> Result<EpisodeFile, SceneError> {
 #[test]
 fn valid_episode_parses() {
     let ep = parse(VALID).unwrap();
-    assert_eq!(ep.scene, SceneRef::Builtin("test-00".into()));
+    assert_eq!(ep.scene, SceneRef::Builtin("test-livingroom-a".into()));
     assert_eq!(ep.up_axis, UpAxis::Z);
     assert_eq!(
         ep.initial,
@@ -79,7 +79,7 @@ fn valid_episode_parses() {
 fn defaults_and_pinhole_intrinsics() {
     let ep = parse(
         r#"
-scene = "train-03"
+scene = "train-office-01"
 [initial]
 position_m = [0, 0, 1]
 look_at_m = [1, 0, 1]
@@ -110,7 +110,7 @@ cy = 120
         })
     );
     let no_intrinsics = parse(
-        "scene = \"test-01\"\n[initial]\nposition_m = [0,0,1]\nlook_at_m = [1,0,1]\n[goal]\nposition_m = [0,0,1]\nlook_at_m = [1,0,1]\n",
+        "scene = \"test-bedroom-a\"\n[initial]\nposition_m = [0,0,1]\nlook_at_m = [1,0,1]\n[goal]\nposition_m = [0,0,1]\nlook_at_m = [1,0,1]\n",
     )
     .unwrap();
     assert_eq!(no_intrinsics.intrinsics, None);
@@ -303,7 +303,7 @@ const POSES: &str = "[initial]\nposition_m = [0,0,1]\nlook_at_m = [1,0,1]\n[goal
 
 #[test]
 fn malformed_episodes_name_the_field() {
-    let scene = "scene = \"test-00\"\n";
+    let scene = "scene = \"test-livingroom-a\"\n";
     let goal = "[goal]\nposition_m = [0,0,1]\nlook_at_m = [1,0,1]\n";
     let with_initial = |initial: &str| format!("{scene}[initial]\n{initial}\n{goal}");
     let cases: Vec<(String, &str)> = vec![
@@ -445,7 +445,7 @@ fn malformed_episodes_name_the_field() {
 
 #[test]
 fn bad_toml_syntax_is_reported_with_its_line() {
-    let err = parse("scene = \"test-00\"\n[initial\nposition_m = [0,0,1]\n").unwrap_err();
+    let err = parse("scene = \"test-livingroom-a\"\n[initial\nposition_m = [0,0,1]\n").unwrap_err();
     let SceneError::EpisodeSyntax { path, message } = &err else {
         panic!("expected a syntax error, got {err}");
     };
