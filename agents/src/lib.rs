@@ -1,1 +1,3 @@
 //! Visual-servoing agents and the perception they use.
+
+pub mod perception;

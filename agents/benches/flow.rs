@@ -1,0 +1,2 @@
+//! Flow benchmarks (placeholder until the pairs are wired in).
+fn main() {}

@@ -1,0 +1,84 @@
+//! Dense optical flow for visual servoing.
+//!
+//! Flow follows the project convention `F(Ia, Ib)`: pixel `p` of image `a` and
+//! `p + F(p)` of image `b` see the same scene point, in pixels.
+//!
+//! [`DisFlow`] is a dense inverse search (Kroeger et al., ECCV 2016) estimator,
+//! seeded by sparse feature matches on cold calls so it copes with displacements
+//! of hundreds of pixels, and by a caller-provided warm start during servoing.
+
+mod densify;
+mod dis;
+pub mod eval;
+mod features;
+pub mod pyramid;
+pub mod synthetic;
+mod variational;
+
+pub use dis::{DisConfig, DisFlow, DisStats};
+pub use eval::{FlowErrorStats, flow_error};
+
+use mpcvs_env::{FlowField, RgbImage};
+
+/// A flow estimate with per-pixel confidence.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FlowEstimate {
+    /// The flow `F(a, b)`; `valid` marks the pixels the estimator trusts
+    /// (target inside image `b` and photometrically consistent).
+    pub flow: FlowField,
+    /// Per-pixel confidence in `0..=1`, row-major like the flow.
+    pub confidence: Vec<f32>,
+}
+
+/// Everything a flow estimator can refuse.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PerceptionError {
+    /// The two images differ in size.
+    #[error("image sizes differ: {a_width}x{a_height} against {b_width}x{b_height}")]
+    SizeMismatch {
+        a_width: u32,
+        a_height: u32,
+        b_width: u32,
+        b_height: u32,
+    },
+    /// An image with no pixels, or too small to estimate flow on.
+    #[error("image too small: {width}x{height} (need at least {min_side_px} px a side)")]
+    TooSmall {
+        width: u32,
+        height: u32,
+        min_side_px: u32,
+    },
+    /// An RGB buffer whose length is not `3 * width * height`.
+    #[error("RGB buffer has {len} bytes, expected {expected}")]
+    BadBuffer { len: usize, expected: usize },
+    /// A warm start whose size differs from the images.
+    #[error("warm start is {width}x{height}, images are {image_width}x{image_height}")]
+    WarmStartSize {
+        width: u32,
+        height: u32,
+        image_width: u32,
+        image_height: u32,
+    },
+    /// A warm start with a NaN or infinite value at a valid pixel.
+    #[error("warm start has a non-finite value at pixel {index}")]
+    NonFiniteWarmStart { index: usize },
+    /// A configuration value out of its range.
+    #[error("invalid configuration `{field}`: {message}")]
+    Config { field: String, message: String },
+}
+
+/// A dense optical-flow estimator `F(a, b)`.
+pub trait FlowEstimator {
+    /// A short name (`"dis"`, `"exact"`, ...).
+    fn name(&self) -> &str;
+
+    /// Estimate the flow from `a` to `b`. `warm_start`, when given, is a prior
+    /// for `F(a, b)` (e.g. the previous estimate moved by the executed motion);
+    /// estimators may use it to skip work.
+    fn estimate(
+        &mut self,
+        a: &RgbImage,
+        b: &RgbImage,
+        warm_start: Option<&FlowField>,
+    ) -> Result<FlowEstimate, PerceptionError>;
+}

@@ -1,0 +1,323 @@
+//! Single-channel float images, Gaussian pyramids, gradients and sampling.
+//!
+//! Coordinates are pixel indices: sample `(x, y)` is the centre of pixel
+//! `(x, y)` (the env's continuous coordinate minus 0.5). A coarse pixel `i`
+//! covers fine pixels `2i` and `2i + 1`, so fine index `x_f = 2 x_c + 0.5`.
+
+use rayon::prelude::*;
+
+/// Rows per parallel work item: fixed so results never depend on the thread count.
+pub(crate) const ROWS_PER_CHUNK: usize = 8;
+
+/// A row-major single-channel f32 image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GreyImage {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `width * height` values, top row first.
+    pub data: Vec<f32>,
+}
+
+impl GreyImage {
+    /// A zero image.
+    pub fn zeros(width: usize, height: usize) -> Self {
+        GreyImage {
+            width,
+            height,
+            data: vec![0.0; width * height],
+        }
+    }
+
+    /// Value at integer coordinates clamped to the image.
+    #[inline]
+    pub fn at_clamped(&self, x: isize, y: isize) -> f32 {
+        let xc = x.clamp(0, self.width as isize - 1) as usize;
+        let yc = y.clamp(0, self.height as isize - 1) as usize;
+        self.data[yc * self.width + xc]
+    }
+
+    /// Bilinear sample at pixel-index coordinates, clamped at the border.
+    #[inline]
+    pub fn sample(&self, x: f32, y: f32) -> f32 {
+        let max_x = (self.width - 1) as f32;
+        let max_y = (self.height - 1) as f32;
+        let xc = x.clamp(0.0, max_x);
+        let yc = y.clamp(0.0, max_y);
+        let x0 = xc.floor();
+        let y0 = yc.floor();
+        let fx = xc - x0;
+        let fy = yc - y0;
+        let x0 = x0 as usize;
+        let y0 = y0 as usize;
+        let x1 = (x0 + 1).min(self.width - 1);
+        let y1 = (y0 + 1).min(self.height - 1);
+        let r0 = y0 * self.width;
+        let r1 = y1 * self.width;
+        let top = self.data[r0 + x0] + fx * (self.data[r0 + x1] - self.data[r0 + x0]);
+        let bottom = self.data[r1 + x0] + fx * (self.data[r1 + x1] - self.data[r1 + x0]);
+        top + fy * (bottom - top)
+    }
+
+    /// Separable blur with a symmetric odd kernel, border clamped.
+    pub fn blur(&self, kernel: &[f32]) -> GreyImage {
+        let (w, h) = (self.width, self.height);
+        let r = (kernel.len() / 2) as isize;
+        let mut tmp = GreyImage::zeros(w, h);
+        tmp.data
+            .par_chunks_mut(w * ROWS_PER_CHUNK)
+            .enumerate()
+            .for_each(|(c, out)| {
+                for (ry, row) in out.chunks_mut(w).enumerate() {
+                    let y = (c * ROWS_PER_CHUNK + ry) as isize;
+                    for (x, o) in row.iter_mut().enumerate() {
+                        let mut acc = 0.0;
+                        for (k, &kv) in kernel.iter().enumerate() {
+                            acc += kv * self.at_clamped(x as isize + k as isize - r, y);
+                        }
+                        *o = acc;
+                    }
+                }
+            });
+        let mut out_img = GreyImage::zeros(w, h);
+        out_img
+            .data
+            .par_chunks_mut(w * ROWS_PER_CHUNK)
+            .enumerate()
+            .for_each(|(c, out)| {
+                for (ry, row) in out.chunks_mut(w).enumerate() {
+                    let y = (c * ROWS_PER_CHUNK + ry) as isize;
+                    for (x, o) in row.iter_mut().enumerate() {
+                        let mut acc = 0.0;
+                        for (k, &kv) in kernel.iter().enumerate() {
+                            acc += kv * tmp.at_clamped(x as isize, y + k as isize - r);
+                        }
+                        *o = acc;
+                    }
+                }
+            });
+        out_img
+    }
+
+    /// Halve the resolution: a `[1 3 3 1] / 8` filter centred between the two
+    /// fine pixels each coarse pixel covers (anti-aliasing and decimation in one).
+    pub fn downsample(&self) -> GreyImage {
+        const TAPS: [f32; 4] = [0.125, 0.375, 0.375, 0.125];
+        let (w, h) = (self.width.div_ceil(2).max(1), self.height.div_ceil(2).max(1));
+        let mut tmp = GreyImage::zeros(w, self.height);
+        tmp.data
+            .par_chunks_mut(w * ROWS_PER_CHUNK)
+            .enumerate()
+            .for_each(|(c, out)| {
+                for (ry, row) in out.chunks_mut(w).enumerate() {
+                    let y = (c * ROWS_PER_CHUNK + ry) as isize;
+                    for (x, o) in row.iter_mut().enumerate() {
+                        let x0 = 2 * x as isize - 1;
+                        *o = TAPS
+                            .iter()
+                            .enumerate()
+                            .map(|(k, t)| t * self.at_clamped(x0 + k as isize, y))
+                            .sum();
+                    }
+                }
+            });
+        let mut out_img = GreyImage::zeros(w, h);
+        out_img
+            .data
+            .par_chunks_mut(w * ROWS_PER_CHUNK)
+            .enumerate()
+            .for_each(|(c, out)| {
+                for (ry, row) in out.chunks_mut(w).enumerate() {
+                    let y0 = 2 * (c * ROWS_PER_CHUNK + ry) as isize - 1;
+                    for (x, o) in row.iter_mut().enumerate() {
+                        *o = TAPS
+                            .iter()
+                            .enumerate()
+                            .map(|(k, t)| t * tmp.at_clamped(x as isize, y0 + k as isize))
+                            .sum();
+                    }
+                }
+            });
+        out_img
+    }
+
+    /// Central-difference gradients `(d/dx, d/dy)`, one-sided at the border.
+    pub fn gradients(&self) -> Gradients {
+        let (w, h) = (self.width, self.height);
+        let mut gx = GreyImage::zeros(w, h);
+        let mut gy = GreyImage::zeros(w, h);
+        gx.data
+            .par_chunks_mut(w * ROWS_PER_CHUNK)
+            .zip(gy.data.par_chunks_mut(w * ROWS_PER_CHUNK))
+            .enumerate()
+            .for_each(|(c, (ox, oy))| {
+                for (ry, (rx, rowy)) in ox.chunks_mut(w).zip(oy.chunks_mut(w)).enumerate() {
+                    let y = (c * ROWS_PER_CHUNK + ry) as isize;
+                    for x in 0..w {
+                        let xi = x as isize;
+                        // Half the two-pixel difference; at the border the clamp
+                        // makes it a one-sided half difference, which is harmless.
+                        rx[x] =
+                            0.5 * (self.at_clamped(xi + 1, y) - self.at_clamped(xi - 1, y));
+                        rowy[x] =
+                            0.5 * (self.at_clamped(xi, y + 1) - self.at_clamped(xi, y - 1));
+                    }
+                }
+            });
+        Gradients { x: gx, y: gy }
+    }
+}
+
+/// The two partial derivatives of an image.
+#[derive(Clone, Debug)]
+pub struct Gradients {
+    /// d/dx (along columns).
+    pub x: GreyImage,
+    /// d/dy (along rows).
+    pub y: GreyImage,
+}
+
+/// One pyramid level: the image and its gradients.
+#[derive(Clone, Debug)]
+pub struct Level {
+    /// Smoothed grey image.
+    pub image: GreyImage,
+    /// Its gradients.
+    pub grad: Gradients,
+}
+
+/// A Gaussian pyramid, level 0 = full resolution.
+#[derive(Clone, Debug)]
+pub struct Pyramid {
+    /// Levels, finest first.
+    pub levels: Vec<Level>,
+}
+
+/// Light pre-smoothing of the full-resolution image (binomial, sigma ~0.7 px)
+/// so gradients are not dominated by aliasing and noise.
+const PRESMOOTH_KERNEL: [f32; 3] = [0.25, 0.5, 0.25];
+
+impl Pyramid {
+    /// Build `levels` levels (at least one); stops early when a level would be
+    /// smaller than `min_size_px` on a side.
+    pub fn build(base: &GreyImage, levels: usize, min_size_px: usize) -> Pyramid {
+        let mut images = vec![base.blur(&PRESMOOTH_KERNEL)];
+        while images.len() < levels.max(1) {
+            let Some(last) = images.last() else { break };
+            if last.width / 2 < min_size_px || last.height / 2 < min_size_px {
+                break;
+            }
+            let next = last.downsample();
+            images.push(next);
+        }
+        let levels = images
+            .into_iter()
+            .map(|image| {
+                let grad = image.gradients();
+                Level { image, grad }
+            })
+            .collect();
+        Pyramid { levels }
+    }
+}
+
+/// Upsample a flow field by two (values doubled), to `(width, height)`.
+pub fn upsample_flow(flow: &FlowImage, width: usize, height: usize) -> FlowImage {
+    let mut out = FlowImage::zeros(width, height);
+    out.u
+        .data
+        .par_chunks_mut(width * ROWS_PER_CHUNK)
+        .zip(out.v.data.par_chunks_mut(width * ROWS_PER_CHUNK))
+        .enumerate()
+        .for_each(|(c, (ou, ov))| {
+            for (ry, (ru, rv)) in ou.chunks_mut(width).zip(ov.chunks_mut(width)).enumerate() {
+                let y = (c * ROWS_PER_CHUNK + ry) as f32;
+                let yc = (y - 0.5) * 0.5;
+                for x in 0..width {
+                    let xc = (x as f32 - 0.5) * 0.5;
+                    ru[x] = 2.0 * flow.u.sample(xc, yc);
+                    rv[x] = 2.0 * flow.v.sample(xc, yc);
+                }
+            }
+        });
+    out
+}
+
+/// Downsample a flow field by two (values halved).
+pub fn downsample_flow(flow: &FlowImage) -> FlowImage {
+    let u = flow.u.downsample();
+    let v = flow.v.downsample();
+    let mut out = FlowImage { u, v };
+    out.u.data.iter_mut().for_each(|x| *x *= 0.5);
+    out.v.data.iter_mut().for_each(|x| *x *= 0.5);
+    out
+}
+
+/// A dense flow field as two planes, in pixels of its own level.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FlowImage {
+    /// Horizontal displacement.
+    pub u: GreyImage,
+    /// Vertical displacement.
+    pub v: GreyImage,
+}
+
+impl FlowImage {
+    /// A zero field.
+    pub fn zeros(width: usize, height: usize) -> Self {
+        FlowImage {
+            u: GreyImage::zeros(width, height),
+            v: GreyImage::zeros(width, height),
+        }
+    }
+
+    /// Width in pixels.
+    pub fn width(&self) -> usize {
+        self.u.width
+    }
+
+    /// Height in pixels.
+    pub fn height(&self) -> usize {
+        self.u.height
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn downsample_keeps_a_linear_ramp_aligned() {
+        // f(x) = x at fine index x; coarse pixel i must read 2i + 0.5.
+        let w = 16;
+        let img = GreyImage {
+            width: w,
+            height: 4,
+            data: (0..4).flat_map(|_| (0..w).map(|x| x as f32)).collect(),
+        };
+        let c = img.downsample();
+        for i in 1..c.width - 1 {
+            assert!((c.data[c.width + i] - (2.0 * i as f32 + 0.5)).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn upsampled_constant_flow_doubles() {
+        let mut f = FlowImage::zeros(8, 6);
+        f.u.data.iter_mut().for_each(|x| *x = 1.5);
+        let up = upsample_flow(&f, 16, 12);
+        assert!(up.u.data.iter().all(|&x| (x - 3.0).abs() < 1e-6));
+    }
+
+    #[test]
+    fn bilinear_sample_interpolates() {
+        let img = GreyImage {
+            width: 2,
+            height: 2,
+            data: vec![0.0, 1.0, 2.0, 3.0],
+        };
+        assert!((img.sample(0.5, 0.5) - 1.5).abs() < 1e-6);
+        assert!((img.sample(-3.0, 0.0) - 0.0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,316 @@
+//! Variational flow refinement (brightness + gradient constancy, robust
+//! smoothness), solved for a flow increment by red-black SOR.
+//!
+//! Each colour phase reads only the other colour's values, so the result is
+//! the same whatever the thread count.
+
+use rayon::prelude::*;
+
+use super::pyramid::{FlowImage, GreyImage, Level, ROWS_PER_CHUNK};
+
+/// Weights of the variational energy.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct VariationalParams {
+    /// Smoothness weight.
+    pub alpha: f32,
+    /// Gradient-constancy weight.
+    pub gamma: f32,
+    /// Brightness-constancy weight.
+    pub delta: f32,
+    /// Linearisations (robust weights are recomputed for each).
+    pub outer_iterations: usize,
+    /// SOR sweeps per linearisation.
+    pub inner_iterations: usize,
+    /// SOR over-relaxation factor.
+    pub omega: f32,
+}
+
+/// Epsilon of the robust penalty `sqrt(s^2 + eps^2)`, data terms (grey levels).
+const DATA_EPS: f32 = 1.0;
+/// Epsilon of the robust penalty on the flow gradient (px per px).
+const SMOOTH_EPS: f32 = 0.01;
+/// Normalisation floor of the data terms, squared (grey levels per px, squared):
+/// keeps flat regions from amplifying noise.
+const NORM_FLOOR_SQ: f32 = 4.0;
+
+/// Second derivatives of an image, from its gradients.
+pub(crate) struct Hessians {
+    pub xx: GreyImage,
+    pub xy: GreyImage,
+    pub yy: GreyImage,
+}
+
+impl Hessians {
+    pub(crate) fn of(level: &Level) -> Hessians {
+        let gx = level.grad.x.gradients();
+        let gy = level.grad.y.gradients();
+        // Average the two estimates of the mixed derivative.
+        let xy = GreyImage {
+            width: gx.y.width,
+            height: gx.y.height,
+            data: gx
+                .y
+                .data
+                .iter()
+                .zip(gy.x.data.iter())
+                .map(|(a, b)| 0.5 * (a + b))
+                .collect(),
+        };
+        Hessians {
+            xx: gx.x,
+            xy,
+            yy: gy.y,
+        }
+    }
+}
+
+/// Per-pixel linearised data term: `A [du dv]^T + b`.
+#[derive(Clone, Copy, Default)]
+struct DataTerm {
+    a11: f32,
+    a12: f32,
+    a22: f32,
+    b1: f32,
+    b2: f32,
+}
+
+/// Warped values needed to linearise the data term at one pixel.
+#[derive(Clone, Copy, Default)]
+struct Linearisation {
+    ix: f32,
+    iy: f32,
+    it: f32,
+    ixx: f32,
+    ixy: f32,
+    iyy: f32,
+    ixt: f32,
+    iyt: f32,
+}
+
+/// Refine `flow` in place on one pyramid level.
+pub(crate) fn refine(
+    a: &Level,
+    b: &Level,
+    b_hess: &Hessians,
+    flow: &mut FlowImage,
+    params: &VariationalParams,
+) {
+    let (w, h) = (flow.width(), flow.height());
+    if w < 2 || h < 2 || params.outer_iterations == 0 {
+        return;
+    }
+    let n = w * h;
+    // Linearise around the current flow.
+    let mut lin = vec![Linearisation::default(); n];
+    lin.par_chunks_mut(w * ROWS_PER_CHUNK)
+        .enumerate()
+        .for_each(|(c, out)| {
+            for (ry, row) in out.chunks_mut(w).enumerate() {
+                let y = c * ROWS_PER_CHUNK + ry;
+                for (x, l) in row.iter_mut().enumerate() {
+                    let i = y * w + x;
+                    let sx = x as f32 + flow.u.data[i];
+                    let sy = y as f32 + flow.v.data[i];
+                    let bx = b.grad.x.sample(sx, sy);
+                    let by = b.grad.y.sample(sx, sy);
+                    // Average the gradients of both images (symmetric linearisation).
+                    *l = Linearisation {
+                        ix: 0.5 * (bx + a.grad.x.data[i]),
+                        iy: 0.5 * (by + a.grad.y.data[i]),
+                        it: b.image.sample(sx, sy) - a.image.data[i],
+                        ixx: b_hess.xx.sample(sx, sy),
+                        ixy: b_hess.xy.sample(sx, sy),
+                        iyy: b_hess.yy.sample(sx, sy),
+                        ixt: bx - a.grad.x.data[i],
+                        iyt: by - a.grad.y.data[i],
+                    };
+                }
+            }
+        });
+
+    let mut du = vec![0.0f32; n];
+    let mut dv = vec![0.0f32; n];
+    let mut data = vec![DataTerm::default(); n];
+    // Smoothness weights of the edges to the right and below each pixel.
+    let mut wx = vec![0.0f32; n];
+    let mut wy = vec![0.0f32; n];
+    for _ in 0..params.outer_iterations {
+        robust_data_terms(&lin, &du, &dv, params, &mut data, w);
+        smoothness_weights(flow, &du, &dv, &mut wx, &mut wy, w, h);
+        for _ in 0..params.inner_iterations {
+            for colour in 0..2 {
+                sor_phase(
+                    flow, &data, &wx, &wy, &mut du, &mut dv, params, colour, w, h,
+                );
+            }
+        }
+    }
+    flow.u
+        .data
+        .par_iter_mut()
+        .zip(du.par_iter())
+        .for_each(|(u, d)| *u += d);
+    flow.v
+        .data
+        .par_iter_mut()
+        .zip(dv.par_iter())
+        .for_each(|(v, d)| *v += d);
+}
+
+fn robust_data_terms(
+    lin: &[Linearisation],
+    du: &[f32],
+    dv: &[f32],
+    params: &VariationalParams,
+    data: &mut [DataTerm],
+    w: usize,
+) {
+    data.par_chunks_mut(w * ROWS_PER_CHUNK)
+        .enumerate()
+        .for_each(|(c, out)| {
+            let base = c * ROWS_PER_CHUNK * w;
+            for (k, d) in out.iter_mut().enumerate() {
+                let i = base + k;
+                let l = &lin[i];
+                let (u, v) = (du[i], dv[i]);
+                // Brightness constancy, normalised by the gradient magnitude.
+                let norm_i = params.delta / (l.ix * l.ix + l.iy * l.iy + NORM_FLOOR_SQ);
+                let ri = l.it + l.ix * u + l.iy * v;
+                let psi_i = norm_i / (ri * ri * norm_i + DATA_EPS * DATA_EPS).sqrt();
+                // Gradient constancy, normalised by the Hessian magnitude.
+                let norm_gx = params.gamma / (l.ixx * l.ixx + l.ixy * l.ixy + NORM_FLOOR_SQ);
+                let norm_gy = params.gamma / (l.ixy * l.ixy + l.iyy * l.iyy + NORM_FLOOR_SQ);
+                let rgx = l.ixt + l.ixx * u + l.ixy * v;
+                let rgy = l.iyt + l.ixy * u + l.iyy * v;
+                let psi_g = 1.0
+                    / (rgx * rgx * norm_gx + rgy * rgy * norm_gy + DATA_EPS * DATA_EPS).sqrt();
+                let gx = psi_g * norm_gx;
+                let gy = psi_g * norm_gy;
+                *d = DataTerm {
+                    a11: psi_i * l.ix * l.ix + gx * l.ixx * l.ixx + gy * l.ixy * l.ixy,
+                    a12: psi_i * l.ix * l.iy + gx * l.ixx * l.ixy + gy * l.ixy * l.iyy,
+                    a22: psi_i * l.iy * l.iy + gx * l.ixy * l.ixy + gy * l.iyy * l.iyy,
+                    b1: psi_i * l.ix * l.it + gx * l.ixx * l.ixt + gy * l.ixy * l.iyt,
+                    b2: psi_i * l.iy * l.it + gx * l.ixy * l.ixt + gy * l.iyy * l.iyt,
+                };
+            }
+        });
+}
+
+fn smoothness_weights(
+    flow: &FlowImage,
+    du: &[f32],
+    dv: &[f32],
+    wx: &mut [f32],
+    wy: &mut [f32],
+    w: usize,
+    h: usize,
+) {
+    let n = w * h;
+    // Robust weight per pixel from forward differences of the total flow.
+    let psi: Vec<f32> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            let u = flow.u.data[i] + du[i];
+            let v = flow.v.data[i] + dv[i];
+            let (ux, vx) = if x + 1 < w {
+                (
+                    flow.u.data[i + 1] + du[i + 1] - u,
+                    flow.v.data[i + 1] + dv[i + 1] - v,
+                )
+            } else {
+                (0.0, 0.0)
+            };
+            let (uy, vy) = if y + 1 < h {
+                (
+                    flow.u.data[i + w] + du[i + w] - u,
+                    flow.v.data[i + w] + dv[i + w] - v,
+                )
+            } else {
+                (0.0, 0.0)
+            };
+            1.0 / (ux * ux + vx * vx + uy * uy + vy * vy + SMOOTH_EPS * SMOOTH_EPS).sqrt()
+        })
+        .collect();
+    wx.par_iter_mut()
+        .zip(wy.par_iter_mut())
+        .enumerate()
+        .for_each(|(i, (ex, ey))| {
+            let (x, y) = (i % w, i / w);
+            *ex = if x + 1 < w {
+                0.5 * (psi[i] + psi[i + 1])
+            } else {
+                0.0
+            };
+            *ey = if y + 1 < h {
+                0.5 * (psi[i] + psi[i + w])
+            } else {
+                0.0
+            };
+        });
+}
+
+#[allow(clippy::too_many_arguments)]
+fn sor_phase(
+    flow: &FlowImage,
+    data: &[DataTerm],
+    wx: &[f32],
+    wy: &[f32],
+    du: &mut Vec<f32>,
+    dv: &mut Vec<f32>,
+    params: &VariationalParams,
+    colour: usize,
+    w: usize,
+    h: usize,
+) {
+    let mut new_du = du.clone();
+    let mut new_dv = dv.clone();
+    let (du_in, dv_in) = (&*du, &*dv);
+    new_du
+        .par_chunks_mut(w * ROWS_PER_CHUNK)
+        .zip(new_dv.par_chunks_mut(w * ROWS_PER_CHUNK))
+        .enumerate()
+        .for_each(|(c, (out_u, out_v))| {
+            for (ry, (row_u, row_v)) in out_u.chunks_mut(w).zip(out_v.chunks_mut(w)).enumerate() {
+                let y = c * ROWS_PER_CHUNK + ry;
+                let start = (y + colour) % 2;
+                for x in (start..w).step_by(2) {
+                    let i = y * w + x;
+                    let (u0, v0) = (flow.u.data[i], flow.v.data[i]);
+                    let mut sum_w = 0.0;
+                    let mut sum_u = 0.0;
+                    let mut sum_v = 0.0;
+                    let mut add = |j: usize, wt: f32| {
+                        sum_w += wt;
+                        sum_u += wt * (flow.u.data[j] + du_in[j] - u0);
+                        sum_v += wt * (flow.v.data[j] + dv_in[j] - v0);
+                    };
+                    if x + 1 < w {
+                        add(i + 1, wx[i]);
+                    }
+                    if x > 0 {
+                        add(i - 1, wx[i - 1]);
+                    }
+                    if y + 1 < h {
+                        add(i + w, wy[i]);
+                    }
+                    if y > 0 {
+                        add(i - w, wy[i - w]);
+                    }
+                    let d = &data[i];
+                    let a = params.alpha;
+                    let old_u = du_in[i];
+                    let old_v = dv_in[i];
+                    let nu = (a * sum_u - d.b1 - d.a12 * old_v) / (d.a11 + a * sum_w + f32::EPSILON);
+                    let nu = (1.0 - params.omega) * old_u + params.omega * nu;
+                    let nv = (a * sum_v - d.b2 - d.a12 * nu) / (d.a22 + a * sum_w + f32::EPSILON);
+                    let nv = (1.0 - params.omega) * old_v + params.omega * nv;
+                    row_u[x] = nu;
+                    row_v[x] = nv;
+                }
+            }
+        });
+    *du = new_du;
+    *dv = new_dv;
+}
