@@ -9,6 +9,8 @@
 //! hundreds of pixels are in reach; warm calls start from the caller's prior at
 //! a fine level.
 
+use std::time::Instant;
+
 use mpcvs_env::{FlowField, RgbImage};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -193,6 +195,22 @@ pub struct DisStats {
     pub models: usize,
     /// Gauss-Newton iterations summed over all patches and levels.
     pub patch_iterations: u64,
+    /// Wall time of the pyramid construction (ms).
+    pub pyramid_ms: f64,
+    /// Wall time of detection, matching, model fitting and densification (ms).
+    pub features_ms: f64,
+    /// Wall time of the patch searches and their densification (ms).
+    pub patch_ms: f64,
+    /// Wall time of the variational refinements (ms).
+    pub variational_ms: f64,
+    /// Wall time of the validity and confidence computation (ms).
+    pub validity_ms: f64,
+    /// Wall time of the whole call (ms).
+    pub total_ms: f64,
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
 }
 
 /// DIS optical flow (`dis`).
@@ -646,15 +664,21 @@ impl FlowEstimator for DisFlow {
         b: &RgbImage,
         warm_start: Option<&FlowField>,
     ) -> Result<FlowEstimate, PerceptionError> {
+        let t_total = Instant::now();
         check_inputs(a, b, warm_start)?;
         let cfg = &self.config;
+        let t = Instant::now();
         let (ga, gb) = (grey_of(a)?, grey_of(b)?);
         let (pa, pb) = rayon::join(
             || Pyramid::build(&ga, cfg.pyramid_levels, cfg.min_level_side_px),
             || Pyramid::build(&gb, cfg.pyramid_levels, cfg.min_level_side_px),
         );
         let coarsest = pa.levels.len() - 1;
-        let mut stats = DisStats::default();
+        let mut stats = DisStats {
+            pyramid_ms: ms_since(t),
+            ..DisStats::default()
+        };
+        let t = Instant::now();
         let (start, mut flow) = match warm_start {
             Some(warm) => {
                 let l = cfg.warm_start_level.min(coarsest);
@@ -675,6 +699,7 @@ impl FlowEstimator for DisFlow {
             }
         };
         stats.start_level = start;
+        stats.features_ms = ms_since(t);
         let vp = VariationalParams {
             alpha: cfg.variational_alpha,
             gamma: cfg.variational_gamma,
@@ -689,16 +714,22 @@ impl FlowEstimator for DisFlow {
                 flow = upsample_flow(&flow, la.image.width, la.image.height);
             }
             if l >= cfg.finest_patch_level {
+                let t = Instant::now();
                 let (f, its) = patch_stage(la, lb, &flow, cfg);
                 flow = f;
                 stats.patch_iterations += its;
+                stats.patch_ms += ms_since(t);
             }
             if l >= cfg.finest_variational_level {
+                let t = Instant::now();
                 let hess = Hessians::of(lb);
                 variational::refine(la, lb, &hess, &mut flow, &vp);
+                stats.variational_ms += ms_since(t);
             }
         }
+        let t = Instant::now();
         let (valid, confidence) = validity(&pa.levels[0], &pb.levels[0], &flow, cfg);
+        stats.validity_ms = ms_since(t);
         let flow_px = flow
             .u
             .data
@@ -706,6 +737,7 @@ impl FlowEstimator for DisFlow {
             .zip(flow.v.data.iter())
             .map(|(&u, &v)| [u, v])
             .collect();
+        stats.total_ms = ms_since(t_total);
         self.stats = stats;
         Ok(FlowEstimate {
             flow: FlowField {

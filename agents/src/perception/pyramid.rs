@@ -63,21 +63,14 @@ impl GreyImage {
     /// Separable blur with a symmetric odd kernel, border clamped.
     pub fn blur(&self, kernel: &[f32]) -> GreyImage {
         let (w, h) = (self.width, self.height);
-        let r = (kernel.len() / 2) as isize;
+        let r = kernel.len() / 2;
         let mut tmp = GreyImage::zeros(w, h);
         tmp.data
             .par_chunks_mut(w * ROWS_PER_CHUNK)
-            .enumerate()
-            .for_each(|(c, out)| {
-                for (ry, row) in out.chunks_mut(w).enumerate() {
-                    let y = (c * ROWS_PER_CHUNK + ry) as isize;
-                    for (x, o) in row.iter_mut().enumerate() {
-                        let mut acc = 0.0;
-                        for (k, &kv) in kernel.iter().enumerate() {
-                            acc += kv * self.at_clamped(x as isize + k as isize - r, y);
-                        }
-                        *o = acc;
-                    }
+            .zip(self.data.par_chunks(w * ROWS_PER_CHUNK))
+            .for_each(|(out, src)| {
+                for (row_out, row) in out.chunks_mut(w).zip(src.chunks(w)) {
+                    convolve_row(row, row_out, kernel, r);
                 }
             });
         let mut out_img = GreyImage::zeros(w, h);
@@ -86,14 +79,14 @@ impl GreyImage {
             .par_chunks_mut(w * ROWS_PER_CHUNK)
             .enumerate()
             .for_each(|(c, out)| {
-                for (ry, row) in out.chunks_mut(w).enumerate() {
-                    let y = (c * ROWS_PER_CHUNK + ry) as isize;
-                    for (x, o) in row.iter_mut().enumerate() {
-                        let mut acc = 0.0;
-                        for (k, &kv) in kernel.iter().enumerate() {
-                            acc += kv * tmp.at_clamped(x as isize, y + k as isize - r);
+                for (ry, row_out) in out.chunks_mut(w).enumerate() {
+                    let y = c * ROWS_PER_CHUNK + ry;
+                    for (k, &kv) in kernel.iter().enumerate() {
+                        let sy = (y + k).saturating_sub(r).min(h - 1);
+                        let src = &tmp.data[sy * w..(sy + 1) * w];
+                        for (o, &v) in row_out.iter_mut().zip(src.iter()) {
+                            *o += kv * v;
                         }
-                        *o = acc;
                     }
                 }
             });
@@ -104,21 +97,21 @@ impl GreyImage {
     /// fine pixels each coarse pixel covers (anti-aliasing and decimation in one).
     pub fn downsample(&self) -> GreyImage {
         const TAPS: [f32; 4] = [0.125, 0.375, 0.375, 0.125];
-        let (w, h) = (self.width.div_ceil(2).max(1), self.height.div_ceil(2).max(1));
-        let mut tmp = GreyImage::zeros(w, self.height);
+        let (fw, fh) = (self.width, self.height);
+        let (w, h) = (fw.div_ceil(2).max(1), fh.div_ceil(2).max(1));
+        let mut tmp = GreyImage::zeros(w, fh);
         tmp.data
             .par_chunks_mut(w * ROWS_PER_CHUNK)
-            .enumerate()
-            .for_each(|(c, out)| {
-                for (ry, row) in out.chunks_mut(w).enumerate() {
-                    let y = (c * ROWS_PER_CHUNK + ry) as isize;
-                    for (x, o) in row.iter_mut().enumerate() {
+            .zip(self.data.par_chunks(fw * ROWS_PER_CHUNK))
+            .for_each(|(out, src)| {
+                for (row_out, row) in out.chunks_mut(w).zip(src.chunks(fw)) {
+                    for (x, o) in row_out.iter_mut().enumerate() {
+                        let at = |i: isize| row[i.clamp(0, fw as isize - 1) as usize];
                         let x0 = 2 * x as isize - 1;
-                        *o = TAPS
-                            .iter()
-                            .enumerate()
-                            .map(|(k, t)| t * self.at_clamped(x0 + k as isize, y))
-                            .sum();
+                        *o = TAPS[0] * at(x0)
+                            + TAPS[1] * at(x0 + 1)
+                            + TAPS[2] * at(x0 + 2)
+                            + TAPS[3] * at(x0 + 3);
                     }
                 }
             });
@@ -128,14 +121,14 @@ impl GreyImage {
             .par_chunks_mut(w * ROWS_PER_CHUNK)
             .enumerate()
             .for_each(|(c, out)| {
-                for (ry, row) in out.chunks_mut(w).enumerate() {
+                for (ry, row_out) in out.chunks_mut(w).enumerate() {
                     let y0 = 2 * (c * ROWS_PER_CHUNK + ry) as isize - 1;
-                    for (x, o) in row.iter_mut().enumerate() {
-                        *o = TAPS
-                            .iter()
-                            .enumerate()
-                            .map(|(k, t)| t * tmp.at_clamped(x as isize, y0 + k as isize))
-                            .sum();
+                    for (k, &t) in TAPS.iter().enumerate() {
+                        let sy = (y0 + k as isize).clamp(0, fh as isize - 1) as usize;
+                        let src = &tmp.data[sy * w..(sy + 1) * w];
+                        for (o, &v) in row_out.iter_mut().zip(src.iter()) {
+                            *o += t * v;
+                        }
                     }
                 }
             });
@@ -153,19 +146,78 @@ impl GreyImage {
             .enumerate()
             .for_each(|(c, (ox, oy))| {
                 for (ry, (rx, rowy)) in ox.chunks_mut(w).zip(oy.chunks_mut(w)).enumerate() {
-                    let y = (c * ROWS_PER_CHUNK + ry) as isize;
+                    let y = c * ROWS_PER_CHUNK + ry;
+                    let row = &self.data[y * w..(y + 1) * w];
+                    // The clamp makes the border a one-sided half difference.
+                    let up = &self.data[y.saturating_sub(1) * w..][..w];
+                    let down = &self.data[(y + 1).min(h - 1) * w..][..w];
                     for x in 0..w {
-                        let xi = x as isize;
-                        // Half the two-pixel difference; at the border the clamp
-                        // makes it a one-sided half difference, which is harmless.
-                        rx[x] =
-                            0.5 * (self.at_clamped(xi + 1, y) - self.at_clamped(xi - 1, y));
-                        rowy[x] =
-                            0.5 * (self.at_clamped(xi, y + 1) - self.at_clamped(xi, y - 1));
+                        let l = row[x.saturating_sub(1)];
+                        let r = row[(x + 1).min(w - 1)];
+                        rx[x] = 0.5 * (r - l);
+                        rowy[x] = 0.5 * (down[x] - up[x]);
                     }
                 }
             });
         Gradients { x: gx, y: gy }
+    }
+}
+
+/// Convolve one row with a symmetric kernel of radius `r`, border clamped.
+fn convolve_row(row: &[f32], out: &mut [f32], kernel: &[f32], r: usize) {
+    let w = row.len();
+    let at = |i: isize| row[i.clamp(0, w as isize - 1) as usize];
+    for (x, o) in out.iter_mut().enumerate() {
+        if x >= r && x + r < w {
+            let src = &row[x - r..x + r + 1];
+            *o = src.iter().zip(kernel.iter()).map(|(a, b)| a * b).sum();
+        } else {
+            *o = kernel
+                .iter()
+                .enumerate()
+                .map(|(k, kv)| kv * at(x as isize + k as isize - r as isize))
+                .sum();
+        }
+    }
+}
+
+/// Precomputed bilinear interpolation at one position, reusable across
+/// images of the same size (clamped at the border like [`GreyImage::sample`]).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Tap {
+    i00: usize,
+    step_x: usize,
+    step_y: usize,
+    fx: f32,
+    fy: f32,
+}
+
+impl Tap {
+    #[inline]
+    pub(crate) fn new(width: usize, height: usize, x: f32, y: f32) -> Tap {
+        let xc = x.clamp(0.0, (width - 1) as f32);
+        let yc = y.clamp(0.0, (height - 1) as f32);
+        let (x0, y0) = (xc.floor(), yc.floor());
+        let (xi, yi) = (x0 as usize, y0 as usize);
+        Tap {
+            i00: yi * width + xi,
+            step_x: usize::from(xi + 1 < width),
+            step_y: if yi + 1 < height { width } else { 0 },
+            fx: xc - x0,
+            fy: yc - y0,
+        }
+    }
+
+    #[inline]
+    pub(crate) fn apply(&self, img: &GreyImage) -> f32 {
+        let d = &img.data;
+        let a = d[self.i00];
+        let b = d[self.i00 + self.step_x];
+        let c = d[self.i00 + self.step_y];
+        let e = d[self.i00 + self.step_y + self.step_x];
+        let top = a + self.fx * (b - a);
+        let bottom = c + self.fx * (e - c);
+        top + self.fy * (bottom - top)
     }
 }
 

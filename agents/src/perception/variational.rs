@@ -6,7 +6,7 @@
 
 use rayon::prelude::*;
 
-use super::pyramid::{FlowImage, GreyImage, Level, ROWS_PER_CHUNK};
+use super::pyramid::{FlowImage, GreyImage, Level, ROWS_PER_CHUNK, Tap};
 
 /// Weights of the variational energy.
 #[derive(Clone, Copy, Debug)]
@@ -111,16 +111,17 @@ pub(crate) fn refine(
                     let i = y * w + x;
                     let sx = x as f32 + flow.u.data[i];
                     let sy = y as f32 + flow.v.data[i];
-                    let bx = b.grad.x.sample(sx, sy);
-                    let by = b.grad.y.sample(sx, sy);
+                    let tap = Tap::new(w, h, sx, sy);
+                    let bx = tap.apply(&b.grad.x);
+                    let by = tap.apply(&b.grad.y);
                     // Average the gradients of both images (symmetric linearisation).
                     *l = Linearisation {
                         ix: 0.5 * (bx + a.grad.x.data[i]),
                         iy: 0.5 * (by + a.grad.y.data[i]),
-                        it: b.image.sample(sx, sy) - a.image.data[i],
-                        ixx: b_hess.xx.sample(sx, sy),
-                        ixy: b_hess.xy.sample(sx, sy),
-                        iyy: b_hess.yy.sample(sx, sy),
+                        it: tap.apply(&b.image) - a.image.data[i],
+                        ixx: tap.apply(&b_hess.xx),
+                        ixy: tap.apply(&b_hess.xy),
+                        iyy: tap.apply(&b_hess.yy),
                         ixt: bx - a.grad.x.data[i],
                         iyt: by - a.grad.y.data[i],
                     };
