@@ -9,19 +9,70 @@ use mpcvs_agents::perception::{DisConfig, DisFlow, FlowEstimator, flow_error};
 use mpcvs_env::Intrinsics;
 use nalgebra::Point3;
 
-fn report(name: &str, dis: &mut DisFlow, pair: &synthetic::SyntheticPair) {
+/// CPU time of the whole process (all threads), ns: immune to other load.
+fn process_cpu_ns() -> u64 {
+    std::fs::read_dir("/proc/self/task")
+        .map(|tasks| {
+            tasks
+                .filter_map(|t| t.ok())
+                .filter_map(|t| std::fs::read_to_string(t.path().join("schedstat")).ok())
+                .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+                .sum()
+        })
+        .unwrap_or(0)
+}
+
+/// Estimate, returning (estimate, wall ms, CPU ms).
+fn timed(
+    dis: &mut DisFlow,
+    pair: &synthetic::SyntheticPair,
+    warm: Option<&mpcvs_env::FlowField>,
+) -> (mpcvs_agents::perception::FlowEstimate, f64, f64) {
+    let c = process_cpu_ns();
     let t = Instant::now();
-    let est = dis.estimate(&pair.a, &pair.b, None).unwrap();
+    let est = dis.estimate(&pair.a, &pair.b, warm).unwrap();
     let ms = t.elapsed().as_secs_f64() * 1e3;
+    let cpu_ms = (process_cpu_ns() - c) as f64 * 1e-6;
+    (est, ms, cpu_ms)
+}
+
+/// The default configuration, with overrides from `FLOW_CONFIG` (JSON).
+fn config() -> DisConfig {
+    match std::env::var("FLOW_CONFIG") {
+        Ok(json) => serde_json::from_str(&json).unwrap(),
+        Err(_) => DisConfig::default(),
+    }
+}
+
+fn brief(s: &mpcvs_agents::perception::DisStats) -> String {
+    format!(
+        "start {} matches {} inl {} models {} its {} | pyr {:.1} feat {:.1} (det {:.1} match {:.1}) patch {:.1} var {:.1} valid {:.1} ms",
+        s.start_level,
+        s.matches,
+        s.inlier_matches,
+        s.models,
+        s.patch_iterations,
+        s.pyramid_ms,
+        s.features_ms,
+        s.detect_ms,
+        s.match_ms,
+        s.patch_ms,
+        s.variational_ms,
+        s.validity_ms
+    )
+}
+
+fn report(name: &str, dis: &mut DisFlow, pair: &synthetic::SyntheticPair) {
+    let (est, ms, cpu_ms) = timed(dis, pair, None);
     let e = flow_error(&est.flow, &pair.truth).unwrap();
     println!(
-        "{name:>12}: |gt| {:6.1} px  EPE {:6.2} px  Fl {:5.1}%  masked EPE {:6.2}  coverage {:5.1}%  {ms:6.1} ms  {:?}",
+        "{name:>12}: |gt| {:6.1} px  EPE {:6.2} px  Fl {:5.1}%  masked EPE {:6.2}  coverage {:5.1}%  {ms:6.1} ms (cpu {cpu_ms:6.1})  {}",
         e.mean_gt_magnitude_px,
         e.mean_epe_px,
         100.0 * e.fl_all,
         e.mean_epe_masked_px,
         100.0 * e.coverage,
-        dis.last_stats()
+        brief(dis.last_stats())
     );
 }
 
@@ -29,7 +80,11 @@ fn report(name: &str, dis: &mut DisFlow, pair: &synthetic::SyntheticPair) {
 #[ignore]
 fn synthetic_report() {
     let k = Intrinsics::default();
-    let mut dis = DisFlow::new(DisConfig::default()).unwrap();
+    let mut dis = DisFlow::new(config()).unwrap();
+    let scene = Scene::background(2.0, 5);
+    let a = pose([0.0, 0.0, 0.0], 0.0, 0.0, 0.0);
+    let pair = render_pair(&scene, &a, &pose([0.0; 3], 0.0, 0.0, 6.0f64.to_radians()), &k);
+    report("roll 6 deg", &mut dis, &pair);
     for seed in 0..3 {
         let pair = synthetic::large_motion_pair(&k, seed);
         report(&format!("large {seed}"), &mut dis, &pair);
@@ -44,4 +99,48 @@ fn synthetic_report() {
         let pair = render_pair(&scene, &a, &b, &k);
         report(name, &mut dis, &pair);
     }
+}
+
+#[test]
+#[ignore]
+fn warm_timing_report() {
+    let k = Intrinsics::default();
+    let mut dis = DisFlow::new(DisConfig::default()).unwrap();
+    let scene = Scene::background(2.0, 7).with_square(Point3::new(0.1, 0.1, 1.3), 0.35, 8);
+    let a = pose([0.0, 0.0, 0.0], 0.0, 0.0, 0.0);
+    let b = pose([0.004, 0.002, 0.003], 0.002, -0.001, 0.001);
+    let pair = render_pair(&scene, &a, &b, &k);
+    let (cold, _, _) = timed(&mut dis, &pair, None);
+    for _ in 0..3 {
+        let (est, ms, cpu_ms) = timed(&mut dis, &pair, Some(&cold.flow));
+        let e = flow_error(&est.flow, &pair.truth).unwrap();
+        println!(
+            "warm: EPE {:.3} px  {ms:.1} ms (cpu {cpu_ms:.1})  {}",
+            e.mean_epe_px,
+            brief(dis.last_stats())
+        );
+    }
+}
+
+/// For profilers: one render, many estimates.
+#[test]
+#[ignore]
+fn profile_loop() {
+    let k = Intrinsics::default();
+    let mut dis = DisFlow::new(DisConfig::default()).unwrap();
+    let pair = synthetic::large_motion_pair(&k, 0);
+    let warm_mode = std::env::var("FLOW_PROFILE_WARM").is_ok();
+    let cold = dis.estimate(&pair.a, &pair.b, None).unwrap();
+    let c = process_cpu_ns();
+    let reps = 10;
+    for _ in 0..reps {
+        let warm = warm_mode.then_some(&cold.flow);
+        dis.estimate(&pair.a, &pair.b, warm).unwrap();
+    }
+    println!(
+        "{} cpu per call {:.1} ms: {}",
+        if warm_mode { "warm" } else { "cold" },
+        (process_cpu_ns() - c) as f64 * 1e-6 / reps as f64,
+        brief(dis.last_stats())
+    );
 }

@@ -17,7 +17,9 @@ use serde::{Deserialize, Serialize};
 
 use super::densify::{self, DensifyParams};
 use super::features::{self, FeatureParams};
-use super::pyramid::{FlowImage, GreyImage, Level, Pyramid, ROWS_PER_CHUNK, upsample_flow};
+use super::pyramid::{
+    FlowImage, GreyImage, Level, Pyramid, ROWS_PER_CHUNK, Tap, fast_floor, upsample_flow,
+};
 use super::variational::{self, Hessians, VariationalParams};
 use super::{FlowEstimate, FlowEstimator, PerceptionError};
 
@@ -26,8 +28,9 @@ pub const MIN_IMAGE_SIDE_PX: u32 = 16;
 /// Patch Hessians whose determinant is below this (grey^4 per pixel^2, per
 /// patch pixel squared) are textureless: the patch keeps its initial flow.
 const MIN_HESSIAN_DET_PER_PX2: f32 = 1e-2;
-/// Gauss-Newton stops when the update is below this (px).
-const CONVERGED_STEP_PX: f32 = 0.01;
+/// Gauss-Newton stops when the update is below this (px of the level; the
+/// variational step polishes the rest).
+const CONVERGED_STEP_PX: f32 = 0.05;
 /// Densification weight `1 / max(1, |residual|)`: the residual floor (grey).
 const DENSIFY_RESIDUAL_FLOOR: f32 = 1.0;
 /// Box filter of the photometric residual used for validity (taps).
@@ -51,11 +54,16 @@ pub struct DisConfig {
     pub patch_iterations: usize,
     /// Subtract the patch mean before matching (robust to shading). Default true.
     pub normalize_patch_mean: bool,
-    /// Finest level that runs the patch search; finer levels only get the
-    /// variational step. Default 0.
+    /// Finest level that runs the patch search. Default 1 (half resolution,
+    /// as DIS does: full resolution costs 4x for little accuracy).
     pub finest_patch_level: usize,
-    /// Finest level that runs the variational refinement. Default 0.
+    /// Finest level that runs the variational refinement on cold calls.
+    /// Default 0 (full resolution). Below the finer of the finest patch and
+    /// variational levels the flow is upsampled bilinearly.
     pub finest_variational_level: usize,
+    /// Finest variational level of warm-started calls. Default 1: half
+    /// resolution keeps servoing steps cheap.
+    pub warm_finest_variational_level: usize,
     /// Variational smoothness weight. Default 10.
     pub variational_alpha: f32,
     /// Variational gradient-constancy weight. Default 10.
@@ -110,8 +118,9 @@ impl Default for DisConfig {
             patch_stride_px: 4,
             patch_iterations: 16,
             normalize_patch_mean: true,
-            finest_patch_level: 0,
+            finest_patch_level: 1,
             finest_variational_level: 0,
+            warm_finest_variational_level: 1,
             variational_alpha: 10.0,
             variational_gamma: 10.0,
             variational_delta: 5.0,
@@ -197,8 +206,13 @@ pub struct DisStats {
     pub patch_iterations: u64,
     /// Wall time of the pyramid construction (ms).
     pub pyramid_ms: f64,
-    /// Wall time of detection, matching, model fitting and densification (ms).
+    /// Wall time of the feature stage (detection, matching, model fitting,
+    /// densification), or of preparing the warm start (ms).
     pub features_ms: f64,
+    /// Of which corner detection and description (ms).
+    pub detect_ms: f64,
+    /// Of which descriptor matching (ms).
+    pub match_ms: f64,
     /// Wall time of the patch searches and their densification (ms).
     pub patch_ms: f64,
     /// Wall time of the variational refinements (ms).
@@ -336,8 +350,8 @@ struct PatchResult {
 fn sample_patch(img: &GreyImage, ox: usize, oy: usize, d: [f32; 2], size: usize, out: &mut [f32]) {
     let sx = ox as f32 + d[0];
     let sy = oy as f32 + d[1];
-    let fx0 = sx.floor();
-    let fy0 = sy.floor();
+    let fx0 = fast_floor(sx);
+    let fy0 = fast_floor(sy);
     let inside = fx0 >= 0.0
         && fy0 >= 0.0
         && fx0 + (size as f32) < (img.width as f32)
@@ -435,6 +449,9 @@ fn align_patch(
         }
         if ssd < best.0 {
             best = (ssd, d);
+        } else if it > 0 {
+            // The cost went up: Gauss-Newton overshot or oscillates; keep the best.
+            break;
         }
         if it == cfg.patch_iterations {
             break;
@@ -494,26 +511,36 @@ fn patch_stage(a: &Level, b: &Level, init: &FlowImage, cfg: &DisConfig) -> (Flow
         patch_size_px: size,
         ..cfg.clone()
     };
-    let patches: Vec<PatchResult> = ys
-        .par_iter()
-        .flat_map_iter(|&oy| {
-            let mut buf = PatchBuffers::new(size * size);
-            let xs = &xs;
-            let local_cfg = &local_cfg;
-            xs.iter()
-                .map(move |&ox| {
-                    let cx = ox as f32 + half;
-                    let cy = oy as f32 + half;
-                    let start = [init.u.sample(cx, cy), init.v.sample(cx, cy)];
-                    align_patch(a, &b.image, ox, oy, start, local_cfg, &mut buf)
-                })
-                .collect::<Vec<_>>()
-        })
-        .collect();
+    let n = size * size;
+    let nx = xs.len();
+    let mut patches = vec![PatchResult::default(); nx * ys.len()];
+    // Raw residual of every patch pixel at the patch's final displacement,
+    // for the densification weights (constant-fraction sampling is cheap).
+    let mut residuals = vec![0.0f32; nx * ys.len() * n];
+    patches
+        .par_chunks_mut(nx)
+        .zip(residuals.par_chunks_mut(nx * n))
+        .zip(ys.par_iter())
+        .for_each(|((row, res_row), &oy)| {
+            let mut buf = PatchBuffers::new(n);
+            for ((p, res), &ox) in row.iter_mut().zip(res_row.chunks_mut(n)).zip(xs.iter()) {
+                let cx = ox as f32 + half;
+                let cy = oy as f32 + half;
+                let tap = Tap::new(w, h, cx, cy);
+                let start = [tap.apply(&init.u), tap.apply(&init.v)];
+                *p = align_patch(a, &b.image, ox, oy, start, &local_cfg, &mut buf);
+                sample_patch(&b.image, ox, oy, p.flow, size, res);
+                for ky in 0..size {
+                    let src = &a.image.data[(oy + ky) * w + ox..(oy + ky) * w + ox + size];
+                    for (r, t) in res[ky * size..(ky + 1) * size].iter_mut().zip(src) {
+                        *r -= t;
+                    }
+                }
+            }
+        });
     let iterations: u64 = patches.iter().map(|p| u64::from(p.iterations)).sum();
     let cover_x = coverage(&xs, size, w);
     let cover_y = coverage(&ys, size, h);
-    let nx = xs.len();
     let mut out = FlowImage::zeros(w, h);
     out.u
         .data
@@ -526,12 +553,13 @@ fn patch_stage(a: &Level, b: &Level, init: &FlowImage, cfg: &DisConfig) -> (Flow
                 let (ylo, yhi) = cover_y[y];
                 for x in 0..w {
                     let (xlo, xhi) = cover_x[x];
-                    let i0 = a.image.data[y * w + x];
                     let (mut su, mut sv, mut sw) = (0.0f32, 0.0f32, 0.0f32);
                     for py in ylo..yhi {
                         for px in xlo..xhi {
-                            let f = patches[py * nx + px].flow;
-                            let r = b.image.sample(x as f32 + f[0], y as f32 + f[1]) - i0;
+                            let pi = py * nx + px;
+                            let f = patches[pi].flow;
+                            let k = (y - ys[py]) * size + (x - xs[px]);
+                            let r = residuals[pi * n + k];
                             let wgt = 1.0 / r.abs().max(DENSIFY_RESIDUAL_FLOOR);
                             su += wgt * f[0];
                             sv += wgt * f[1];
@@ -603,8 +631,12 @@ fn feature_init(pa: &Pyramid, pb: &Pyramid, level: usize, cfg: &DisConfig, stats
         ratio: cfg.match_ratio,
         max_hamming: cfg.max_hamming_bits,
     };
+    let t = Instant::now();
     let (ka, kb) = rayon::join(|| features::detect(pa, &fp), || features::detect(pb, &fp));
+    stats.detect_ms = ms_since(t);
+    let t = Instant::now();
     let matches = features::match_keypoints(&ka, &kb, &fp);
+    stats.match_ms = ms_since(t);
     stats.matches = matches.len();
     let dp = DensifyParams {
         ransac_iterations: cfg.ransac_iterations,
@@ -622,8 +654,9 @@ fn feature_init(pa: &Pyramid, pb: &Pyramid, level: usize, cfg: &DisConfig, stats
     densify::densify(&mm, level, lvl.width, lvl.height, &dp)
 }
 
-/// Validity and confidence from image bounds and the local photometric residual.
-fn validity(a: &Level, b: &Level, flow: &FlowImage, cfg: &DisConfig) -> (Vec<bool>, Vec<f32>) {
+/// Photometric confidence at the processing level: `1 / (1 + (r / r0)^2)` of
+/// the box-averaged residual `r` (0 where the target leaves the image).
+fn validity(a: &Level, b: &Level, flow: &FlowImage, cfg: &DisConfig) -> GreyImage {
     let (w, h) = (flow.width(), flow.height());
     let residual = GreyImage {
         width: w,
@@ -638,16 +671,43 @@ fn validity(a: &Level, b: &Level, flow: &FlowImage, cfg: &DisConfig) -> (Vec<boo
     }
     .blur(&RESIDUAL_BOX);
     let sigma = cfg.residual_threshold_grey.max(f32::EPSILON);
+    GreyImage {
+        width: w,
+        height: h,
+        data: residual
+            .data
+            .iter()
+            .map(|r| {
+                let r = r / sigma;
+                1.0 / (1.0 + r * r)
+            })
+            .collect(),
+    }
+}
+
+/// Full-resolution validity and confidence: the level's photometric
+/// confidence (bilinear), zeroed where the full-resolution target leaves image b.
+fn expand_validity(
+    conf_level: &GreyImage,
+    level: usize,
+    flow: &FlowImage,
+    _cfg: &DisConfig,
+) -> (Vec<bool>, Vec<f32>) {
+    let (w, h) = (flow.width(), flow.height());
     let (wf, hf) = (w as f32, h as f32);
+    let scale = 1.0 / (1u32 << level) as f32;
+    let offset = 0.5 * (1.0 - scale);
     (0..w * h)
         .into_par_iter()
         .map(|i| {
-            let tx = (i % w) as f32 + flow.u.data[i];
-            let ty = (i / w) as f32 + flow.v.data[i];
+            let (x, y) = ((i % w) as f32, (i / w) as f32);
+            let tx = x + flow.u.data[i];
+            let ty = y + flow.v.data[i];
             // Pixel-index coordinates: the image spans [-0.5, size - 0.5].
             let inside = tx >= -0.5 && ty >= -0.5 && tx <= wf - 0.5 && ty <= hf - 0.5;
-            let r = residual.data[i] / sigma;
-            let conf = if inside { 1.0 / (1.0 + r * r) } else { 0.0 };
+            // Full-resolution index x maps to level index x * scale - offset.
+            let c = conf_level.sample(x * scale - offset, y * scale - offset);
+            let conf = if inside { c } else { 0.0 };
             (inside && conf >= 0.5, conf)
         })
         .unzip()
@@ -669,9 +729,14 @@ impl FlowEstimator for DisFlow {
         let cfg = &self.config;
         let t = Instant::now();
         let (ga, gb) = (grey_of(a)?, grey_of(b)?);
+        // A warm call never looks above its start level.
+        let levels = match warm_start {
+            Some(_) => cfg.pyramid_levels.min(cfg.warm_start_level + 1),
+            None => cfg.pyramid_levels,
+        };
         let (pa, pb) = rayon::join(
-            || Pyramid::build(&ga, cfg.pyramid_levels, cfg.min_level_side_px),
-            || Pyramid::build(&gb, cfg.pyramid_levels, cfg.min_level_side_px),
+            || Pyramid::build(&ga, levels, cfg.min_level_side_px),
+            || Pyramid::build(&gb, levels, cfg.min_level_side_px),
         );
         let coarsest = pa.levels.len() - 1;
         let mut stats = DisStats {
@@ -708,7 +773,13 @@ impl FlowEstimator for DisFlow {
             inner_iterations: cfg.variational_inner_iterations,
             omega: cfg.sor_omega,
         };
-        for l in (0..=start).rev() {
+        let finest_variational = if stats.warm {
+            cfg.warm_finest_variational_level
+        } else {
+            cfg.finest_variational_level
+        };
+        let finest = cfg.finest_patch_level.min(finest_variational).min(start);
+        for l in (finest..=start).rev() {
             let (la, lb) = (&pa.levels[l], &pb.levels[l]);
             if l < start {
                 flow = upsample_flow(&flow, la.image.width, la.image.height);
@@ -720,7 +791,7 @@ impl FlowEstimator for DisFlow {
                 stats.patch_iterations += its;
                 stats.patch_ms += ms_since(t);
             }
-            if l >= cfg.finest_variational_level {
+            if l >= finest_variational {
                 let t = Instant::now();
                 let hess = Hessians::of(lb);
                 variational::refine(la, lb, &hess, &mut flow, &vp);
@@ -728,7 +799,12 @@ impl FlowEstimator for DisFlow {
             }
         }
         let t = Instant::now();
-        let (valid, confidence) = validity(&pa.levels[0], &pb.levels[0], &flow, cfg);
+        let conf_level = validity(&pa.levels[finest], &pb.levels[finest], &flow, cfg);
+        for l in (0..finest).rev() {
+            let lvl = &pa.levels[l].image;
+            flow = upsample_flow(&flow, lvl.width, lvl.height);
+        }
+        let (valid, confidence) = expand_validity(&conf_level, finest, &flow, cfg);
         stats.validity_ms = ms_since(t);
         let flow_px = flow
             .u

@@ -12,7 +12,7 @@ const DESCRIPTOR_BITS: usize = DESCRIPTOR_WORDS * 64;
 /// Radius of the descriptor support at the keypoint's level (px).
 const DESCRIPTOR_RADIUS_PX: f32 = 15.0;
 /// Radius of the orientation (intensity centroid) window (px).
-const ORIENTATION_RADIUS_PX: isize = 12;
+const ORIENTATION_RADIUS_PX: isize = 9;
 /// Harris `k` in `det - k tr^2`.
 const HARRIS_K: f32 = 0.04;
 /// Keypoints closer than this to the border of their level are dropped (px),
@@ -171,14 +171,18 @@ fn orientation(img: &GreyImage, x: usize, y: usize) -> f32 {
     let (mut m10, mut m01) = (0.0f32, 0.0f32);
     let r2 = ORIENTATION_RADIUS_PX * ORIENTATION_RADIUS_PX;
     for dy in -ORIENTATION_RADIUS_PX..=ORIENTATION_RADIUS_PX {
-        for dx in -ORIENTATION_RADIUS_PX..=ORIENTATION_RADIUS_PX {
-            if dx * dx + dy * dy > r2 {
-                continue;
-            }
-            let v = img.at_clamped(x as isize + dx, y as isize + dy);
+        // Circular window: the half width of this row.
+        let half = ((r2 - dy * dy) as f32).sqrt() as isize;
+        let yy = (y as isize + dy).clamp(0, img.height as isize - 1) as usize;
+        let row = &img.data[yy * img.width..(yy + 1) * img.width];
+        let mut row_sum = 0.0;
+        for dx in -half..=half {
+            let xx = (x as isize + dx).clamp(0, img.width as isize - 1) as usize;
+            let v = row[xx];
             m10 += dx as f32 * v;
-            m01 += dy as f32 * v;
+            row_sum += v;
         }
+        m01 += dy as f32 * row_sum;
     }
     m01.atan2(m10)
 }
@@ -191,7 +195,8 @@ fn describe(img: &GreyImage, x: f32, y: f32, angle: f32, pat: &[[f32; 4]]) -> [u
         let ay = y + s * p[0] + c * p[1];
         let bx = x + c * p[2] - s * p[3];
         let by = y + s * p[2] + c * p[3];
-        if img.sample(ax, ay) < img.sample(bx, by) {
+        // Nearest-pixel tests on the blurred image: as good as bilinear here.
+        if img.nearest(ax, ay) < img.nearest(bx, by) {
             desc[k / 64] |= 1u64 << (k % 64);
         }
     }

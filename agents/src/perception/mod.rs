@@ -17,8 +17,9 @@ mod variational;
 
 pub use dis::{DisConfig, DisFlow, DisStats};
 pub use eval::{FlowErrorStats, flow_error};
+pub use mpcvs_env::FlowField;
 
-use mpcvs_env::{FlowField, RgbImage};
+use mpcvs_env::RgbImage;
 
 /// A flow estimate with per-pixel confidence.
 #[derive(Clone, Debug, PartialEq)]

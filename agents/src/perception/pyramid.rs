@@ -41,23 +41,16 @@ impl GreyImage {
     /// Bilinear sample at pixel-index coordinates, clamped at the border.
     #[inline]
     pub fn sample(&self, x: f32, y: f32) -> f32 {
-        let max_x = (self.width - 1) as f32;
-        let max_y = (self.height - 1) as f32;
-        let xc = x.clamp(0.0, max_x);
-        let yc = y.clamp(0.0, max_y);
-        let x0 = xc.floor();
-        let y0 = yc.floor();
-        let fx = xc - x0;
-        let fy = yc - y0;
-        let x0 = x0 as usize;
-        let y0 = y0 as usize;
-        let x1 = (x0 + 1).min(self.width - 1);
-        let y1 = (y0 + 1).min(self.height - 1);
-        let r0 = y0 * self.width;
-        let r1 = y1 * self.width;
-        let top = self.data[r0 + x0] + fx * (self.data[r0 + x1] - self.data[r0 + x0]);
-        let bottom = self.data[r1 + x0] + fx * (self.data[r1 + x1] - self.data[r1 + x0]);
-        top + fy * (bottom - top)
+        Tap::new(self.width, self.height, x, y).apply(self)
+    }
+
+    /// Value at the nearest pixel, clamped at the border.
+    #[inline]
+    pub fn nearest(&self, x: f32, y: f32) -> f32 {
+        // Clamped to be non-negative, so truncation rounds to nearest.
+        let xi = ((x + 0.5).clamp(0.0, (self.width - 1) as f32)) as usize;
+        let yi = ((y + 0.5).clamp(0.0, (self.height - 1) as f32)) as usize;
+        self.data[yi * self.width + xi]
     }
 
     /// Separable blur with a symmetric odd kernel, border clamped.
@@ -195,16 +188,17 @@ pub(crate) struct Tap {
 impl Tap {
     #[inline]
     pub(crate) fn new(width: usize, height: usize, x: f32, y: f32) -> Tap {
+        // NaN clamps to NaN and casts to 0: a defined (if arbitrary) sample.
         let xc = x.clamp(0.0, (width - 1) as f32);
         let yc = y.clamp(0.0, (height - 1) as f32);
-        let (x0, y0) = (xc.floor(), yc.floor());
-        let (xi, yi) = (x0 as usize, y0 as usize);
+        // Non-negative, so truncation is floor (and avoids a libm call).
+        let (xi, yi) = (xc as usize, yc as usize);
         Tap {
             i00: yi * width + xi,
             step_x: usize::from(xi + 1 < width),
             step_y: if yi + 1 < height { width } else { 0 },
-            fx: xc - x0,
-            fy: yc - y0,
+            fx: xc - xi as f32,
+            fy: yc - yi as f32,
         }
     }
 
@@ -274,6 +268,14 @@ impl Pyramid {
     }
 }
 
+/// `floor` by truncation (no libm call on baseline x86-64); exact for the
+/// magnitudes of pixel coordinates.
+#[inline]
+pub(crate) fn fast_floor(v: f32) -> f32 {
+    let t = v as i64 as f32;
+    if t > v { t - 1.0 } else { t }
+}
+
 /// Upsample a flow field by two (values doubled), to `(width, height)`.
 pub fn upsample_flow(flow: &FlowImage, width: usize, height: usize) -> FlowImage {
     let mut out = FlowImage::zeros(width, height);
@@ -288,8 +290,9 @@ pub fn upsample_flow(flow: &FlowImage, width: usize, height: usize) -> FlowImage
                 let yc = (y - 0.5) * 0.5;
                 for x in 0..width {
                     let xc = (x as f32 - 0.5) * 0.5;
-                    ru[x] = 2.0 * flow.u.sample(xc, yc);
-                    rv[x] = 2.0 * flow.v.sample(xc, yc);
+                    let tap = Tap::new(flow.width(), flow.height(), xc, yc);
+                    ru[x] = 2.0 * tap.apply(&flow.u);
+                    rv[x] = 2.0 * tap.apply(&flow.v);
                 }
             }
         });

@@ -1,0 +1,160 @@
+//! Acceptance tests of the DIS flow estimator on synthetic pairs with exact flow.
+
+use mpcvs_agents::perception::synthetic::{Scene, SyntheticPair, pose, render_pair};
+use mpcvs_agents::perception::{
+    DisConfig, DisFlow, FlowEstimator, FlowField, PerceptionError, flow_error,
+};
+use mpcvs_env::{Intrinsics, RgbImage};
+
+/// Depth of the fronto-parallel test plane (m).
+const PLANE_DEPTH_M: f64 = 2.0;
+
+fn k() -> Intrinsics {
+    Intrinsics::default()
+}
+
+/// A camera translation parallel to the plane shifts the whole image by
+/// `-f t / Z`: choose `t` for the wanted shift.
+fn shifted_pair(shift_px: [f64; 2]) -> SyntheticPair {
+    let k = k();
+    let scene = Scene::background(PLANE_DEPTH_M, 3);
+    let t = [
+        -shift_px[0] * PLANE_DEPTH_M / k.fx,
+        -shift_px[1] * PLANE_DEPTH_M / k.fy,
+        0.0,
+    ];
+    render_pair(&scene, &pose([0.0; 3], 0.0, 0.0, 0.0), &pose(t, 0.0, 0.0, 0.0), &k)
+}
+
+#[test]
+fn recovers_a_global_shift() {
+    let pair = shifted_pair([7.3, -4.6]);
+    // The generator's truth is the shift itself.
+    let i = 100 * 512 + 200;
+    assert!((pair.truth.flow_px[i][0] - 7.3).abs() < 1e-3);
+    assert!((pair.truth.flow_px[i][1] + 4.6).abs() < 1e-3);
+    let mut dis = DisFlow::new(DisConfig::default()).unwrap();
+    let est = dis.estimate(&pair.a, &pair.b, None).unwrap();
+    let e = flow_error(&est.flow, &pair.truth).unwrap();
+    assert!(e.mean_epe_px <= 0.3, "{e:?}");
+    assert!(e.coverage > 0.9, "{e:?}");
+    assert_eq!(est.confidence.len(), 512 * 384);
+    assert!(est.confidence.iter().all(|c| (0.0..=1.0).contains(c)));
+}
+
+#[test]
+fn recovers_a_rotation_about_the_optical_axis() {
+    let k = k();
+    let scene = Scene::background(PLANE_DEPTH_M, 5);
+    let roll_rad = 6.0f64.to_radians();
+    let pair = render_pair(
+        &scene,
+        &pose([0.0; 3], 0.0, 0.0, 0.0),
+        &pose([0.0; 3], 0.0, 0.0, roll_rad),
+        &k,
+    );
+    let mut dis = DisFlow::new(DisConfig::default()).unwrap();
+    let est = dis.estimate(&pair.a, &pair.b, None).unwrap();
+    let e = flow_error(&est.flow, &pair.truth).unwrap();
+    assert!(e.mean_gt_magnitude_px > 10.0, "{e:?}");
+    assert!(e.mean_epe_px <= 0.3, "{e:?}");
+}
+
+#[test]
+fn refuses_bad_inputs() {
+    let mut dis = DisFlow::new(DisConfig::default()).unwrap();
+    let a = RgbImage::new(64, 48);
+    let b = RgbImage::new(48, 64);
+    assert!(matches!(
+        dis.estimate(&a, &b, None),
+        Err(PerceptionError::SizeMismatch { .. })
+    ));
+    let empty = RgbImage::new(0, 0);
+    assert!(matches!(
+        dis.estimate(&empty, &empty, None),
+        Err(PerceptionError::TooSmall { .. })
+    ));
+    let broken = RgbImage {
+        width: 64,
+        height: 48,
+        rgb: vec![0; 10],
+    };
+    assert!(matches!(
+        dis.estimate(&broken, &a, None),
+        Err(PerceptionError::BadBuffer { .. })
+    ));
+    let mut warm = FlowField {
+        width: 64,
+        height: 48,
+        flow_px: vec![[0.0; 2]; 64 * 48],
+        valid: vec![true; 64 * 48],
+    };
+    warm.flow_px[7] = [f32::NAN, 0.0];
+    assert_eq!(
+        dis.estimate(&a, &a, Some(&warm)),
+        Err(PerceptionError::NonFiniteWarmStart { index: 7 })
+    );
+    let small = FlowField {
+        width: 32,
+        height: 48,
+        flow_px: vec![[0.0; 2]; 32 * 48],
+        valid: vec![true; 32 * 48],
+    };
+    assert!(matches!(
+        dis.estimate(&a, &a, Some(&small)),
+        Err(PerceptionError::WarmStartSize { .. })
+    ));
+}
+
+#[test]
+fn warm_start_is_cheaper_and_as_accurate() {
+    let pair = shifted_pair([3.2, 2.1]);
+    let mut dis = DisFlow::new(DisConfig::default()).unwrap();
+    let cold = dis.estimate(&pair.a, &pair.b, None).unwrap();
+    let cold_stats = dis.last_stats().clone();
+    // The prior a servoing loop would pass: an estimate a little off.
+    let mut prior = pair.truth.clone();
+    for f in &mut prior.flow_px {
+        f[0] += 0.4;
+        f[1] -= 0.3;
+    }
+    let warm = dis.estimate(&pair.a, &pair.b, Some(&prior)).unwrap();
+    let warm_stats = dis.last_stats().clone();
+    let e_cold = flow_error(&cold.flow, &pair.truth).unwrap();
+    let e_warm = flow_error(&warm.flow, &pair.truth).unwrap();
+    assert!(warm_stats.warm && !cold_stats.warm);
+    assert!(warm_stats.start_level < cold_stats.start_level);
+    assert_eq!(warm_stats.matches, 0, "the feature stage is skipped");
+    // Fewer levels (no feature stage, no coarse levels, no full-resolution
+    // refinement) is where the time goes; iterations per patch are similar.
+    assert!(warm_stats.total_ms < cold_stats.total_ms, "{warm_stats:?} vs {cold_stats:?}");
+    assert!(e_warm.mean_epe_px <= e_cold.mean_epe_px + 0.1, "{e_warm:?} vs {e_cold:?}");
+    assert!(e_warm.mean_epe_px <= 0.3, "{e_warm:?}");
+}
+
+#[test]
+fn bit_identical_across_thread_counts() {
+    let k = k();
+    let pair = mpcvs_agents::perception::synthetic::large_motion_pair(&k, 11);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut dis = DisFlow::new(DisConfig::default()).unwrap();
+            dis.estimate(&pair.a, &pair.b, None).unwrap()
+        })
+    };
+    let one = run(1);
+    let two = run(2);
+    let bits = |f: &FlowField| -> Vec<u32> {
+        f.flow_px.iter().flat_map(|p| [p[0].to_bits(), p[1].to_bits()]).collect()
+    };
+    assert_eq!(bits(&one.flow), bits(&two.flow));
+    assert_eq!(one.flow.valid, two.flow.valid);
+    assert_eq!(
+        one.confidence.iter().map(|c| c.to_bits()).collect::<Vec<_>>(),
+        two.confidence.iter().map(|c| c.to_bits()).collect::<Vec<_>>()
+    );
+}
