@@ -62,7 +62,11 @@ fn brief(s: &mpcvs_agents::perception::DisStats) -> String {
     )
 }
 
-fn report(name: &str, dis: &mut DisFlow, pair: &synthetic::SyntheticPair) {
+fn report(
+    name: &str,
+    dis: &mut DisFlow,
+    pair: &synthetic::SyntheticPair,
+) -> mpcvs_agents::perception::FlowErrorStats {
     let (est, ms, cpu_ms) = timed(dis, pair, None);
     let e = flow_error(&est.flow, &pair.truth).unwrap();
     println!(
@@ -74,6 +78,7 @@ fn report(name: &str, dis: &mut DisFlow, pair: &synthetic::SyntheticPair) {
         100.0 * e.coverage,
         brief(dis.last_stats())
     );
+    e
 }
 
 #[test]
@@ -85,6 +90,15 @@ fn synthetic_report() {
     let a = pose([0.0, 0.0, 0.0], 0.0, 0.0, 0.0);
     let pair = render_pair(&scene, &a, &pose([0.0; 3], 0.0, 0.0, 6.0f64.to_radians()), &k);
     report("roll 6 deg", &mut dis, &pair);
+    let (mut epe, mut fl) = (0.0, 0.0);
+    let rooms = 6;
+    for seed in 0..rooms {
+        let pair = synthetic::room_pair(&k, seed);
+        let e = report(&format!("room {seed}"), &mut dis, &pair);
+        epe += e.mean_epe_px / rooms as f64;
+        fl += e.fl_all / rooms as f64;
+    }
+    println!("rooms mean: EPE {epe:.2} px Fl-all {:.1}%", 100.0 * fl);
     for seed in 0..3 {
         let pair = synthetic::large_motion_pair(&k, seed);
         report(&format!("large {seed}"), &mut dis, &pair);

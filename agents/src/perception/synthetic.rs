@@ -280,3 +280,72 @@ pub fn large_motion_pair(k: &Intrinsics, seed: u64) -> SyntheticPair {
     let b = pose([0.7, -0.3, 0.4], 15.0f64.to_radians(), 6.0f64.to_radians(), 5.0f64.to_radians());
     render_pair(&scene, &a, &b, k)
 }
+
+impl Scene {
+    /// Add a rectangle with explicit axes.
+    pub fn with_rectangle(
+        mut self,
+        origin: Point3<f64>,
+        axis_s: Vector3<f64>,
+        axis_t: Vector3<f64>,
+        half_extents_m: [f64; 2],
+        seed: u64,
+    ) -> Self {
+        self.planes.push(Plane {
+            origin,
+            axis_s: axis_s.normalize(),
+            axis_t: axis_t.normalize(),
+            half_extent_s_m: half_extents_m[0],
+            half_extent_t_m: half_extents_m[1],
+            seed,
+        });
+        self
+    }
+
+    /// Add the six faces of an axis-aligned box.
+    pub fn with_box(self, centre: Point3<f64>, half_m: [f64; 3], seed: u64) -> Self {
+        let (x, y, z) = (Vector3::x(), Vector3::y(), Vector3::z());
+        let mut s = self;
+        for (k, sign) in [1.0, -1.0].into_iter().enumerate() {
+            let k = k as u64;
+            s = s
+                .with_rectangle(centre + x * sign * half_m[0], z, y, [half_m[2], half_m[1]], seed + k)
+                .with_rectangle(centre + y * sign * half_m[1], x, z, [half_m[0], half_m[2]], seed + 2 + k)
+                .with_rectangle(centre + z * sign * half_m[2], x, y, [half_m[0], half_m[1]], seed + 4 + k);
+        }
+        s
+    }
+
+    /// A furnished room (5 x 2.7 x 5.5 m, y down) seen from near one end.
+    pub fn room(seed: u64) -> Self {
+        let (x, y, z) = (Vector3::x(), Vector3::y(), Vector3::z());
+        let s = seed.wrapping_mul(1000);
+        Scene::default()
+            .with_rectangle(Point3::new(0.0, -0.15, 4.5), x, y, [2.5, 1.35], s + 1)
+            .with_rectangle(Point3::new(0.0, 1.2, 1.75), x, z, [2.5, 2.75], s + 2)
+            .with_rectangle(Point3::new(0.0, -1.5, 1.75), x, z, [2.5, 2.75], s + 3)
+            .with_rectangle(Point3::new(-2.5, -0.15, 1.75), z, y, [2.75, 1.35], s + 4)
+            .with_rectangle(Point3::new(2.5, -0.15, 1.75), z, y, [2.75, 1.35], s + 5)
+            .with_rectangle(Point3::new(0.0, -0.15, -1.0), x, y, [2.5, 1.35], s + 6)
+            .with_box(Point3::new(-0.9, 0.8, 2.6), [0.45, 0.4, 0.45], s + 10)
+            .with_box(Point3::new(1.1, 0.5, 3.3), [0.35, 0.7, 0.35], s + 20)
+            .with_box(Point3::new(0.2, -0.3, 1.9), [0.25, 0.25, 0.05], s + 30)
+    }
+}
+
+/// A benchmark-like pair in [`Scene::room`]: the cameras are ~1.66 m and
+/// ~21 deg apart with partial overlap, parallax and occlusions. `seed` varies
+/// the textures and the second pose.
+pub fn room_pair(k: &Intrinsics, seed: u64) -> SyntheticPair {
+    let scene = Scene::room(seed);
+    let j = |i: u64| unit(hash(seed as i64, i as i64, 0xA11CE)) * 2.0 - 1.0;
+    let a = pose([0.0, 0.0, 0.0], 0.0, 0.0, 0.0);
+    let sign = if seed % 2 == 0 { 1.0 } else { -1.0 };
+    let b = pose(
+        [sign * (0.9 + 0.2 * j(0)), -0.2 + 0.2 * j(1), 1.3 + 0.2 * j(2)],
+        (-sign * (16.0 + 4.0 * j(3))).to_radians(),
+        (8.0 * j(4)).to_radians(),
+        (8.0 * j(5)).to_radians(),
+    );
+    render_pair(&scene, &a, &b, k)
+}
