@@ -158,3 +158,68 @@ fn profile_loop() {
         brief(dis.last_stats())
     );
 }
+
+/// The 10 benchmark initial-goal pairs (a = initial, b = goal), plus pairs near
+/// the goal (0.07 m, 2 deg) and consecutive frames (2 mm, 0.1 deg).
+#[test]
+#[ignore]
+fn benchmark_report() {
+    use mpcvs_env::episodes::builtin_episode;
+    use mpcvs_env::{Renderer, exact_flow};
+    use mpcvs_scenes::builtin::{Split, suite};
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+    let k = Intrinsics::default();
+    let mut dis = DisFlow::new(config()).unwrap();
+    let tests: Vec<_> = suite().into_iter().filter(|s| s.split == Split::Test).collect();
+    let only = std::env::var("FLOW_SCENES").ok();
+    let mut sums = [[0.0f64; 3]; 3];
+    let mut n = 0.0;
+    for info in &tests {
+        if only.as_ref().is_some_and(|o| !o.split(',').any(|s| s == info.name)) {
+            continue;
+        }
+        let ep = builtin_episode(&info.name, 0, &k).unwrap();
+        let r = Renderer::new(&ep.scene).unwrap();
+        let pi = ep.episode.poses.world_from_initial;
+        let pg = ep.episode.poses.world_from_goal;
+        let perturb = |p: &Isometry3<f64>, t_m: f64, r_deg: f64| {
+            let d = Isometry3::from_parts(
+                Translation3::from(Vector3::new(0.6, -0.5, 0.62).normalize() * t_m),
+                UnitQuaternion::from_axis_angle(
+                    &nalgebra::Unit::new_normalize(Vector3::new(0.3, 1.0, -0.4)),
+                    r_deg.to_radians(),
+                ),
+            );
+            p * d
+        };
+        let cases = [
+            ("initial-goal", pi, pg),
+            ("near-goal", perturb(&pg, 0.07, 2.0), pg),
+            ("consecutive", pi, perturb(&pi, 0.002, 0.1)),
+        ];
+        for (ci, (label, pa, pb)) in cases.iter().enumerate() {
+            let fa = r.render(pa, &k);
+            let fb = r.render(pb, &k);
+            let truth = exact_flow(&fa.depth, pa, &fb.depth, pb, &k).unwrap();
+            let pair = synthetic::SyntheticPair {
+                a: fa.rgb,
+                b: fb.rgb,
+                truth,
+            };
+            let e = report(&format!("{} {label}", info.name), &mut dis, &pair);
+            sums[ci][0] += e.mean_epe_px;
+            sums[ci][1] += e.fl_all;
+            sums[ci][2] += dis.last_stats().total_ms;
+        }
+        n += 1.0;
+    }
+    for (ci, label) in ["initial-goal", "near-goal", "consecutive"].iter().enumerate() {
+        println!(
+            "MEAN {label}: EPE {:.2} px  Fl-all {:.1}%  {:.0} ms/call",
+            sums[ci][0] / n,
+            100.0 * sums[ci][1] / n,
+            sums[ci][2] / n
+        );
+    }
+}
