@@ -1,2 +1,41 @@
-//! Flow benchmarks (placeholder until the pairs are wired in).
-fn main() {}
+//! Flow benchmarks: a cold call on a large-displacement 512x384 pair (feature
+//! stage included) and a warm-started call on a small-motion pair.
+//! Run with `RAYON_NUM_THREADS=1 cargo bench -p mpcvs-agents --bench flow`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use mpcvs_agents::perception::synthetic::{self, Scene, pose, render_pair};
+use mpcvs_agents::perception::{DisConfig, DisFlow, FlowEstimator};
+use mpcvs_env::Intrinsics;
+use nalgebra::Point3;
+
+fn flow(c: &mut Criterion) {
+    let k = Intrinsics::default();
+    let mut dis = DisFlow::new(DisConfig::default()).expect("default config is valid");
+
+    let large = synthetic::room_pair(&k, 1);
+    c.bench_function("flow_dis_cold", |bench| {
+        bench.iter(|| dis.estimate(&large.a, &large.b, None).expect("estimate"))
+    });
+
+    let scene = Scene::background(2.0, 7).with_square(Point3::new(0.1, 0.1, 1.3), 0.35, 8);
+    let small = render_pair(
+        &scene,
+        &pose([0.0; 3], 0.0, 0.0, 0.0),
+        &pose([0.004, 0.002, 0.003], 0.002, -0.001, 0.001),
+        &k,
+    );
+    let prior = small.truth.clone();
+    c.bench_function("flow_dis_warm", |bench| {
+        bench.iter(|| {
+            dis.estimate(&small.a, &small.b, Some(&prior))
+                .expect("estimate")
+        })
+    });
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20);
+    targets = flow
+}
+criterion_main!(benches);

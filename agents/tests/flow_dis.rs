@@ -23,7 +23,12 @@ fn shifted_pair(shift_px: [f64; 2]) -> SyntheticPair {
         -shift_px[1] * PLANE_DEPTH_M / k.fy,
         0.0,
     ];
-    render_pair(&scene, &pose([0.0; 3], 0.0, 0.0, 0.0), &pose(t, 0.0, 0.0, 0.0), &k)
+    render_pair(
+        &scene,
+        &pose([0.0; 3], 0.0, 0.0, 0.0),
+        &pose(t, 0.0, 0.0, 0.0),
+        &k,
+    )
 }
 
 #[test]
@@ -127,8 +132,14 @@ fn warm_start_is_cheaper_and_as_accurate() {
     assert_eq!(warm_stats.matches, 0, "the feature stage is skipped");
     // Fewer levels (no feature stage, no coarse levels, no full-resolution
     // refinement) is where the time goes; iterations per patch are similar.
-    assert!(warm_stats.total_ms < cold_stats.total_ms, "{warm_stats:?} vs {cold_stats:?}");
-    assert!(e_warm.mean_epe_px <= e_cold.mean_epe_px + 0.1, "{e_warm:?} vs {e_cold:?}");
+    assert!(
+        warm_stats.total_ms < cold_stats.total_ms,
+        "{warm_stats:?} vs {cold_stats:?}"
+    );
+    assert!(
+        e_warm.mean_epe_px <= e_cold.mean_epe_px + 0.1,
+        "{e_warm:?} vs {e_cold:?}"
+    );
     assert!(e_warm.mean_epe_px <= 0.3, "{e_warm:?}");
 }
 
@@ -149,12 +160,21 @@ fn bit_identical_across_thread_counts() {
     let one = run(1);
     let two = run(2);
     let bits = |f: &FlowField| -> Vec<u32> {
-        f.flow_px.iter().flat_map(|p| [p[0].to_bits(), p[1].to_bits()]).collect()
+        f.flow_px
+            .iter()
+            .flat_map(|p| [p[0].to_bits(), p[1].to_bits()])
+            .collect()
     };
     assert_eq!(bits(&one.flow), bits(&two.flow));
     assert_eq!(one.flow.valid, two.flow.valid);
     assert_eq!(
-        one.confidence.iter().map(|c| c.to_bits()).collect::<Vec<_>>(),
-        two.confidence.iter().map(|c| c.to_bits()).collect::<Vec<_>>()
+        one.confidence
+            .iter()
+            .map(|c| c.to_bits())
+            .collect::<Vec<_>>(),
+        two.confidence
+            .iter()
+            .map(|c| c.to_bits())
+            .collect::<Vec<_>>()
     );
 }

@@ -88,7 +88,12 @@ fn synthetic_report() {
     let mut dis = DisFlow::new(config()).unwrap();
     let scene = Scene::background(2.0, 5);
     let a = pose([0.0, 0.0, 0.0], 0.0, 0.0, 0.0);
-    let pair = render_pair(&scene, &a, &pose([0.0; 3], 0.0, 0.0, 6.0f64.to_radians()), &k);
+    let pair = render_pair(
+        &scene,
+        &a,
+        &pose([0.0; 3], 0.0, 0.0, 6.0f64.to_radians()),
+        &k,
+    );
     report("roll 6 deg", &mut dis, &pair);
     let (mut epe, mut fl) = (0.0, 0.0);
     let rooms = 6;
@@ -171,12 +176,18 @@ fn benchmark_report() {
 
     let k = Intrinsics::default();
     let mut dis = DisFlow::new(config()).unwrap();
-    let tests: Vec<_> = suite().into_iter().filter(|s| s.split == Split::Test).collect();
+    let tests: Vec<_> = suite()
+        .into_iter()
+        .filter(|s| s.split == Split::Test)
+        .collect();
     let only = std::env::var("FLOW_SCENES").ok();
     let mut sums = [[0.0f64; 3]; 3];
     let mut n = 0.0;
     for info in &tests {
-        if only.as_ref().is_some_and(|o| !o.split(',').any(|s| s == info.name)) {
+        if only
+            .as_ref()
+            .is_some_and(|o| !o.split(',').any(|s| s == info.name))
+        {
             continue;
         }
         let ep = builtin_episode(&info.name, 0, &k).unwrap();
@@ -214,7 +225,10 @@ fn benchmark_report() {
         }
         n += 1.0;
     }
-    for (ci, label) in ["initial-goal", "near-goal", "consecutive"].iter().enumerate() {
+    for (ci, label) in ["initial-goal", "near-goal", "consecutive"]
+        .iter()
+        .enumerate()
+    {
         println!(
             "MEAN {label}: EPE {:.2} px  Fl-all {:.1}%  {:.0} ms/call",
             sums[ci][0] / n,

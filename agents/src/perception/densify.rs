@@ -147,8 +147,8 @@ pub(crate) fn fit_models(
         while it < needed.min(params.ransac_iterations) {
             it += 1;
             let mut idx = [0usize; 4];
-            for k in 0..4 {
-                idx[k] = remaining[rng.below(remaining.len())];
+            for slot in &mut idx {
+                *slot = remaining[rng.below(remaining.len())];
             }
             if (0..4).any(|i| (i + 1..4).any(|j| idx[i] == idx[j])) {
                 continue;

@@ -554,11 +554,11 @@ fn patch_stage(a: &Level, b: &Level, init: &FlowImage, cfg: &DisConfig) -> (Flow
                 for x in 0..w {
                     let (xlo, xhi) = cover_x[x];
                     let (mut su, mut sv, mut sw) = (0.0f32, 0.0f32, 0.0f32);
-                    for py in ylo..yhi {
-                        for px in xlo..xhi {
+                    for (py, &oy) in ys.iter().enumerate().take(yhi).skip(ylo) {
+                        for (px, &ox) in xs.iter().enumerate().take(xhi).skip(xlo) {
                             let pi = py * nx + px;
                             let f = patches[pi].flow;
-                            let k = (y - ys[py]) * size + (x - xs[px]);
+                            let k = (y - oy) * size + (x - ox);
                             let r = residuals[pi * n + k];
                             let wgt = 1.0 / r.abs().max(DENSIFY_RESIDUAL_FLOOR);
                             su += wgt * f[0];
@@ -623,7 +623,13 @@ fn warm_to_level(warm: &FlowField, level: usize) -> FlowImage {
 }
 
 /// The feature-seeded initial field at `level`, or `None` when matching failed.
-fn feature_init(pa: &Pyramid, pb: &Pyramid, level: usize, cfg: &DisConfig, stats: &mut DisStats) -> Option<FlowImage> {
+fn feature_init(
+    pa: &Pyramid,
+    pb: &Pyramid,
+    level: usize,
+    cfg: &DisConfig,
+    stats: &mut DisStats,
+) -> Option<FlowImage> {
     let fp = FeatureParams {
         levels: cfg.feature_levels,
         max_per_level: cfg.features_per_level,

@@ -241,7 +241,10 @@ pub(crate) fn detect(pyr: &Pyramid, params: &FeatureParams) -> Vec<Keypoint> {
 
 #[inline]
 fn hamming(a: &[u64; 4], b: &[u64; 4]) -> u32 {
-    a.iter().zip(b.iter()).map(|(x, y)| (x ^ y).count_ones()).sum()
+    a.iter()
+        .zip(b.iter())
+        .map(|(x, y)| (x ^ y).count_ones())
+        .sum()
 }
 
 /// Best and second-best distances and the best index.
@@ -259,7 +262,11 @@ fn nearest(q: &[u64; 4], set: &[Keypoint]) -> Option<(usize, u32, u32)> {
 }
 
 /// Mutual nearest neighbours passing the ratio test and a distance cap.
-pub(crate) fn match_keypoints(a: &[Keypoint], b: &[Keypoint], params: &FeatureParams) -> Vec<Match> {
+pub(crate) fn match_keypoints(
+    a: &[Keypoint],
+    b: &[Keypoint],
+    params: &FeatureParams,
+) -> Vec<Match> {
     let forward: Vec<Option<(usize, u32, u32)>> =
         a.par_iter().map(|k| nearest(&k.desc, b)).collect();
     let backward: Vec<Option<usize>> = b

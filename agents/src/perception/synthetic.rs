@@ -215,7 +215,8 @@ impl Scene {
                 let ub = k.fx * xb.x / xb.z + k.cx;
                 let vb = k.fy * xb.y / xb.z + k.cy;
                 let flow = [(ub - u) as f32, (vb - v) as f32];
-                let inside = ub >= 0.0 && vb >= 0.0 && ub < f64::from(k.width) && vb < f64::from(k.height);
+                let inside =
+                    ub >= 0.0 && vb >= 0.0 && ub < f64::from(k.width) && vb < f64::from(k.height);
                 let to_x = x - ob;
                 let dist = to_x.norm();
                 let visible = self
@@ -235,7 +236,12 @@ impl Scene {
 
 /// A camera pose from a translation (m, world) and roll-pitch-yaw about the
 /// camera's own axes (radians): `R = Rz(roll) * Rx(pitch) * Ry(yaw)`.
-pub fn pose(translation_m: [f64; 3], yaw_rad: f64, pitch_rad: f64, roll_rad: f64) -> Isometry3<f64> {
+pub fn pose(
+    translation_m: [f64; 3],
+    yaw_rad: f64,
+    pitch_rad: f64,
+    roll_rad: f64,
+) -> Isometry3<f64> {
     let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll_rad)
         * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), pitch_rad)
         * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw_rad);
@@ -275,9 +281,15 @@ pub fn render_pair(
 /// looking at the plane), giving 100-300 px displacements with strong
 /// perspective change and partial overlap.
 pub fn large_motion_pair(k: &Intrinsics, seed: u64) -> SyntheticPair {
-    let scene = Scene::background(2.0, seed).with_square(Point3::new(0.1, 0.1, 1.3), 0.35, seed ^ 1);
+    let scene =
+        Scene::background(2.0, seed).with_square(Point3::new(0.1, 0.1, 1.3), 0.35, seed ^ 1);
     let a = pose([0.0, 0.0, 0.0], 0.0, 0.0, 0.0);
-    let b = pose([0.7, -0.3, 0.4], 15.0f64.to_radians(), 6.0f64.to_radians(), 5.0f64.to_radians());
+    let b = pose(
+        [0.7, -0.3, 0.4],
+        15.0f64.to_radians(),
+        6.0f64.to_radians(),
+        5.0f64.to_radians(),
+    );
     render_pair(&scene, &a, &b, k)
 }
 
@@ -309,9 +321,27 @@ impl Scene {
         for (k, sign) in [1.0, -1.0].into_iter().enumerate() {
             let k = k as u64;
             s = s
-                .with_rectangle(centre + x * sign * half_m[0], z, y, [half_m[2], half_m[1]], seed + k)
-                .with_rectangle(centre + y * sign * half_m[1], x, z, [half_m[0], half_m[2]], seed + 2 + k)
-                .with_rectangle(centre + z * sign * half_m[2], x, y, [half_m[0], half_m[1]], seed + 4 + k);
+                .with_rectangle(
+                    centre + x * sign * half_m[0],
+                    z,
+                    y,
+                    [half_m[2], half_m[1]],
+                    seed + k,
+                )
+                .with_rectangle(
+                    centre + y * sign * half_m[1],
+                    x,
+                    z,
+                    [half_m[0], half_m[2]],
+                    seed + 2 + k,
+                )
+                .with_rectangle(
+                    centre + z * sign * half_m[2],
+                    x,
+                    y,
+                    [half_m[0], half_m[1]],
+                    seed + 4 + k,
+                );
         }
         s
     }
@@ -340,9 +370,13 @@ pub fn room_pair(k: &Intrinsics, seed: u64) -> SyntheticPair {
     let scene = Scene::room(seed);
     let j = |i: u64| unit(hash(seed as i64, i as i64, 0xA11CE)) * 2.0 - 1.0;
     let a = pose([0.0, 0.0, 0.0], 0.0, 0.0, 0.0);
-    let sign = if seed % 2 == 0 { 1.0 } else { -1.0 };
+    let sign = if seed.is_multiple_of(2) { 1.0 } else { -1.0 };
     let b = pose(
-        [sign * (0.9 + 0.2 * j(0)), -0.2 + 0.2 * j(1), 1.3 + 0.2 * j(2)],
+        [
+            sign * (0.9 + 0.2 * j(0)),
+            -0.2 + 0.2 * j(1),
+            1.3 + 0.2 * j(2),
+        ],
         (-sign * (16.0 + 4.0 * j(3))).to_radians(),
         (8.0 * j(4)).to_radians(),
         (8.0 * j(5)).to_radians(),

@@ -183,8 +183,8 @@ fn robust_data_terms(
                 let norm_gy = params.gamma / (l.ixy * l.ixy + l.iyy * l.iyy + NORM_FLOOR_SQ);
                 let rgx = l.ixt + l.ixx * u + l.ixy * v;
                 let rgy = l.iyt + l.ixy * u + l.iyy * v;
-                let psi_g = 1.0
-                    / (rgx * rgx * norm_gx + rgy * rgy * norm_gy + DATA_EPS * DATA_EPS).sqrt();
+                let psi_g =
+                    1.0 / (rgx * rgx * norm_gx + rgy * rgy * norm_gy + DATA_EPS * DATA_EPS).sqrt();
                 let gx = psi_g * norm_gx;
                 let gy = psi_g * norm_gy;
                 *d = DataTerm {
@@ -303,7 +303,8 @@ fn sor_phase(
                     let a = params.alpha;
                     let old_u = du_in[i];
                     let old_v = dv_in[i];
-                    let nu = (a * sum_u - d.b1 - d.a12 * old_v) / (d.a11 + a * sum_w + f32::EPSILON);
+                    let nu =
+                        (a * sum_u - d.b1 - d.a12 * old_v) / (d.a11 + a * sum_w + f32::EPSILON);
                     let nu = (1.0 - params.omega) * old_u + params.omega * nu;
                     let nv = (a * sum_v - d.b2 - d.a12 * nu) / (d.a22 + a * sum_w + f32::EPSILON);
                     let nv = (1.0 - params.omega) * old_v + params.omega * nv;
