@@ -15,7 +15,10 @@ fn ten_test_episodes_match_the_papers_difficulty() {
         .filter(|s| s.split == Split::Test)
         .collect();
     assert_eq!(tests.len(), 10);
-    let train = builtin::suite().into_iter().filter(|s| s.split == Split::Train).count();
+    let train = builtin::suite()
+        .into_iter()
+        .filter(|s| s.split == Split::Train)
+        .count();
     assert!(train >= 20);
     let (mut sum_t, mut sum_r) = (0.0, 0.0);
     for s in &tests {
@@ -38,20 +41,36 @@ fn ten_test_episodes_match_the_papers_difficulty() {
         assert!(overlap >= 0.5, "{}: overlap {overlap}", s.name);
     }
     let (mean_t, mean_r) = (sum_t / 10.0, sum_r / 10.0);
-    assert!((mean_t - 1.66).abs() <= 0.10, "mean initial error {mean_t} m");
-    assert!((mean_r - 21.4).abs() <= 2.0, "mean initial error {mean_r} deg");
+    assert!(
+        (mean_t - 1.66).abs() <= 0.10,
+        "mean initial error {mean_t} m"
+    );
+    assert!(
+        (mean_r - 21.4).abs() <= 2.0,
+        "mean initial error {mean_r} deg"
+    );
 }
 
 #[test]
 fn exact_flow_warps_goal_onto_initial_on_every_benchmark_pair() {
     let k = Intrinsics::default();
-    for s in builtin::suite().into_iter().filter(|s| s.split == Split::Test) {
+    for s in builtin::suite()
+        .into_iter()
+        .filter(|s| s.split == Split::Test)
+    {
         let e = builtin_episode(&s.name, 0, &k).unwrap();
         let p = e.episode.poses;
         let renderer = Renderer::new(&e.scene).unwrap();
         let a = renderer.render(&p.world_from_initial, &k);
         let b = renderer.render(&p.world_from_goal, &k);
-        let flow = exact_flow(&a.depth, &p.world_from_initial, &b.depth, &p.world_from_goal, &k).unwrap();
+        let flow = exact_flow(
+            &a.depth,
+            &p.world_from_initial,
+            &b.depth,
+            &p.world_from_goal,
+            &k,
+        )
+        .unwrap();
         let (warped, mask) = warp_backward(&b.rgb, &flow);
         let ga = a.rgb.grey();
         let gw = warped.grey();

@@ -45,9 +45,15 @@ fn same_seed_same_episode_other_seed_other_noise() {
     let mut env = make_env(config);
     let a = rollout(&mut env, 7, 20);
     let b = rollout(&mut env, 7, 20);
-    assert!(a == b, "same seed must give bit-identical observations, rewards and poses");
+    assert!(
+        a == b,
+        "same seed must give bit-identical observations, rewards and poses"
+    );
     let c = rollout(&mut env, 8, 20);
-    assert!(a.iter().zip(c.iter()).any(|(x, y)| x.2 != y.2), "another seed changes the noise");
+    assert!(
+        a.iter().zip(c.iter()).any(|(x, y)| x.2 != y.2),
+        "another seed changes the noise"
+    );
 }
 
 #[test]
@@ -59,7 +65,10 @@ fn non_finite_command_is_an_error_and_changes_nothing() {
         assert!(matches!(r, Err(EnvError::NonFiniteCommand(_))));
     }
     let s = env.step(&Twist::ZERO).unwrap();
-    assert_eq!(s.info.step, 1, "the rejected commands did not count as steps");
+    assert_eq!(
+        s.info.step, 1,
+        "the rejected commands did not count as steps"
+    );
     assert_eq!(s.info.world_from_camera, info0.world_from_camera);
 }
 
@@ -67,11 +76,16 @@ fn non_finite_command_is_an_error_and_changes_nothing() {
 fn limits_saturate_and_are_reported() {
     let mut env = make_env(small_config());
     env.reset(0);
-    let s = env.step(&Twist::from_array([5.0, 0.0, 0.0, 0.0, 0.0, -3.0])).unwrap();
+    let s = env
+        .step(&Twist::from_array([5.0, 0.0, 0.0, 0.0, 0.0, -3.0]))
+        .unwrap();
     assert!(s.info.saturated);
     assert_eq!(s.info.limited.to_array(), [1.0, 0.0, 0.0, 0.0, 0.0, -1.0]);
     let moved = s.info.displacement_m;
-    assert!((moved - 1.0 / 240.0).abs() < 1e-4, "moved {moved} m in one 1/240 s step at 1 m/s");
+    assert!(
+        (moved - 1.0 / 240.0).abs() < 1e-4,
+        "moved {moved} m in one 1/240 s step at 1 m/s"
+    );
 }
 
 #[test]
@@ -87,7 +101,10 @@ fn reward_is_minus_photometric_error_and_goal_converges() {
     assert!(s.terminated && !s.truncated);
     assert_eq!(s.info.reason, Some(StopReason::Converged));
     assert_eq!(s.reward, -s.info.photometric_error);
-    assert!(env.step(&Twist::ZERO).is_err(), "stepping after the end is an error");
+    assert!(
+        env.step(&Twist::ZERO).is_err(),
+        "stepping after the end is an error"
+    );
 }
 
 #[test]
@@ -110,11 +127,26 @@ fn step_limit_truncates() {
 fn bad_config_is_rejected() {
     let e = builtin_episode(&first_test_scene(), 0, &Intrinsics::default()).unwrap();
     for config in [
-        EnvConfig { dt_s: 0.0, ..EnvConfig::default() },
-        EnvConfig { dt_s: f64::NAN, ..EnvConfig::default() },
-        EnvConfig { noise_sigma: -1.0, ..EnvConfig::default() },
-        EnvConfig { linear_limit_mps: 0.0, ..EnvConfig::default() },
-        EnvConfig { max_steps: 0, ..EnvConfig::default() },
+        EnvConfig {
+            dt_s: 0.0,
+            ..EnvConfig::default()
+        },
+        EnvConfig {
+            dt_s: f64::NAN,
+            ..EnvConfig::default()
+        },
+        EnvConfig {
+            noise_sigma: -1.0,
+            ..EnvConfig::default()
+        },
+        EnvConfig {
+            linear_limit_mps: 0.0,
+            ..EnvConfig::default()
+        },
+        EnvConfig {
+            max_steps: 0,
+            ..EnvConfig::default()
+        },
     ] {
         assert!(Env::new(&e.scene, e.episode.poses, config).is_err());
     }

@@ -44,15 +44,24 @@ pub fn agent_names() -> Vec<&'static str> {
 
 /// Build an agent by name; keys missing from `config` take their defaults.
 pub fn build_agent(name: &str, config: &toml::Table) -> Result<Box<dyn Agent>, AgentError> {
-    let entry = REGISTRY.iter().find(|e| e.name == name).ok_or_else(|| AgentError::Config {
-        field: "agent".into(),
-        message: format!("unknown agent `{name}`; known: {}", agent_names().join(", ")),
-    })?;
+    let entry = REGISTRY
+        .iter()
+        .find(|e| e.name == name)
+        .ok_or_else(|| AgentError::Config {
+            field: "agent".into(),
+            message: format!(
+                "unknown agent `{name}`; known: {}",
+                agent_names().join(", ")
+            ),
+        })?;
     (entry.build)(config)
 }
 
 /// Deserialize an agent's config from a TOML table, naming the agent on error.
-pub fn parse_config<C: serde::de::DeserializeOwned>(agent: &str, table: &toml::Table) -> Result<C, AgentError> {
+pub fn parse_config<C: serde::de::DeserializeOwned>(
+    agent: &str,
+    table: &toml::Table,
+) -> Result<C, AgentError> {
     toml::Value::Table(table.clone())
         .try_into()
         .map_err(|e: toml::de::Error| AgentError::Config {
@@ -71,6 +80,8 @@ pub fn finite_command(t: Twist, agent: &str) -> Result<Twist, AgentError> {
     if t.is_finite() {
         Ok(t)
     } else {
-        Err(AgentError::Degenerate(format!("{agent} computed a non-finite command")))
+        Err(AgentError::Degenerate(format!(
+            "{agent} computed a non-finite command"
+        )))
     }
 }

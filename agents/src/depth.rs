@@ -245,7 +245,9 @@ mod tests {
         };
         let dt = 1.0 / 240.0;
         let w = k.width as usize;
-        let depth: Vec<f64> = (0..k.pixel_count()).map(|i| 1.0 + (i % 7) as f64 * 0.4).collect();
+        let depth: Vec<f64> = (0..k.pixel_count())
+            .map(|i| 1.0 + (i % 7) as f64 * 0.4)
+            .collect();
         let flow = FlowField {
             width: k.width,
             height: k.height,
@@ -270,7 +272,11 @@ mod tests {
             .collect();
         errs.sort_by(f64::total_cmp);
         assert!(errs.len() > k.pixel_count() * 9 / 10);
-        assert!(errs[errs.len() / 2] < 1e-3, "median rel. error {}", errs[errs.len() / 2]);
+        assert!(
+            errs[errs.len() / 2] < 1e-3,
+            "median rel. error {}",
+            errs[errs.len() / 2]
+        );
     }
 
     #[test]
@@ -289,7 +295,11 @@ mod tests {
         let cfg = DepthConfig::default();
         let est = flow_depth(&flow, &pure_rotation, 1.0 / 240.0, &k, &cfg, None).unwrap();
         assert!(est.fallback);
-        assert!(est.depth_m().iter().all(|&d| (f64::from(d) - cfg.constant_depth_m).abs() < 1e-5));
+        assert!(
+            est.depth_m()
+                .iter()
+                .all(|&d| (f64::from(d) - cfg.constant_depth_m).abs() < 1e-5)
+        );
         let prev = DepthEstimate::constant(&k, 3.0);
         let est = flow_depth(&flow, &Twist::ZERO, 1.0 / 240.0, &k, &cfg, Some(&prev)).unwrap();
         assert!(est.fallback && (est.depth_m()[0] - 3.0).abs() < 1e-5);

@@ -23,8 +23,22 @@ const ROWS_PER_CHUNK: usize = 16;
 #[inline]
 pub fn interaction_rows(x: f64, y: f64, rho: f64, fx: f64, fy: f64) -> ([f64; 6], [f64; 6]) {
     (
-        [-rho * fx, 0.0, x * rho * fx, x * y * fx, -(1.0 + x * x) * fx, y * fx],
-        [0.0, -rho * fy, y * rho * fy, (1.0 + y * y) * fy, -x * y * fy, -x * fy],
+        [
+            -rho * fx,
+            0.0,
+            x * rho * fx,
+            x * y * fx,
+            -(1.0 + x * x) * fx,
+            y * fx,
+        ],
+        [
+            0.0,
+            -rho * fy,
+            y * rho * fy,
+            (1.0 + y * y) * fy,
+            -x * y * fy,
+            -x * fy,
+        ],
     )
 }
 

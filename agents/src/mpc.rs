@@ -70,10 +70,17 @@ impl MpcConfig {
         if self.execute_index >= self.horizon {
             return bad(
                 "execute_index",
-                format!("{} must be below the horizon {}", self.execute_index, self.horizon),
+                format!(
+                    "{} must be below the horizon {}",
+                    self.execute_index, self.horizon
+                ),
             );
         }
-        if self.velocity_scale.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+        if self
+            .velocity_scale
+            .iter()
+            .any(|v| !(v.is_finite() && *v > 0.0))
+        {
             return bad("velocity_scale", "components must be finite and > 0".into());
         }
         let lr = self.adam.learning_rate;
@@ -176,6 +183,92 @@ impl<N: ControlNetwork> MpcOptimizer<N> {
     }
 }
 
+/// An MPC agent around any control network: perception, planning, execution.
+pub struct MpcAgent<N: ControlNetwork> {
+    name: &'static str,
+    pub config: MpcConfig,
+    perception: crate::percept::Perception,
+    make_network: Box<dyn Fn(u64) -> N + Send>,
+    optimizer: MpcOptimizer<N>,
+    last_command: Option<mpcvs_env::Twist>,
+    initial_velocity: Velocity,
+    /// The last plan, for diagnostics.
+    pub last_plan: Option<Plan>,
+}
+
+impl<N: ControlNetwork> MpcAgent<N> {
+    pub fn new(
+        name: &'static str,
+        config: MpcConfig,
+        perception: crate::percept::PerceptionConfig,
+        make_network: Box<dyn Fn(u64) -> N + Send>,
+    ) -> Result<Self, AgentError> {
+        config.validate()?;
+        let perception = crate::percept::Perception::new(perception)?;
+        let optimizer = MpcOptimizer::new(make_network(0), config.adam.clone());
+        let mut agent = MpcAgent {
+            name,
+            config,
+            perception,
+            make_network,
+            optimizer,
+            last_command: None,
+            initial_velocity: [0.0; 6],
+            last_plan: None,
+        };
+        agent.reset(0);
+        Ok(agent)
+    }
+
+    pub fn perception_config(&self) -> &crate::percept::PerceptionConfig {
+        self.perception.config()
+    }
+
+    /// Start over: fresh seeded weights, optimiser state and v0.
+    pub fn reset(&mut self, seed: u64) {
+        use rand::rngs::StdRng;
+        use rand::{RngExt, SeedableRng};
+        self.optimizer = MpcOptimizer::new((self.make_network)(seed), self.config.adam.clone());
+        self.perception.reset();
+        self.last_command = None;
+        self.last_plan = None;
+        let mut rng = StdRng::seed_from_u64(seed ^ 0x0F0F_F0F0);
+        let m = self.config.initial_velocity;
+        self.initial_velocity = std::array::from_fn(|_| {
+            if m > 0.0 {
+                rng.random_range(-m..m)
+            } else {
+                0.0
+            }
+        });
+    }
+
+    /// One MPC step.
+    pub fn act(&mut self, obs: &mpcvs_env::Observation) -> Result<mpcvs_env::Twist, AgentError> {
+        let p = self.perception.perceive(obs, self.last_command.as_ref())?;
+        let scale = self.config.velocity_scale;
+        let previous: Velocity = match &self.last_command {
+            Some(t) => {
+                let a = t.to_array();
+                std::array::from_fn(|k| (a[k] / scale[k]).clamp(-1.0, 1.0))
+            }
+            None => self.initial_velocity,
+        };
+        let plan = self
+            .optimizer
+            .plan(&p.form, &previous, obs.dt_s, &self.config);
+        let v = plan
+            .velocities
+            .get(self.config.execute_index)
+            .copied()
+            .ok_or_else(|| AgentError::Degenerate("empty plan".into()))?;
+        let t = crate::agent::finite_command(mpcvs_env::Twist::from_array(v), self.name)?;
+        self.last_plan = Some(plan);
+        self.last_command = Some(t);
+        Ok(t)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -246,90 +339,15 @@ mod tests {
     #[test]
     fn planning_reduces_the_loss() {
         let form = random_form(5);
-        let mut opt = MpcOptimizer::new(Lstm::new(2, 16, 5, 1), AdamConfig {
-            learning_rate: 1e-2,
-            ..AdamConfig::default()
-        });
+        let mut opt = MpcOptimizer::new(
+            Lstm::new(2, 16, 5, 1),
+            AdamConfig {
+                learning_rate: 1e-2,
+                ..AdamConfig::default()
+            },
+        );
         let config = MpcConfig::default();
         let plan = opt.plan(&form, &[0.0; 6], 0.05, &config);
         assert!(plan.loss_after < plan.loss_before, "{plan:?}");
-    }
-}
-
-/// An MPC agent around any control network: perception, planning, execution.
-pub struct MpcAgent<N: ControlNetwork> {
-    name: &'static str,
-    pub config: MpcConfig,
-    perception: crate::percept::Perception,
-    make_network: Box<dyn Fn(u64) -> N + Send>,
-    optimizer: MpcOptimizer<N>,
-    last_command: Option<mpcvs_env::Twist>,
-    initial_velocity: Velocity,
-    /// The last plan, for diagnostics.
-    pub last_plan: Option<Plan>,
-}
-
-impl<N: ControlNetwork> MpcAgent<N> {
-    pub fn new(
-        name: &'static str,
-        config: MpcConfig,
-        perception: crate::percept::PerceptionConfig,
-        make_network: Box<dyn Fn(u64) -> N + Send>,
-    ) -> Result<Self, AgentError> {
-        config.validate()?;
-        let perception = crate::percept::Perception::new(perception)?;
-        let optimizer = MpcOptimizer::new(make_network(0), config.adam.clone());
-        let mut agent = MpcAgent {
-            name,
-            config,
-            perception,
-            make_network,
-            optimizer,
-            last_command: None,
-            initial_velocity: [0.0; 6],
-            last_plan: None,
-        };
-        agent.reset(0);
-        Ok(agent)
-    }
-
-    pub fn perception_config(&self) -> &crate::percept::PerceptionConfig {
-        self.perception.config()
-    }
-
-    /// Start over: fresh seeded weights, optimiser state and v0.
-    pub fn reset(&mut self, seed: u64) {
-        use rand::rngs::StdRng;
-        use rand::{RngExt, SeedableRng};
-        self.optimizer = MpcOptimizer::new((self.make_network)(seed), self.config.adam.clone());
-        self.perception.reset();
-        self.last_command = None;
-        self.last_plan = None;
-        let mut rng = StdRng::seed_from_u64(seed ^ 0x0F0F_F0F0);
-        let m = self.config.initial_velocity;
-        self.initial_velocity = std::array::from_fn(|_| if m > 0.0 { rng.random_range(-m..m) } else { 0.0 });
-    }
-
-    /// One MPC step.
-    pub fn act(&mut self, obs: &mpcvs_env::Observation) -> Result<mpcvs_env::Twist, AgentError> {
-        let p = self.perception.perceive(obs, self.last_command.as_ref())?;
-        let scale = self.config.velocity_scale;
-        let previous: Velocity = match &self.last_command {
-            Some(t) => {
-                let a = t.to_array();
-                std::array::from_fn(|k| (a[k] / scale[k]).clamp(-1.0, 1.0))
-            }
-            None => self.initial_velocity,
-        };
-        let plan = self.optimizer.plan(&p.form, &previous, obs.dt_s, &self.config);
-        let v = plan
-            .velocities
-            .get(self.config.execute_index)
-            .copied()
-            .ok_or_else(|| AgentError::Degenerate("empty plan".into()))?;
-        let t = crate::agent::finite_command(mpcvs_env::Twist::from_array(v), self.name)?;
-        self.last_plan = Some(plan);
-        self.last_command = Some(t);
-        Ok(t)
     }
 }

@@ -89,7 +89,11 @@ impl Perception {
 
     /// Perceive `observation`; `executed` is the twist commanded since the
     /// previous observation (None on the first step).
-    pub fn perceive(&mut self, obs: &Observation, executed: Option<&Twist>) -> Result<Percept, AgentError> {
+    pub fn perceive(
+        &mut self,
+        obs: &Observation,
+        executed: Option<&Twist>,
+    ) -> Result<Percept, AgentError> {
         let k = obs.intrinsics;
         let flow_to_goal = match self.config.flow {
             FlowKind::Exact => obs.privileged.flow_to_goal.clone().ok_or_else(|| {
@@ -97,7 +101,12 @@ impl Perception {
             })?,
         };
         let depth = self.depth(obs, executed, &k)?;
-        let form = FlowQuadraticForm::from_flow(&flow_to_goal, &depth.inverse_depth_per_m, &depth.valid, &k)?;
+        let form = FlowQuadraticForm::from_flow(
+            &flow_to_goal,
+            &depth.inverse_depth_per_m,
+            &depth.valid,
+            &k,
+        )?;
         if form.pixel_count == 0 {
             return Err(AgentError::Degenerate(
                 "no pixel has both valid flow and valid depth".into(),
@@ -116,7 +125,12 @@ impl Perception {
         })
     }
 
-    fn depth(&self, obs: &Observation, executed: Option<&Twist>, k: &Intrinsics) -> Result<DepthEstimate, AgentError> {
+    fn depth(
+        &self,
+        obs: &Observation,
+        executed: Option<&Twist>,
+        k: &Intrinsics,
+    ) -> Result<DepthEstimate, AgentError> {
         let cfg = &self.config.depth;
         match cfg.kind {
             DepthKind::Exact => {
@@ -141,7 +155,12 @@ impl Perception {
     }
 
     /// `F(I_t, I_{t-1})` from the configured flow source.
-    fn flow_to_previous(&self, obs: &Observation, prev: &PreviousFrame, k: &Intrinsics) -> Result<FlowField, AgentError> {
+    fn flow_to_previous(
+        &self,
+        obs: &Observation,
+        prev: &PreviousFrame,
+        k: &Intrinsics,
+    ) -> Result<FlowField, AgentError> {
         match self.config.flow {
             FlowKind::Exact => {
                 let d = &obs.privileged.depth;
@@ -151,8 +170,14 @@ impl Perception {
                     depth_m: prev.depth_m.clone(),
                     valid: prev.depth_valid.clone(),
                 };
-                exact_flow(d, &obs.privileged.world_from_camera, &prev_depth, &prev.world_from_camera, k)
-                    .map_err(|e| AgentError::Input(e.to_string()))
+                exact_flow(
+                    d,
+                    &obs.privileged.world_from_camera,
+                    &prev_depth,
+                    &prev.world_from_camera,
+                    k,
+                )
+                .map_err(|e| AgentError::Input(e.to_string()))
             }
         }
     }

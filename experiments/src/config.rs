@@ -70,11 +70,13 @@ impl Default for ExperimentConfig {
 impl ExperimentConfig {
     pub fn load(path: &Path) -> Result<Self, CliError> {
         let text = std::fs::read_to_string(path).map_err(|e| CliError::io(path, e))?;
-        toml::from_str(&text).map_err(|e| CliError::Usage(format!("{}: {}", path.display(), e.message())))
+        toml::from_str(&text)
+            .map_err(|e| CliError::Usage(format!("{}: {}", path.display(), e.message())))
     }
 
     pub fn to_toml(&self) -> Result<String, CliError> {
-        toml::to_string_pretty(self).map_err(|e| CliError::Usage(format!("cannot encode the configuration: {e}")))
+        toml::to_string_pretty(self)
+            .map_err(|e| CliError::Usage(format!("cannot encode the configuration: {e}")))
     }
 
     /// An agent's table with the experiment-wide flow and depth filled in
@@ -85,12 +87,14 @@ impl ExperimentConfig {
             .entry("perception")
             .or_insert_with(|| toml::Value::Table(toml::Table::new()));
         if let Some(p) = perception.as_table_mut() {
-            p.entry("flow").or_insert_with(|| toml::Value::String(self.flow.clone()));
+            p.entry("flow")
+                .or_insert_with(|| toml::Value::String(self.flow.clone()));
             let depth = p
                 .entry("depth")
                 .or_insert_with(|| toml::Value::Table(toml::Table::new()));
             if let Some(d) = depth.as_table_mut() {
-                d.entry("kind").or_insert_with(|| toml::Value::String(self.depth.clone()));
+                d.entry("kind")
+                    .or_insert_with(|| toml::Value::String(self.depth.clone()));
             }
         }
         t

@@ -71,7 +71,14 @@ pub fn text_width(text: &str, scale: u32) -> u32 {
 }
 
 /// Draw `text` with its top-left corner at `(x, y)`.
-pub fn draw_text(img: &mut mpcvs_env::RgbImage, x: i64, y: i64, text: &str, scale: u32, rgb: [u8; 3]) {
+pub fn draw_text(
+    img: &mut mpcvs_env::RgbImage,
+    x: i64,
+    y: i64,
+    text: &str,
+    scale: u32,
+    rgb: [u8; 3],
+) {
     let s = i64::from(scale.max(1));
     for (n, c) in text.chars().enumerate() {
         let rows = glyph(c);

@@ -119,7 +119,12 @@ pub fn render(chart: &Chart) -> RgbImage {
         .iter()
         .flat_map(|s| s.points.iter())
         .filter(|p| p.0.is_finite() && p.1.is_finite());
-    let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for &(x, y) in pts {
         x_lo = x_lo.min(x);
         x_hi = x_hi.max(x);
@@ -164,7 +169,14 @@ pub fn render(chart: &Chart) -> RgbImage {
         let (x, _) = map(xt, 0.0);
         line(&mut img, (x, py0), (x, py1), GRID_RGB);
         let label = format_tick(xt);
-        draw_text(&mut img, x as i64 - i64::from(text_width(&label, 1)) / 2, py1 as i64 + 6, &label, 1, AXIS_RGB);
+        draw_text(
+            &mut img,
+            x as i64 - i64::from(text_width(&label, 1)) / 2,
+            py1 as i64 + 6,
+            &label,
+            1,
+            AXIS_RGB,
+        );
         xt += xs;
     }
     let ys = nice_step(y_hi - y_lo);
@@ -172,8 +184,19 @@ pub fn render(chart: &Chart) -> RgbImage {
     while yt <= y_hi + 1e-9 {
         let y = py1 - (yt - y_lo) / (y_hi - y_lo) * (py1 - py0);
         line(&mut img, (px0, y), (px1, y), GRID_RGB);
-        let label = if chart.log_y { format_tick(10f64.powf(yt)) } else { format_tick(yt) };
-        draw_text(&mut img, px0 as i64 - 6 - i64::from(text_width(&label, 1)), y as i64 - 3, &label, 1, AXIS_RGB);
+        let label = if chart.log_y {
+            format_tick(10f64.powf(yt))
+        } else {
+            format_tick(yt)
+        };
+        draw_text(
+            &mut img,
+            px0 as i64 - 6 - i64::from(text_width(&label, 1)),
+            y as i64 - 3,
+            &label,
+            1,
+            AXIS_RGB,
+        );
         yt += ys;
     }
     line(&mut img, (px0, py1), (px1, py1), AXIS_RGB);
@@ -194,14 +217,36 @@ pub fn render(chart: &Chart) -> RgbImage {
         {
             for t in 0..32 {
                 let ang = f64::from(t) / 32.0 * std::f64::consts::TAU;
-                put(&mut img, (a.0 + 5.0 * ang.cos()) as i64, (a.1 + 5.0 * ang.sin()) as i64, s.rgb);
+                put(
+                    &mut img,
+                    (a.0 + 5.0 * ang.cos()) as i64,
+                    (a.1 + 5.0 * ang.sin()) as i64,
+                    s.rgb,
+                );
             }
-            line(&mut img, (b.0 - 5.0, b.1 - 5.0), (b.0 + 5.0, b.1 + 5.0), s.rgb);
-            line(&mut img, (b.0 - 5.0, b.1 + 5.0), (b.0 + 5.0, b.1 - 5.0), s.rgb);
+            line(
+                &mut img,
+                (b.0 - 5.0, b.1 - 5.0),
+                (b.0 + 5.0, b.1 + 5.0),
+                s.rgb,
+            );
+            line(
+                &mut img,
+                (b.0 - 5.0, b.1 + 5.0),
+                (b.0 + 5.0, b.1 - 5.0),
+                s.rgb,
+            );
         }
     }
     // Labels and legend.
-    draw_text(&mut img, (i64::from(w) - i64::from(text_width(&chart.title, 2))) / 2, 6, &chart.title, 2, AXIS_RGB);
+    draw_text(
+        &mut img,
+        (i64::from(w) - i64::from(text_width(&chart.title, 2))) / 2,
+        6,
+        &chart.title,
+        2,
+        AXIS_RGB,
+    );
     draw_text(
         &mut img,
         (px0 + px1) as i64 / 2 - i64::from(text_width(&chart.x_label, 1)) / 2,
@@ -214,7 +259,12 @@ pub fn render(chart: &Chart) -> RgbImage {
     let mut ly = py0 as i64 + 6;
     for s in chart.series.iter().filter(|s| !s.label.is_empty()) {
         let lx = px1 as i64 - i64::from(text_width(&s.label, 1)) - 24;
-        line(&mut img, (lx as f64, ly as f64 + 3.0), (lx as f64 + 14.0, ly as f64 + 3.0), s.rgb);
+        line(
+            &mut img,
+            (lx as f64, ly as f64 + 3.0),
+            (lx as f64 + 14.0, ly as f64 + 3.0),
+            s.rgb,
+        );
         draw_text(&mut img, lx + 18, ly, &s.label, 1, AXIS_RGB);
         ly += i64::from(HEIGHT_PX) + 5;
     }

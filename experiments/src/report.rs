@@ -88,11 +88,18 @@ pub fn write_reports(c: &ExperimentConfig, out: &Path) -> Result<(), CliError> {
     Ok(())
 }
 
-fn write_table(c: &ExperimentConfig, out: &Path, runs: &BTreeMap<String, AgentRuns>) -> Result<(), CliError> {
+fn write_table(
+    c: &ExperimentConfig,
+    out: &Path,
+    runs: &BTreeMap<String, AgentRuns>,
+) -> Result<(), CliError> {
     let any: Vec<&Summary> = runs.values().flat_map(|r| r.summaries.iter()).collect();
     let mut per_scene_init: BTreeMap<String, (f64, f64, usize)> = BTreeMap::new();
     for s in &any {
-        per_scene_init.insert(s.scene.clone(), (s.init_t_error_m, s.init_r_error_deg, s.lower_bound_steps));
+        per_scene_init.insert(
+            s.scene.clone(),
+            (s.init_t_error_m, s.init_r_error_deg, s.lower_bound_steps),
+        );
     }
     let init_t = mean(per_scene_init.values().map(|v| v.0));
     let init_r = mean(per_scene_init.values().map(|v| v.1));
@@ -161,17 +168,20 @@ fn write_table(c: &ExperimentConfig, out: &Path, runs: &BTreeMap<String, AgentRu
     for (scene, (t, r, b)) in &per_scene_init {
         md.push_str(&format!("| {scene} | {t:.3}, {r:.2} | {b} |"));
         for run in runs.values() {
-            let cell = run
-                .summaries
-                .iter()
-                .find(|s| &s.scene == scene)
-                .map_or("".to_string(), |s| {
-                    if s.converged {
-                        format!("{} ({:.3} m, {:.2} deg)", s.iterations, s.t_error_m, s.r_error_deg)
-                    } else {
-                        format!("- ({})", s.reason.split(':').next().unwrap_or(""))
-                    }
-                });
+            let cell =
+                run.summaries
+                    .iter()
+                    .find(|s| &s.scene == scene)
+                    .map_or("".to_string(), |s| {
+                        if s.converged {
+                            format!(
+                                "{} ({:.3} m, {:.2} deg)",
+                                s.iterations, s.t_error_m, s.r_error_deg
+                            )
+                        } else {
+                            format!("- ({})", s.reason.split(':').next().unwrap_or(""))
+                        }
+                    });
             md.push_str(&format!(" {cell} |"));
         }
         md.push('\n');
@@ -195,7 +205,11 @@ fn save(out: &Path, name: &str, img: &RgbImage) -> Result<(), CliError> {
     std::fs::rename(&tmp, &dst).map_err(|e| CliError::io(&dst, e))
 }
 
-fn write_error_plot(out: &Path, runs: &BTreeMap<String, AgentRuns>, scenes: &[String]) -> Result<(), CliError> {
+fn write_error_plot(
+    out: &Path,
+    runs: &BTreeMap<String, AgentRuns>,
+    scenes: &[String],
+) -> Result<(), CliError> {
     let mut panels = Vec::new();
     let mut mean_chart = Chart::new("PHOTOMETRIC ERROR, MEAN OVER SCENES", "iteration", "E");
     mean_chart.log_y = true;
@@ -204,7 +218,10 @@ fn write_error_plot(out: &Path, runs: &BTreeMap<String, AgentRuns>, scenes: &[St
         let points: Vec<(f64, f64)> = (0..longest)
             .map(|i| {
                 // Finished episodes keep their final error.
-                let vals = r.steps.iter().filter_map(|s| s.get(i.min(s.len().saturating_sub(1))));
+                let vals = r
+                    .steps
+                    .iter()
+                    .filter_map(|s| s.get(i.min(s.len().saturating_sub(1))));
                 let m = mean(vals.map(|s| s.photometric_error)).unwrap_or(f64::NAN);
                 ((i + 1) as f64, m)
             })
@@ -226,7 +243,10 @@ fn write_error_plot(out: &Path, runs: &BTreeMap<String, AgentRuns>, scenes: &[St
                 chart.series.push(Series {
                     label: label.clone(),
                     rgb: PALETTE[k % PALETTE.len()],
-                    points: r.steps[i].iter().map(|s| (s.step as f64, s.photometric_error)).collect(),
+                    points: r.steps[i]
+                        .iter()
+                        .map(|s| (s.step as f64, s.photometric_error))
+                        .collect(),
                     mark_ends: false,
                 });
             }
@@ -237,11 +257,18 @@ fn write_error_plot(out: &Path, runs: &BTreeMap<String, AgentRuns>, scenes: &[St
     save(out, "photometric_error.png", &image_grid(&refs, 3, 6))
 }
 
-fn write_trajectories(out: &Path, runs: &BTreeMap<String, AgentRuns>, scenes: &[String]) -> Result<(), CliError> {
+fn write_trajectories(
+    out: &Path,
+    runs: &BTreeMap<String, AgentRuns>,
+    scenes: &[String],
+) -> Result<(), CliError> {
     let mut panels = Vec::new();
     for scene in scenes {
         let name = scene_dir(scene);
-        for (view, (ax, ay)) in [("FROM ABOVE", ("x (m)", "y (m)")), ("FROM THE SIDE", ("x (m)", "z (m)"))] {
+        for (view, (ax, ay)) in [
+            ("FROM ABOVE", ("x (m)", "y (m)")),
+            ("FROM THE SIDE", ("x (m)", "z (m)")),
+        ] {
             let mut chart = Chart::new(&format!("{name} {view}"), ax, ay);
             chart.equal_aspect = true;
             chart.width_px = 420;
@@ -278,7 +305,13 @@ pub fn thumbnail(img: &RgbImage, max_w: u32) -> RgbImage {
                 let mut s = 0u32;
                 for dy in 0..f as usize {
                     for dx in 0..f as usize {
-                        s += u32::from(img.rgb[((y * f as usize + dy) * img.width as usize + x * f as usize + dx) * 3 + c]);
+                        s += u32::from(
+                            img.rgb[((y * f as usize + dy) * img.width as usize
+                                + x * f as usize
+                                + dx)
+                                * 3
+                                + c],
+                        );
                     }
                 }
                 t.rgb[(y * w as usize + x) * 3 + c] = (s / (f * f)) as u8;
@@ -288,18 +321,30 @@ pub fn thumbnail(img: &RgbImage, max_w: u32) -> RgbImage {
     t
 }
 
-fn write_final_grid(c: &ExperimentConfig, out: &Path, runs: &BTreeMap<String, AgentRuns>) -> Result<(), CliError> {
+fn write_final_grid(
+    c: &ExperimentConfig,
+    out: &Path,
+    runs: &BTreeMap<String, AgentRuns>,
+) -> Result<(), CliError> {
     let mut cells = Vec::new();
     let columns = runs.len() + 1;
     for scene in &c.scenes {
         let r = resolve(scene, &c.env.intrinsics)?;
         let renderer = Renderer::new(&r.scene)?;
-        let goal = renderer.render(&r.poses.world_from_goal, &c.env.intrinsics).rgb;
+        let goal = renderer
+            .render(&r.poses.world_from_goal, &c.env.intrinsics)
+            .rgb;
         cells.push(thumbnail(&goal, THUMB_MAX_WIDTH_PX));
         for label in runs.keys() {
-            let p = out.join("runs").join(label).join(scene_dir(scene)).join("final.png");
+            let p = out
+                .join("runs")
+                .join(label)
+                .join(scene_dir(scene))
+                .join("final.png");
             let cell = match load_png(&p) {
-                Ok(img) => abs_diff(&img, &goal).map(|d| thumbnail(&d, THUMB_MAX_WIDTH_PX)).unwrap_or_else(|_| RgbImage::new(1, 1)),
+                Ok(img) => abs_diff(&img, &goal)
+                    .map(|d| thumbnail(&d, THUMB_MAX_WIDTH_PX))
+                    .unwrap_or_else(|_| RgbImage::new(1, 1)),
                 Err(_) => RgbImage::new(1, 1),
             };
             cells.push(cell);
@@ -317,10 +362,19 @@ fn write_flow_examples(c: &ExperimentConfig, out: &Path) -> Result<(), CliError>
         let renderer = Renderer::new(&r.scene)?;
         let a = renderer.render(&r.poses.world_from_initial, &k);
         let b = renderer.render(&r.poses.world_from_goal, &k);
-        let flow = exact_flow(&a.depth, &r.poses.world_from_initial, &b.depth, &r.poses.world_from_goal, &k)?;
+        let flow = exact_flow(
+            &a.depth,
+            &r.poses.world_from_initial,
+            &b.depth,
+            &r.poses.world_from_goal,
+            &k,
+        )?;
         cells.push(thumbnail(&a.rgb, THUMB_MAX_WIDTH_PX * 2));
         cells.push(thumbnail(&b.rgb, THUMB_MAX_WIDTH_PX * 2));
-        cells.push(thumbnail(&flow_to_color(&flow, None), THUMB_MAX_WIDTH_PX * 2));
+        cells.push(thumbnail(
+            &flow_to_color(&flow, None),
+            THUMB_MAX_WIDTH_PX * 2,
+        ));
     }
     let refs: Vec<&RgbImage> = cells.iter().collect();
     save(out, "flow_examples.png", &image_grid(&refs, 3, 4))

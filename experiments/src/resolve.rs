@@ -22,7 +22,10 @@ pub struct Resolved {
 /// Resolve a built-in scene name or a path to an episode TOML file.
 pub fn resolve(arg: &str, default_k: &Intrinsics) -> Result<Resolved, CliError> {
     let path = Path::new(arg);
-    if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("toml")) {
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("toml"))
+    {
         return resolve_file(path, default_k);
     }
     let e = builtin_episode(arg, 0, default_k)?;

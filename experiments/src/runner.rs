@@ -71,7 +71,10 @@ pub struct EpisodeResult {
 pub fn run_episode(agent: &mut dyn Agent, env: &mut Env, scene: &str, seed: u64) -> EpisodeResult {
     agent.reset(seed);
     let (mut obs, info) = env.reset(seed);
-    let (init_t, init_r) = pose_error(&env.poses().world_from_initial, &env.poses().world_from_goal);
+    let (init_t, init_r) = pose_error(
+        &env.poses().world_from_initial,
+        &env.poses().world_from_goal,
+    );
     let mut steps = Vec::new();
     let mut traj_length_m = 0.0;
     let mut last = info;
@@ -140,7 +143,13 @@ pub fn run_episode(agent: &mut dyn Agent, env: &mut Env, scene: &str, seed: u64)
         }
     }
     let iterations = steps.len();
-    let per = |t: f64| if iterations > 0 { t / iterations as f64 } else { 0.0 };
+    let per = |t: f64| {
+        if iterations > 0 {
+            t / iterations as f64
+        } else {
+            0.0
+        }
+    };
     EpisodeResult {
         summary: Summary {
             agent: agent.name().to_string(),

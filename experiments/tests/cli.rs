@@ -24,7 +24,11 @@ fn first_test_scene() -> String {
 
 fn mpcvs_scenes_first_test() -> String {
     let out = mpcvs(&["scenes", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     v.as_array()
         .unwrap()
@@ -60,8 +64,20 @@ fn scenes_json_lists_the_suite() {
 fn render_flow_and_episode_write_their_files() {
     let scene = first_test_scene();
     let dir = temp_dir("render");
-    let out = mpcvs(&["render", "--scene", &scene, "--view", "goal", "--out", dir.to_str().unwrap()]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = mpcvs(&[
+        "render",
+        "--scene",
+        &scene,
+        "--view",
+        "goal",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for f in ["rgb.png", "depth.pfm", "depth.png", "pose.json"] {
         assert!(dir.join(f).exists(), "{f}");
     }
@@ -77,14 +93,22 @@ fn render_flow_and_episode_write_their_files() {
     assert_eq!((rgb.width, rgb.height), (512, 384));
 
     let out = mpcvs(&["flow", "--scene", &scene, "--out", dir.to_str().unwrap()]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let flow = mpcvs_env::io::read_flo(&dir.join("flow.flo")).unwrap();
     assert_eq!((flow.width, flow.height), (512, 384));
     assert!(flow.valid.iter().any(|v| *v));
     assert!(dir.join("flow.png").exists() && dir.join("valid.png").exists());
 
     let out = mpcvs(&["episode", "--scene", &scene, "--out", dir.to_str().unwrap()]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let grid = mpcvs_env::io::load_png(&dir.join("episode.png")).unwrap();
     assert!(grid.width >= 3 * 512);
 }
@@ -94,7 +118,10 @@ fn assert_fails_mentioning(args: &[&str], needles: &[&str]) {
     assert!(!out.status.success(), "{args:?} should fail");
     let err = String::from_utf8_lossy(&out.stderr);
     for n in needles {
-        assert!(err.contains(n), "{args:?}: stderr `{err}` should mention `{n}`");
+        assert!(
+            err.contains(n),
+            "{args:?}: stderr `{err}` should mention `{n}`"
+        );
     }
 }
 
@@ -102,8 +129,14 @@ fn assert_fails_mentioning(args: &[&str], needles: &[&str]) {
 fn bad_input_exits_non_zero_with_a_message() {
     let dir = temp_dir("bad");
     let d = dir.to_str().unwrap();
-    assert_fails_mentioning(&["render", "--scene", "no-such-room", "--out", d], &["no-such-room"]);
-    assert_fails_mentioning(&["render", "--scene", "x", "--view", "sideways", "--out", d], &["sideways"]);
+    assert_fails_mentioning(
+        &["render", "--scene", "no-such-room", "--out", d],
+        &["no-such-room"],
+    );
+    assert_fails_mentioning(
+        &["render", "--scene", "x", "--view", "sideways", "--out", d],
+        &["sideways"],
+    );
     let missing = dir.join("missing.toml");
     assert_fails_mentioning(
         &["render", "--scene", missing.to_str().unwrap(), "--out", d],
@@ -111,7 +144,10 @@ fn bad_input_exits_non_zero_with_a_message() {
     );
     let garbage = dir.join("garbage.toml");
     std::fs::write(&garbage, "this is [not toml").unwrap();
-    assert_fails_mentioning(&["flow", "--scene", garbage.to_str().unwrap(), "--out", d], &["garbage.toml"]);
+    assert_fails_mentioning(
+        &["flow", "--scene", garbage.to_str().unwrap(), "--out", d],
+        &["garbage.toml"],
+    );
     assert_fails_mentioning(&["scenes", "--bogus"], &["--bogus"]);
     let _ = Path::new(d);
 }

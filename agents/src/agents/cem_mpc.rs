@@ -9,10 +9,10 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use crate::AgentError;
 use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
 use crate::interaction::FlowQuadraticForm;
 use crate::percept::{Perception, PerceptionConfig};
-use crate::AgentError;
 
 pub const NAME: &str = "cem-mpc";
 
@@ -63,7 +63,11 @@ pub struct CemMpc {
 
 impl CemMpc {
     pub fn new(config: CemConfig) -> Result<Self, AgentError> {
-        if config.horizon == 0 || config.samples == 0 || config.elites == 0 || config.elites > config.samples {
+        if config.horizon == 0
+            || config.samples == 0
+            || config.elites == 0
+            || config.elites > config.samples
+        {
             return Err(AgentError::Config {
                 field: NAME.into(),
                 message: format!(
@@ -73,7 +77,10 @@ impl CemMpc {
             });
         }
         if !(config.initial_std.is_finite() && config.initial_std > 0.0)
-            || config.velocity_scale.iter().any(|v| !(v.is_finite() && *v > 0.0))
+            || config
+                .velocity_scale
+                .iter()
+                .any(|v| !(v.is_finite() && *v > 0.0))
         {
             return Err(AgentError::Config {
                 field: NAME.into(),
@@ -123,8 +130,12 @@ impl CemMpc {
             let elites: Vec<usize> = costs[..c.elites].iter().map(|e| e.1).collect();
             for k in 0..t {
                 for a in 0..6 {
-                    let m = elites.iter().map(|&e| samples[e][k][a]).sum::<f64>() / elites.len() as f64;
-                    let var = elites.iter().map(|&e| (samples[e][k][a] - m).powi(2)).sum::<f64>()
+                    let m =
+                        elites.iter().map(|&e| samples[e][k][a]).sum::<f64>() / elites.len() as f64;
+                    let var = elites
+                        .iter()
+                        .map(|&e| (samples[e][k][a] - m).powi(2))
+                        .sum::<f64>()
                         / elites.len() as f64;
                     mean[k][a] = m;
                     std[k][a] = var.sqrt();
@@ -153,7 +164,10 @@ impl Agent for CemMpc {
         let mean = self.optimise(&p.form, obs.dt_s);
         let first = mean.first().copied().unwrap_or([0.0; 6]);
         let scale = self.config.velocity_scale;
-        let t = finite_command(Twist::from_array(std::array::from_fn(|a| first[a] * scale[a])), NAME)?;
+        let t = finite_command(
+            Twist::from_array(std::array::from_fn(|a| first[a] * scale[a])),
+            NAME,
+        )?;
         self.last_command = Some(t);
         Ok(t)
     }

@@ -5,9 +5,9 @@ use mpcvs_env::{Observation, Twist};
 use nalgebra::{Matrix6, Vector6};
 use serde::{Deserialize, Serialize};
 
+use crate::AgentError;
 use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
 use crate::percept::{Perception, PerceptionConfig};
-use crate::AgentError;
 
 pub const NAME: &str = "dfvs";
 
@@ -67,7 +67,11 @@ impl Dfvs {
 }
 
 /// Solve `(H + mu diag(H)) s = g`; an error if the system is singular.
-pub fn damped_solve(h: &Matrix6<f64>, g: &Vector6<f64>, mu: f64) -> Result<Vector6<f64>, AgentError> {
+pub fn damped_solve(
+    h: &Matrix6<f64>,
+    g: &Vector6<f64>,
+    mu: f64,
+) -> Result<Vector6<f64>, AgentError> {
     let mut a = *h;
     for i in 0..6 {
         a[(i, i)] *= 1.0 + mu;

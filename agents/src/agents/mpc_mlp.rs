@@ -4,11 +4,11 @@
 use mpcvs_env::{Observation, Twist};
 use serde::{Deserialize, Serialize};
 
+use crate::AgentError;
 use crate::agent::{Agent, AgentEntry, config_table, parse_config};
 use crate::mpc::{MpcAgent, MpcConfig};
 use crate::nn::mlp::Mlp;
 use crate::percept::PerceptionConfig;
-use crate::AgentError;
 
 pub const NAME: &str = "mpc-mlp";
 
@@ -50,7 +50,10 @@ impl MpcMlp {
         if config.layers == 0 || config.hidden == 0 || config.layers > 16 || config.hidden > 512 {
             return Err(AgentError::Config {
                 field: "layers/hidden".into(),
-                message: format!("{} layers of {} units: expected 1..=16 of 1..=512", config.layers, config.hidden),
+                message: format!(
+                    "{} layers of {} units: expected 1..=16 of 1..=512",
+                    config.layers, config.hidden
+                ),
             });
         }
         let (layers, hidden, horizon) = (config.layers, config.hidden, config.mpc.horizon);

@@ -8,12 +8,12 @@ use mpcvs_env::{Observation, Twist};
 use nalgebra::{Matrix6, Vector6};
 use serde::{Deserialize, Serialize};
 
+use crate::AgentError;
 use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
 use crate::agents::dfvs::damped_solve;
 use crate::depth::{DepthConfig, DepthEstimate, DepthKind};
-use crate::percept::PerceptionConfig;
 use crate::interaction::interaction_rows;
-use crate::AgentError;
+use crate::percept::PerceptionConfig;
 
 pub const NAME: &str = "photovs";
 
@@ -61,7 +61,10 @@ pub struct PhotoVs {
 impl PhotoVs {
     pub fn new(config: PhotoVsConfig) -> Result<Self, AgentError> {
         config.perception.depth.validate()?;
-        if !matches!(config.perception.depth.kind, DepthKind::Exact | DepthKind::Constant) {
+        if !matches!(
+            config.perception.depth.kind,
+            DepthKind::Exact | DepthKind::Constant
+        ) {
             return Err(AgentError::Config {
                 field: "depth".into(),
                 message: "photovs supports `exact` or `constant` depth".into(),
@@ -98,7 +101,8 @@ pub fn photometric_system(
             let ix = 0.5 * f64::from(grey[idx + 1] - grey[idx - 1]);
             let iy = 0.5 * f64::from(grey[idx + w] - grey[idx - w]);
             let (x, y) = k.normalized_from_pixel(i, j);
-            let (lx, ly) = interaction_rows(x, y, f64::from(depth.inverse_depth_per_m[idx]), k.fx, k.fy);
+            let (lx, ly) =
+                interaction_rows(x, y, f64::from(depth.inverse_depth_per_m[idx]), k.fx, k.fy);
             let li = Vector6::from_fn(|a, _| -(ix * lx[a] + iy * ly[a]));
             let e = f64::from(grey[idx] - goal_grey[idx]);
             hm += li * li.transpose();
@@ -120,13 +124,18 @@ impl Agent for PhotoVs {
         let k = obs.intrinsics;
         let depth_config = &self.config.perception.depth;
         let depth = match depth_config.kind {
-            DepthKind::Exact => DepthEstimate::from_depth(&obs.privileged.depth.depth_m, &obs.privileged.depth.valid),
+            DepthKind::Exact => DepthEstimate::from_depth(
+                &obs.privileged.depth.depth_m,
+                &obs.privileged.depth.valid,
+            ),
             _ => DepthEstimate::constant(&k, depth_config.constant_depth_m),
         };
         let grey = obs.rgb.grey();
         let goal = obs.goal_rgb.grey();
         if grey.len() != k.pixel_count() || goal.len() != grey.len() {
-            return Err(AgentError::Input("image sizes do not match the intrinsics".into()));
+            return Err(AgentError::Input(
+                "image sizes do not match the intrinsics".into(),
+            ));
         }
         let (h, g, n) = photometric_system(&grey, &goal, &depth, &k);
         if n == 0 {
@@ -134,7 +143,10 @@ impl Agent for PhotoVs {
         }
         let s = damped_solve(&h, &g, self.config.mu)?;
         let v = -s * self.config.lambda_per_s;
-        finite_command(Twist::from_array([v[0], v[1], v[2], v[3], v[4], v[5]]), NAME)
+        finite_command(
+            Twist::from_array([v[0], v[1], v[2], v[3], v[4], v[5]]),
+            NAME,
+        )
     }
 
     fn config(&self) -> toml::Table {

@@ -67,7 +67,9 @@ impl Lstm {
         offset += IO;
         let bound = 1.0 / (hidden as f64).sqrt();
         let mut rng = StdRng::seed_from_u64(seed);
-        let params = (0..offset).map(|_| rng.random_range(-bound..bound)).collect();
+        let params = (0..offset)
+            .map(|_| rng.random_range(-bound..bound))
+            .collect();
         Lstm {
             layers: layout,
             hidden,
@@ -98,7 +100,8 @@ impl ControlNetwork for Lstm {
     fn forward(&mut self, previous: &Velocity) -> &[Velocity] {
         let hd = self.hidden;
         let nl = self.layers.len();
-        self.cache.resize_with(self.horizon, || vec![StepCache::default(); nl]);
+        self.cache
+            .resize_with(self.horizon, || vec![StepCache::default(); nl]);
         self.top_h.resize_with(self.horizon, || vec![0.0; hd]);
         self.outputs.resize(self.horizon, [0.0; IO]);
         // Hidden and cell states start at zero at every MPC step.
@@ -113,7 +116,15 @@ impl ControlNetwork for Lstm {
                 sc.concat.clear();
                 sc.concat.extend_from_slice(&u);
                 sc.concat.extend_from_slice(&h[l]);
-                for v in [&mut sc.i, &mut sc.f, &mut sc.g, &mut sc.o, &mut sc.c, &mut sc.c_prev, &mut sc.tanh_c] {
+                for v in [
+                    &mut sc.i,
+                    &mut sc.f,
+                    &mut sc.g,
+                    &mut sc.o,
+                    &mut sc.c,
+                    &mut sc.c_prev,
+                    &mut sc.tanh_c,
+                ] {
                     v.resize(hd, 0.0);
                 }
                 for k in 0..hd {
@@ -122,9 +133,13 @@ impl ControlNetwork for Lstm {
                         let row = gate * hd + k;
                         let w = &self.params[lay.w + row * width..lay.w + (row + 1) * width];
                         *zg = self.params[lay.b + row]
-                            + w.iter().zip(sc.concat.iter()).map(|(a, b)| a * b).sum::<f64>();
+                            + w.iter()
+                                .zip(sc.concat.iter())
+                                .map(|(a, b)| a * b)
+                                .sum::<f64>();
                     }
-                    let (ig, fg, gg, og) = (sigmoid(z[0]), sigmoid(z[1]), z[2].tanh(), sigmoid(z[3]));
+                    let (ig, fg, gg, og) =
+                        (sigmoid(z[0]), sigmoid(z[1]), z[2].tanh(), sigmoid(z[3]));
                     sc.c_prev[k] = c[l][k];
                     let cn = fg * c[l][k] + ig * gg;
                     let tc = cn.tanh();
@@ -145,7 +160,8 @@ impl ControlNetwork for Lstm {
             let mut y = [0.0; IO];
             for (j, yj) in y.iter_mut().enumerate() {
                 let w = &self.params[self.w_out + j * hd..self.w_out + (j + 1) * hd];
-                let a = self.params[self.b_out + j] + w.iter().zip(u.iter()).map(|(a, b)| a * b).sum::<f64>();
+                let a = self.params[self.b_out + j]
+                    + w.iter().zip(u.iter()).map(|(a, b)| a * b).sum::<f64>();
                 *yj = a.tanh();
             }
             self.outputs[t] = y;

@@ -75,7 +75,9 @@ impl ControlNetwork for Mlp {
             let y: Vec<f64> = (0..w[1])
                 .map(|r| {
                     let row = &self.params[wo + r * w[0]..wo + (r + 1) * w[0]];
-                    (self.params[bo + r] + row.iter().zip(x.iter()).map(|(a, b)| a * b).sum::<f64>()).tanh()
+                    (self.params[bo + r]
+                        + row.iter().zip(x.iter()).map(|(a, b)| a * b).sum::<f64>())
+                    .tanh()
                 })
                 .collect();
             self.activations.push(y);

@@ -10,7 +10,11 @@ use clap::{Parser, Subcommand};
 use crate::error::CliError;
 
 #[derive(Parser)]
-#[command(name = "mpcvs", version, about = "Deep model-predictive visual servoing toolkit")]
+#[command(
+    name = "mpcvs",
+    version,
+    about = "Deep model-predictive visual servoing toolkit"
+)]
 pub struct Cli {
     #[command(subcommand)]
     command: Command,

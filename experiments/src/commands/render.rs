@@ -119,7 +119,12 @@ pub fn run_flow(args: &FlowArgs) -> Result<(), CliError> {
     create_dir(&args.out)?;
     write_flo(&args.out.join("flow.flo"), &flow)?;
     save_png(&args.out.join("flow.png"), &flow_to_color(&flow, None))?;
-    save_mask_png(&args.out.join("valid.png"), flow.width, flow.height, &flow.valid)?;
+    save_mask_png(
+        &args.out.join("valid.png"),
+        flow.width,
+        flow.height,
+        &flow.valid,
+    )?;
     let valid = flow.valid.iter().filter(|v| **v).count() as f64 / flow.valid.len() as f64;
     println!(
         "wrote {} (scene {}, {:.1}% of pixels have valid flow)",

@@ -150,7 +150,13 @@ fn scene_dir_name(scene: &str) -> String {
 }
 
 /// Run every missing episode of `c` under `out`; returns how many ran.
-pub fn run_all(c: &ExperimentConfig, out: &Path, jobs: usize, stop_after: Option<usize>, progress: bool) -> Result<usize, CliError> {
+pub fn run_all(
+    c: &ExperimentConfig,
+    out: &Path,
+    jobs: usize,
+    stop_after: Option<usize>,
+    progress: bool,
+) -> Result<usize, CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
     let config_path = out.join("config.toml");
     let text = c.to_toml()?;
@@ -176,7 +182,10 @@ pub fn run_all(c: &ExperimentConfig, out: &Path, jobs: usize, stop_after: Option
             })
         })
         .collect();
-    let mut todo: Vec<Job> = all.into_iter().filter(|j| read_summary(&j.dir).is_none()).collect();
+    let mut todo: Vec<Job> = all
+        .into_iter()
+        .filter(|j| read_summary(&j.dir).is_none())
+        .collect();
     if let Some(n) = stop_after {
         todo.truncate(n);
     }

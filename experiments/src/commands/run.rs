@@ -44,7 +44,10 @@ pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s
         .split_once('x')
         .ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT, e.g. 128x96"))?;
-    let p = |v: &str| v.parse::<u32>().map_err(|_| format!("`{s}`: expected WIDTHxHEIGHT, e.g. 128x96"));
+    let p = |v: &str| {
+        v.parse::<u32>()
+            .map_err(|_| format!("`{s}`: expected WIDTHxHEIGHT, e.g. 128x96"))
+    };
     Ok((p(w)?, p(h)?))
 }
 
@@ -61,7 +64,9 @@ pub fn apply_perception_overrides(
         .entry("perception")
         .or_insert_with(|| toml::Value::Table(toml::Table::new()));
     let Some(perception) = perception.as_table_mut() else {
-        return Err(CliError::Usage("agent config: `perception` must be a table".into()));
+        return Err(CliError::Usage(
+            "agent config: `perception` must be a table".into(),
+        ));
     };
     if let Some(f) = flow {
         perception.insert("flow".into(), toml::Value::String(f.into()));
@@ -71,7 +76,9 @@ pub fn apply_perception_overrides(
             .entry("depth")
             .or_insert_with(|| toml::Value::Table(toml::Table::new()));
         let Some(depth) = depth.as_table_mut() else {
-            return Err(CliError::Usage("agent config: `perception.depth` must be a table".into()));
+            return Err(CliError::Usage(
+                "agent config: `perception.depth` must be a table".into(),
+            ));
         };
         depth.insert("kind".into(), toml::Value::String(d.into()));
     }
@@ -109,8 +116,15 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let s = &result.summary;
     println!(
         "{} on {}: {} after {} steps, error {:.4} m {:.3} deg, path {:.3} m, {:.2} ms/step controller, {:.2} ms/step total",
-        s.agent, s.scene, s.reason, s.iterations, s.t_error_m, s.r_error_deg, s.traj_length_m,
-        s.ms_per_iter_controller, s.ms_per_iter_total
+        s.agent,
+        s.scene,
+        s.reason,
+        s.iterations,
+        s.t_error_m,
+        s.r_error_deg,
+        s.traj_length_m,
+        s.ms_per_iter_controller,
+        s.ms_per_iter_total
     );
     Ok(())
 }
