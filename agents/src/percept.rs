@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::AgentError;
 use crate::depth::{DepthConfig, DepthEstimate, DepthKind, flow_depth, heuristic_depth};
 use crate::interaction::FlowQuadraticForm;
+use crate::perception::{DisConfig, DisFlow, FlowEstimator};
 
 /// Which flow an agent servoes on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -15,15 +16,18 @@ use crate::interaction::FlowQuadraticForm;
 pub enum FlowKind {
     /// The renderer's exact flow (privileged, an oracle).
     Exact,
+    /// The DIS estimator on the images alone.
+    Dis,
 }
 
 impl FlowKind {
     pub fn parse(name: &str) -> Result<Self, AgentError> {
         match name {
             "exact" => Ok(FlowKind::Exact),
+            "dis" => Ok(FlowKind::Dis),
             other => Err(AgentError::Config {
                 field: "flow".into(),
-                message: format!("unknown flow estimator `{other}`; expected exact"),
+                message: format!("unknown flow estimator `{other}`; expected exact or dis"),
             }),
         }
     }
@@ -35,13 +39,19 @@ impl FlowKind {
 pub struct PerceptionConfig {
     pub flow: FlowKind,
     pub depth: DepthConfig,
+    /// Settings of the `dis` estimator.
+    pub dis: DisConfig,
+    /// Warm-start `dis` from the previous estimate moved by the executed motion.
+    pub warm_start: bool,
 }
 
 impl Default for PerceptionConfig {
     fn default() -> Self {
         PerceptionConfig {
-            flow: FlowKind::Exact,
+            flow: FlowKind::Dis,
             depth: DepthConfig::default(),
+            dis: DisConfig::default(),
+            warm_start: true,
         }
     }
 }
@@ -54,8 +64,10 @@ pub struct Percept {
     pub form: FlowQuadraticForm,
 }
 
-/// The previous frame, kept for flow depth.
+/// The previous frame, kept for flow depth and warm starts.
 struct PreviousFrame {
+    rgb: mpcvs_env::RgbImage,
+    flow_to_goal: FlowField,
     depth_m: Vec<f32>,
     depth_valid: Vec<bool>,
     world_from_camera: Isometry3<f64>,
@@ -64,6 +76,7 @@ struct PreviousFrame {
 /// Stateful perception: remembers the previous frame and depth estimate.
 pub struct Perception {
     config: PerceptionConfig,
+    dis: Option<DisFlow>,
     previous: Option<PreviousFrame>,
     previous_depth: Option<DepthEstimate>,
 }
@@ -71,8 +84,16 @@ pub struct Perception {
 impl Perception {
     pub fn new(config: PerceptionConfig) -> Result<Self, AgentError> {
         config.depth.validate()?;
+        let dis = match config.flow {
+            FlowKind::Dis => Some(DisFlow::new(config.dis.clone()).map_err(|e| AgentError::Config {
+                field: "perception.dis".into(),
+                message: e.to_string(),
+            })?),
+            FlowKind::Exact => None,
+        };
         Ok(Perception {
             config,
+            dis,
             previous: None,
             previous_depth: None,
         })
@@ -95,12 +116,24 @@ impl Perception {
         executed: Option<&Twist>,
     ) -> Result<Percept, AgentError> {
         let k = obs.intrinsics;
+        let depth = self.depth(obs, executed, &k)?;
         let flow_to_goal = match self.config.flow {
             FlowKind::Exact => obs.privileged.flow_to_goal.clone().ok_or_else(|| {
                 AgentError::Input("exact flow requested but the environment provides none".into())
             })?,
+            FlowKind::Dis => {
+                // F(I_t, I*) ~ F(I_t, I_{t-1}) + F(I_{t-1}, I*): the previous
+                // estimate moved by the motion the model predicts.
+                let warm = match (&self.previous, executed, self.config.warm_start) {
+                    (Some(prev), Some(v), true) => Some(add_flows(
+                        &prev.flow_to_goal,
+                        &predicted_flow(&depth, v, -obs.dt_s, &k),
+                    )),
+                    _ => None,
+                };
+                self.estimate(&obs.rgb, &obs.goal_rgb, warm.as_ref())?
+            }
         };
-        let depth = self.depth(obs, executed, &k)?;
         let form = FlowQuadraticForm::from_flow(
             &flow_to_goal,
             &depth.inverse_depth_per_m,
@@ -113,6 +146,8 @@ impl Perception {
             ));
         }
         self.previous = Some(PreviousFrame {
+            rgb: obs.rgb.clone(),
+            flow_to_goal: flow_to_goal.clone(),
             depth_m: obs.privileged.depth.depth_m.clone(),
             depth_valid: obs.privileged.depth.valid.clone(),
             world_from_camera: obs.privileged.world_from_camera,
@@ -125,13 +160,28 @@ impl Perception {
         })
     }
 
+    fn estimate(
+        &mut self,
+        a: &mpcvs_env::RgbImage,
+        b: &mpcvs_env::RgbImage,
+        warm: Option<&FlowField>,
+    ) -> Result<FlowField, AgentError> {
+        let dis = self.dis.as_mut().ok_or_else(|| AgentError::Config {
+            field: "perception.flow".into(),
+            message: "dis flow requested but no estimator was built".into(),
+        })?;
+        dis.estimate(a, b, warm)
+            .map(|e| e.flow)
+            .map_err(|e| AgentError::Input(format!("flow estimation: {e}")))
+    }
+
     fn depth(
-        &self,
+        &mut self,
         obs: &Observation,
         executed: Option<&Twist>,
         k: &Intrinsics,
     ) -> Result<DepthEstimate, AgentError> {
-        let cfg = &self.config.depth;
+        let cfg = self.config.depth.clone();
         match cfg.kind {
             DepthKind::Exact => {
                 let d = &obs.privileged.depth;
@@ -139,29 +189,41 @@ impl Perception {
             }
             DepthKind::Constant => Ok(DepthEstimate::constant(k, cfg.constant_depth_m)),
             DepthKind::FlowDepth | DepthKind::Heuristic => {
-                let (Some(prev), Some(v)) = (&self.previous, executed) else {
+                let (Some(_), Some(v)) = (&self.previous, executed) else {
                     return Ok(DepthEstimate {
                         fallback: true,
                         ..DepthEstimate::constant(k, cfg.constant_depth_m)
                     });
                 };
-                let flow = self.flow_to_previous(obs, prev, k)?;
+                let flow = self.flow_to_previous(obs, v, k)?;
                 if cfg.kind == DepthKind::Heuristic {
                     return Ok(heuristic_depth(&flow));
                 }
-                flow_depth(&flow, v, obs.dt_s, k, cfg, self.previous_depth.as_ref())
+                flow_depth(&flow, v, obs.dt_s, k, &cfg, self.previous_depth.as_ref())
             }
         }
     }
 
     /// `F(I_t, I_{t-1})` from the configured flow source.
     fn flow_to_previous(
-        &self,
+        &mut self,
         obs: &Observation,
-        prev: &PreviousFrame,
+        executed: &Twist,
         k: &Intrinsics,
     ) -> Result<FlowField, AgentError> {
+        let Some(prev) = &self.previous else {
+            return Err(AgentError::Input("no previous frame".into()));
+        };
         match self.config.flow {
+            FlowKind::Dis => {
+                // The motion the last depth estimate predicts seeds the search.
+                let warm = self
+                    .previous_depth
+                    .as_ref()
+                    .map(|d| predicted_flow(d, executed, -obs.dt_s, k));
+                let prev_rgb = prev.rgb.clone();
+                self.estimate(&obs.rgb, &prev_rgb, warm.as_ref())
+            }
             FlowKind::Exact => {
                 let d = &obs.privileged.depth;
                 let prev_depth = mpcvs_env::DepthImage {
@@ -180,5 +242,46 @@ impl Perception {
                 .map_err(|e| AgentError::Input(e.to_string()))
             }
         }
+    }
+}
+
+/// The flow the interaction model predicts for flying `twist` for `dt_s`
+/// (negative to go back in time), from a depth estimate.
+pub fn predicted_flow(depth: &DepthEstimate, twist: &Twist, dt_s: f64, k: &Intrinsics) -> FlowField {
+    let w = k.width as usize;
+    let u = twist.to_array().map(|c| c * dt_s);
+    let n = k.pixel_count();
+    let mut flow_px = Vec::with_capacity(n);
+    let mut valid = Vec::with_capacity(n);
+    for idx in 0..n {
+        let ok = depth.valid.get(idx).copied().unwrap_or(false);
+        let rho = f64::from(depth.inverse_depth_per_m.get(idx).copied().unwrap_or(0.0));
+        let (x, y) = k.normalized_from_pixel(idx % w, idx / w);
+        let (lx, ly) = crate::interaction::interaction_rows(x, y, rho, k.fx, k.fy);
+        let fu: f64 = (0..6).map(|a| lx[a] * u[a]).sum();
+        let fv: f64 = (0..6).map(|a| ly[a] * u[a]).sum();
+        flow_px.push([fu as f32, fv as f32]);
+        valid.push(ok);
+    }
+    FlowField {
+        width: k.width,
+        height: k.height,
+        flow_px,
+        valid,
+    }
+}
+
+/// `a + b` per pixel, valid where both are.
+fn add_flows(a: &FlowField, b: &FlowField) -> FlowField {
+    FlowField {
+        width: a.width,
+        height: a.height,
+        flow_px: a
+            .flow_px
+            .iter()
+            .zip(b.flow_px.iter())
+            .map(|(p, q)| [p[0] + q[0], p[1] + q[1]])
+            .collect(),
+        valid: a.valid.iter().zip(b.valid.iter()).map(|(p, q)| *p && *q).collect(),
     }
 }
