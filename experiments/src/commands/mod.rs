@@ -1,7 +1,8 @@
 //! Subcommands. Adding one is a file here and one line in [`Command`].
 
+mod flow_bench;
 mod render;
-mod reproduce;
+pub mod reproduce;
 mod run;
 mod scenes;
 
@@ -34,6 +35,8 @@ enum Command {
     Run(run::RunArgs),
     /// Every agent on every benchmark episode: table.md/csv and figures (resumable).
     Reproduce(reproduce::ReproduceArgs),
+    /// Flow estimators against the exact flow, and flow depth: flow_bench.md/csv.
+    FlowBench(flow_bench::FlowBenchArgs),
     /// List the registered agents.
     Agents,
 }
@@ -46,6 +49,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Episode(a) => render::run_episode(&a),
         Command::Run(a) => run::run(&a),
         Command::Reproduce(a) => reproduce::run(&a),
+        Command::FlowBench(a) => flow_bench::run(&a),
         Command::Agents => {
             for e in mpcvs_agents::REGISTRY {
                 println!("{:<16} {}", e.name, e.summary);

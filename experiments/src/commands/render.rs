@@ -5,7 +5,7 @@ use mpcvs_env::io::{
     abs_diff, depth_to_color, flow_to_color, image_grid, save_mask_png, save_png, write_flo,
     write_pfm,
 };
-use mpcvs_env::{Intrinsics, Renderer, exact_flow};
+use mpcvs_env::{Intrinsics, Renderer};
 use serde::Serialize;
 
 use crate::error::CliError;
@@ -33,6 +33,9 @@ pub struct FlowArgs {
     /// A built-in scene name or an episode file (.toml).
     #[arg(long)]
     scene: String,
+    /// exact (the renderer's oracle) or dis.
+    #[arg(long, default_value = "exact")]
+    estimator: String,
     #[arg(long)]
     out: PathBuf,
 }
@@ -107,12 +110,10 @@ pub fn run_render(args: &RenderArgs) -> Result<(), CliError> {
 pub fn run_flow(args: &FlowArgs) -> Result<(), CliError> {
     let (r, renderer) = load(&args.scene)?;
     let k = r.intrinsics;
-    let a = renderer.render_depth(&r.poses.world_from_initial, &k);
-    let b = renderer.render_depth(&r.poses.world_from_goal, &k);
-    let flow = exact_flow(
-        &a,
+    let (flow, _, _) = crate::commands::flow_bench::estimate_flow(
+        &args.estimator,
+        &renderer,
         &r.poses.world_from_initial,
-        &b,
         &r.poses.world_from_goal,
         &k,
     )?;
