@@ -3,8 +3,9 @@
 mod flow_bench;
 mod render;
 pub mod reproduce;
-mod run;
+pub mod run;
 mod scenes;
+mod tune;
 
 use clap::{Parser, Subcommand};
 
@@ -37,6 +38,8 @@ enum Command {
     Reproduce(reproduce::ReproduceArgs),
     /// Flow estimators against the exact flow, and flow depth: flow_bench.md/csv.
     FlowBench(flow_bench::FlowBenchArgs),
+    /// Tune every agent's main gain on training scenes, one procedure for all.
+    Tune(tune::TuneArgs),
     /// List the registered agents.
     Agents,
 }
@@ -50,6 +53,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Run(a) => run::run(&a),
         Command::Reproduce(a) => reproduce::run(&a),
         Command::FlowBench(a) => flow_bench::run(&a),
+        Command::Tune(a) => tune::run(&a),
         Command::Agents => {
             for e in mpcvs_agents::REGISTRY {
                 println!("{:<16} {}", e.name, e.summary);
