@@ -164,76 +164,126 @@ fn profile_loop() {
     );
 }
 
-/// The 10 benchmark initial-goal pairs (a = initial, b = goal), plus pairs near
-/// the goal (0.07 m, 2 deg) and consecutive frames (2 mm, 0.1 deg).
-#[test]
-#[ignore]
-fn benchmark_report() {
+/// Per-case sums (EPE, Fl-all, ms) over episodes, printed as means.
+#[derive(Default)]
+struct CaseSums {
+    sums: [[f64; 3]; 3],
+    episodes: f64,
+}
+
+const CASE_LABELS: [&str; 3] = ["initial-goal", "near-goal", "consecutive"];
+
+impl CaseSums {
+    fn print(&self, prefix: &str) {
+        for (ci, label) in CASE_LABELS.iter().enumerate() {
+            println!(
+                "{prefix} MEAN {label}: EPE {:.2} px  Fl-all {:.1}%  {:.0} ms/call",
+                self.sums[ci][0] / self.episodes,
+                100.0 * self.sums[ci][1] / self.episodes,
+                self.sums[ci][2] / self.episodes
+            );
+        }
+    }
+}
+
+/// Initial-goal, near-goal (0.07 m, 2 deg) and consecutive (2 mm, 0.1 deg)
+/// pairs of one built-in episode, added to `sums`.
+fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSums) {
     use mpcvs_env::episodes::builtin_episode;
     use mpcvs_env::{Renderer, exact_flow};
-    use mpcvs_scenes::builtin::{Split, suite};
     use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
     let k = Intrinsics::default();
+    let ep = builtin_episode(scene, index, &k).unwrap();
+    let r = Renderer::new(&ep.scene).unwrap();
+    let pi = ep.episode.poses.world_from_initial;
+    let pg = ep.episode.poses.world_from_goal;
+    let perturb = |p: &Isometry3<f64>, t_m: f64, r_deg: f64| {
+        let d = Isometry3::from_parts(
+            Translation3::from(Vector3::new(0.6, -0.5, 0.62).normalize() * t_m),
+            UnitQuaternion::from_axis_angle(
+                &nalgebra::Unit::new_normalize(Vector3::new(0.3, 1.0, -0.4)),
+                r_deg.to_radians(),
+            ),
+        );
+        p * d
+    };
+    let cases = [
+        (pi, pg),
+        (perturb(&pg, 0.07, 2.0), pg),
+        (pi, perturb(&pi, 0.002, 0.1)),
+    ];
+    let only_initial = std::env::var("FLOW_ONLY_INITIAL").is_ok();
+    for (ci, (pa, pb)) in cases.iter().enumerate() {
+        if only_initial && ci > 0 {
+            continue;
+        }
+        let fa = r.render(pa, &k);
+        let fb = r.render(pb, &k);
+        let truth = exact_flow(&fa.depth, pa, &fb.depth, pb, &k).unwrap();
+        let pair = synthetic::SyntheticPair {
+            a: fa.rgb,
+            b: fb.rgb,
+            truth,
+        };
+        let label = format!("{scene}/{index} {}", CASE_LABELS[ci]);
+        let e = report(&label, dis, &pair);
+        sums.sums[ci][0] += e.mean_epe_px;
+        sums.sums[ci][1] += e.fl_all;
+        sums.sums[ci][2] += dis.last_stats().total_ms;
+    }
+    sums.episodes += 1.0;
+}
+
+/// The 10 benchmark initial-goal pairs (a = initial, b = goal), plus pairs near
+/// the goal (0.07 m, 2 deg) and consecutive frames (2 mm, 0.1 deg). Measure
+/// only: parameters are tuned on `training_report`.
+#[test]
+#[ignore]
+fn benchmark_report() {
+    use mpcvs_scenes::builtin::{Split, suite};
+
     let mut dis = DisFlow::new(config()).unwrap();
-    let tests: Vec<_> = suite()
-        .into_iter()
-        .filter(|s| s.split == Split::Test)
-        .collect();
     let only = std::env::var("FLOW_SCENES").ok();
-    let mut sums = [[0.0f64; 3]; 3];
-    let mut n = 0.0;
-    for info in &tests {
+    let mut sums = CaseSums::default();
+    for info in suite().into_iter().filter(|s| s.split == Split::Test) {
         if only
             .as_ref()
             .is_some_and(|o| !o.split(',').any(|s| s == info.name))
         {
             continue;
         }
-        let ep = builtin_episode(&info.name, 0, &k).unwrap();
-        let r = Renderer::new(&ep.scene).unwrap();
-        let pi = ep.episode.poses.world_from_initial;
-        let pg = ep.episode.poses.world_from_goal;
-        let perturb = |p: &Isometry3<f64>, t_m: f64, r_deg: f64| {
-            let d = Isometry3::from_parts(
-                Translation3::from(Vector3::new(0.6, -0.5, 0.62).normalize() * t_m),
-                UnitQuaternion::from_axis_angle(
-                    &nalgebra::Unit::new_normalize(Vector3::new(0.3, 1.0, -0.4)),
-                    r_deg.to_radians(),
-                ),
-            );
-            p * d
-        };
-        let cases = [
-            ("initial-goal", pi, pg),
-            ("near-goal", perturb(&pg, 0.07, 2.0), pg),
-            ("consecutive", pi, perturb(&pi, 0.002, 0.1)),
-        ];
-        for (ci, (label, pa, pb)) in cases.iter().enumerate() {
-            let fa = r.render(pa, &k);
-            let fb = r.render(pb, &k);
-            let truth = exact_flow(&fa.depth, pa, &fb.depth, pb, &k).unwrap();
-            let pair = synthetic::SyntheticPair {
-                a: fa.rgb,
-                b: fb.rgb,
-                truth,
-            };
-            let e = report(&format!("{} {label}", info.name), &mut dis, &pair);
-            sums[ci][0] += e.mean_epe_px;
-            sums[ci][1] += e.fl_all;
-            sums[ci][2] += dis.last_stats().total_ms;
+        episode_report(&mut dis, &info.name, 0, &mut sums);
+    }
+    sums.print("TEST");
+}
+
+/// Episodes of the training scenes (same difficulty as the benchmark): the
+/// pairs parameters are tuned on. `FLOW_TRAIN_EPISODES` episodes per scene
+/// (default 1), every `FLOW_TRAIN_STRIDE`-th training scene (default 2).
+#[test]
+#[ignore]
+fn training_report() {
+    use mpcvs_scenes::builtin::{Split, suite};
+
+    let env_usize = |name: &str, default: usize| {
+        std::env::var(name)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
+    };
+    let episodes = env_usize("FLOW_TRAIN_EPISODES", 1);
+    let stride = env_usize("FLOW_TRAIN_STRIDE", 2).max(1);
+    let mut dis = DisFlow::new(config()).unwrap();
+    let mut sums = CaseSums::default();
+    let train: Vec<_> = suite()
+        .into_iter()
+        .filter(|s| s.split == Split::Train)
+        .collect();
+    for info in train.iter().step_by(stride) {
+        for index in 0..episodes {
+            episode_report(&mut dis, &info.name, index as u32, &mut sums);
         }
-        n += 1.0;
     }
-    for (ci, label) in ["initial-goal", "near-goal", "consecutive"]
-        .iter()
-        .enumerate()
-    {
-        println!(
-            "MEAN {label}: EPE {:.2} px  Fl-all {:.1}%  {:.0} ms/call",
-            sums[ci][0] / n,
-            100.0 * sums[ci][1] / n,
-            sums[ci][2] / n
-        );
-    }
+    sums.print("TRAIN");
 }
