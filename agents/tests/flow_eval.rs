@@ -46,8 +46,9 @@ fn config() -> DisConfig {
 
 fn brief(s: &mpcvs_agents::perception::DisStats) -> String {
     format!(
-        "start {} matches {} inl {} models {} its {} | pyr {:.1} feat {:.1} (det {:.1} match {:.1}) patch {:.1} var {:.1} valid {:.1} ms",
+        "start {} kp {:?} matches {} inl {} models {} its {} | pyr {:.1} feat {:.1} (det {:.1} match {:.1}) patch {:.1} var {:.1} valid {:.1} ms",
         s.start_level,
+        s.keypoints,
         s.matches,
         s.inlier_matches,
         s.models,
@@ -186,6 +187,29 @@ impl CaseSums {
     }
 }
 
+/// How many putative feature matches agree with the exact flow (within 3 px).
+fn match_check(dis: &DisFlow, pair: &synthetic::SyntheticPair) {
+    let matches = dis.feature_matches(&pair.a, &pair.b).unwrap();
+    let w = pair.truth.width as usize;
+    let (mut good, mut known) = (0, 0);
+    for (a, b) in &matches {
+        let (x, y) = (a[0].round() as usize, a[1].round() as usize);
+        let i = y * w + x;
+        if pair.truth.valid.get(i) == Some(&true) {
+            known += 1;
+            let f = pair.truth.flow_px[i];
+            let e = ((a[0] + f[0] - b[0]).powi(2) + (a[1] + f[1] - b[1]).powi(2)).sqrt();
+            if e < 3.0 {
+                good += 1;
+            }
+        }
+    }
+    println!(
+        "    matches {} with truth {known} correct {good}",
+        matches.len()
+    );
+}
+
 /// Initial-goal, near-goal (0.07 m, 2 deg) and consecutive (2 mm, 0.1 deg)
 /// pairs of one built-in episode, added to `sums`.
 fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSums) {
@@ -227,6 +251,9 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
             truth,
         };
         let label = format!("{scene}/{index} {}", CASE_LABELS[ci]);
+        if ci == 0 && std::env::var("FLOW_MATCH_CHECK").is_ok() {
+            match_check(dis, &pair);
+        }
         let e = report(&label, dis, &pair);
         sums.sums[ci][0] += e.mean_epe_px;
         sums.sums[ci][1] += e.fl_all;

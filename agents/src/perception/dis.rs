@@ -78,16 +78,14 @@ pub struct DisConfig {
     pub sor_omega: f32,
     /// Seed cold calls from sparse feature matches. Default true.
     pub use_features: bool,
-    /// Pyramid levels on which corners are detected. Default 3.
-    pub feature_levels: usize,
-    /// Corner budget at full resolution (halved per coarser level). Default 1000.
-    pub features_per_level: usize,
-    /// Rotate descriptors to the intensity-centroid orientation. Default true.
-    pub oriented_features: bool,
-    /// Lowe ratio test on Hamming distances. Default 0.85.
+    /// Scale-space octaves searched for blobs (0 = full resolution). Default 4.
+    pub feature_octaves: usize,
+    /// Blob budget of the full-resolution octave (halved per octave). Default 1000.
+    pub features_per_octave: usize,
+    /// Smallest difference-of-Gaussian response of a blob (grey levels 0..255). Default 2.
+    pub feature_contrast_grey: f32,
+    /// Lowe ratio test on descriptor distances. Default 0.8.
     pub match_ratio: f32,
-    /// Largest accepted Hamming distance (of 256 bits). Default 80.
-    pub max_hamming_bits: u32,
     /// RANSAC iterations per model (upper bound, adaptive). Default 1000.
     pub ransac_iterations: usize,
     /// RANSAC inlier threshold (px at full resolution). Default 6.
@@ -128,11 +126,10 @@ impl Default for DisConfig {
             variational_inner_iterations: 5,
             sor_omega: 1.6,
             use_features: true,
-            feature_levels: 3,
-            features_per_level: 1000,
-            oriented_features: true,
-            match_ratio: 0.85,
-            max_hamming_bits: 80,
+            feature_octaves: 4,
+            features_per_octave: 1000,
+            feature_contrast_grey: 2.0,
+            match_ratio: 0.8,
             ransac_iterations: 1000,
             ransac_threshold_px: 6.0,
             max_models: 6,
@@ -177,6 +174,7 @@ impl DisConfig {
             ("ransac_threshold_px", self.ransac_threshold_px),
             ("densify_distance_floor_px", self.densify_distance_floor_px),
             ("residual_threshold_grey", self.residual_threshold_grey),
+            ("feature_contrast_grey", self.feature_contrast_grey),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(name, "must be finite and non-negative");
@@ -196,6 +194,8 @@ pub struct DisStats {
     pub start_level: usize,
     /// Whether the call was warm-started.
     pub warm: bool,
+    /// Keypoints detected in the two images (cold calls).
+    pub keypoints: [usize; 2],
     /// Putative feature matches (cold calls).
     pub matches: usize,
     /// Matches explained by the fitted homographies.
@@ -247,6 +247,29 @@ impl DisFlow {
     /// The parameters.
     pub fn config(&self) -> &DisConfig {
         &self.config
+    }
+
+    /// Putative feature matches `(position in a, position in b)` of a pair
+    /// (full-resolution px), as the cold start computes them: for diagnostics.
+    pub fn feature_matches(
+        &self,
+        a: &RgbImage,
+        b: &RgbImage,
+    ) -> Result<Vec<([f32; 2], [f32; 2])>, PerceptionError> {
+        check_inputs(a, b, None)?;
+        let (ga, gb) = (grey_of(a)?, grey_of(b)?);
+        let cfg = &self.config;
+        let (pa, pb) = (
+            Pyramid::build(&ga, 1, cfg.min_level_side_px),
+            Pyramid::build(&gb, 1, cfg.min_level_side_px),
+        );
+        let fp = feature_params(cfg);
+        let ka = features::detect(&pa.levels[0].image, &fp);
+        let kb = features::detect(&pb.levels[0].image, &fp);
+        Ok(features::match_keypoints(&ka, &kb, &fp)
+            .into_iter()
+            .map(|m| (m.a, m.b))
+            .collect())
     }
 
     /// Statistics of the last successful call.
@@ -622,6 +645,15 @@ fn warm_to_level(warm: &FlowField, level: usize) -> FlowImage {
     out
 }
 
+fn feature_params(cfg: &DisConfig) -> FeatureParams {
+    FeatureParams {
+        octaves: cfg.feature_octaves,
+        max_per_octave: cfg.features_per_octave,
+        contrast_threshold_grey: cfg.feature_contrast_grey,
+        ratio: cfg.match_ratio,
+    }
+}
+
 /// The feature-seeded initial field at `level`, or `None` when matching failed.
 fn feature_init(
     pa: &Pyramid,
@@ -630,16 +662,14 @@ fn feature_init(
     cfg: &DisConfig,
     stats: &mut DisStats,
 ) -> Option<FlowImage> {
-    let fp = FeatureParams {
-        levels: cfg.feature_levels,
-        max_per_level: cfg.features_per_level,
-        oriented: cfg.oriented_features,
-        ratio: cfg.match_ratio,
-        max_hamming: cfg.max_hamming_bits,
-    };
+    let fp = feature_params(cfg);
     let t = Instant::now();
-    let (ka, kb) = rayon::join(|| features::detect(pa, &fp), || features::detect(pb, &fp));
+    let (ka, kb) = rayon::join(
+        || features::detect(&pa.levels[0].image, &fp),
+        || features::detect(&pb.levels[0].image, &fp),
+    );
     stats.detect_ms = ms_since(t);
+    stats.keypoints = [ka.len(), kb.len()];
     let t = Instant::now();
     let matches = features::match_keypoints(&ka, &kb, &fp);
     stats.match_ms = ms_since(t);

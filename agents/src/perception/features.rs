@@ -1,51 +1,75 @@
-//! Sparse multi-scale features: Harris corners, oriented binary descriptors
-//! (intensity-centroid orientation, Gaussian-pair BRIEF tests), mutual
-//! nearest-neighbour matching with a ratio test.
+//! Scale-invariant sparse features: difference-of-Gaussian blobs over octaves,
+//! a dominant gradient orientation, and 4x4-cell x 8-orientation gradient
+//! histogram descriptors sized by the detection scale, matched by mutual
+//! nearest neighbours with a ratio test. Far more robust than binary tests to
+//! the rotation, perspective and ~1.5x scale change of initial-goal pairs.
 
 use rayon::prelude::*;
 
-use super::pyramid::{GreyImage, Pyramid};
+use super::pyramid::{GreyImage, ROWS_PER_CHUNK};
 
-/// Bits per descriptor.
-const DESCRIPTOR_WORDS: usize = 4;
-const DESCRIPTOR_BITS: usize = DESCRIPTOR_WORDS * 64;
-/// Radius of the descriptor support at the keypoint's level (px).
-const DESCRIPTOR_RADIUS_PX: f32 = 15.0;
-/// Radius of the orientation (intensity centroid) window (px).
-const ORIENTATION_RADIUS_PX: isize = 9;
-/// Harris `k` in `det - k tr^2`.
-const HARRIS_K: f32 = 0.04;
-/// Keypoints closer than this to the border of their level are dropped (px),
-/// so rotated descriptor samples stay mostly inside.
-const BORDER_MARGIN_PX: usize = 12;
-/// Seed of the fixed descriptor test pattern.
-const PATTERN_SEED: u64 = 0x0D15_F10E_2016;
-/// Corners weaker than this fraction of the level's strongest are ignored.
-const RELATIVE_RESPONSE_FLOOR: f32 = 1e-4;
-/// Bucketing grid used to spread corners over the image.
+/// Scales sampled per octave (the DoG extrema are searched on these).
+const INTERVALS: usize = 3;
+/// Gaussian images per octave: `INTERVALS + 3` so extrema have neighbours above and below.
+const GAUSSIANS: usize = INTERVALS + 3;
+/// Blur of the first scale of each octave (px of the octave).
+const BASE_SIGMA: f32 = 1.6;
+/// Blur already present in the full-resolution input (px).
+const INPUT_SIGMA: f32 = 0.8;
+/// Gaussian kernels reach this many sigmas.
+const KERNEL_SIGMAS: f32 = 3.0;
+/// Principal-curvature ratio above which a DoG extremum is an edge (rejected).
+const EDGE_RATIO: f32 = 10.0;
+/// Extrema closer than this to the octave border are dropped (px of the octave).
+const BORDER_MARGIN_PX: usize = 5;
+/// Sub-pixel offsets larger than this (samples) mean the extremum is elsewhere.
+const MAX_OFFSET: f32 = 0.6;
+/// Orientation histogram bins.
+const ORIENTATION_BINS: usize = 36;
+/// Orientation window sigma, in keypoint sigmas.
+const ORIENTATION_SIGMA_FACTOR: f32 = 1.5;
+/// Secondary orientation peaks above this fraction of the highest also count.
+const SECONDARY_PEAK_RATIO: f32 = 0.8;
+/// At most this many orientations (descriptors) per blob.
+const MAX_ORIENTATIONS: usize = 2;
+/// Descriptor cells per side.
+const CELLS: usize = 4;
+/// Orientation bins per cell.
+const CELL_BINS: usize = 8;
+/// Descriptor length.
+pub(crate) const DESCRIPTOR_LEN: usize = CELLS * CELLS * CELL_BINS;
+/// Side of one descriptor cell, in keypoint sigmas.
+const CELL_WIDTH_SIGMAS: f32 = 3.0;
+/// Normalised descriptor entries are clipped here (illumination robustness).
+const DESCRIPTOR_CLIP: f32 = 0.2;
+/// Grid over which the keypoint budget is spread.
 const GRID_COLUMNS: usize = 8;
 const GRID_ROWS: usize = 6;
-/// Extra blur of the descriptor image (binomial, sigma ~1.4 px at the level).
-const DESCRIPTOR_BLUR: [f32; 7] = [
-    1.0 / 64.0,
-    6.0 / 64.0,
-    15.0 / 64.0,
-    20.0 / 64.0,
-    15.0 / 64.0,
-    6.0 / 64.0,
-    1.0 / 64.0,
-];
-/// Structure-tensor integration window (binomial).
-const TENSOR_BLUR: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
+/// Keypoints closer than this (full-resolution px) count as the same location
+/// in the ratio test (one blob, several orientations).
+const SAME_LOCATION_PX: f32 = 1.5;
 
-/// A detected, described keypoint.
+/// Feature-stage parameters.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct FeatureParams {
+    /// Octaves (0 = full resolution).
+    pub octaves: usize,
+    /// Keypoint budget of octave 0 (halved per octave).
+    pub max_per_octave: usize,
+    /// Smallest |DoG| of a blob (grey levels).
+    pub contrast_threshold_grey: f32,
+    /// Lowe ratio on descriptor distances.
+    pub ratio: f32,
+}
+
+/// A described keypoint.
 #[derive(Clone, Debug)]
 pub(crate) struct Keypoint {
-    /// Position in full-resolution pixel-index coordinates.
+    /// Full-resolution pixel-index coordinates.
     pub x_px: f32,
     pub y_px: f32,
-    /// Binary descriptor.
-    pub desc: [u64; DESCRIPTOR_WORDS],
+    /// Unit-norm gradient histogram.
+    pub desc: [f32; DESCRIPTOR_LEN],
 }
 
 /// A putative correspondence, full-resolution pixel-index coordinates.
@@ -55,235 +79,462 @@ pub(crate) struct Match {
     pub b: [f32; 2],
 }
 
-/// Feature-stage parameters.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct FeatureParams {
-    pub levels: usize,
-    pub max_per_level: usize,
-    pub oriented: bool,
-    pub ratio: f32,
-    pub max_hamming: u32,
+fn gaussian_kernel(sigma: f32) -> Vec<f32> {
+    let r = (KERNEL_SIGMAS * sigma).ceil().max(1.0) as isize;
+    let mut k: Vec<f32> = (-r..=r)
+        .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let s: f32 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= s);
+    k
 }
 
-/// The fixed test pattern: pairs of offsets drawn from an isotropic Gaussian.
-fn pattern() -> Vec<[f32; 4]> {
-    let mut state = PATTERN_SEED;
-    let mut next_unit = move || {
-        // SplitMix64 -> uniform in (0, 1).
-        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        ((z >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    };
-    let sigma = f64::from(DESCRIPTOR_RADIUS_PX) / 2.5;
-    let mut gauss = move || {
-        // Box-Muller, clipped to the support.
-        loop {
-            let r = (-2.0 * next_unit().ln()).sqrt();
-            let t = std::f64::consts::TAU * next_unit();
-            let g = (sigma * r * t.cos()) as f32;
-            if g.abs() <= DESCRIPTOR_RADIUS_PX {
-                return g;
+/// Every other pixel (the octave above starts at twice the blur).
+fn decimate(img: &GreyImage) -> GreyImage {
+    let (w, h) = (img.width.div_ceil(2), img.height.div_ceil(2));
+    let mut out = GreyImage::zeros(w, h);
+    for y in 0..h {
+        for x in 0..w {
+            out.data[y * w + x] = img.data[2 * y * img.width + 2 * x];
+        }
+    }
+    out
+}
+
+/// Gradient magnitude and angle (radians) of one Gaussian image.
+struct Polar {
+    width: usize,
+    height: usize,
+    mag: Vec<f32>,
+    angle: Vec<f32>,
+}
+
+fn polar(img: &GreyImage) -> Polar {
+    let (w, h) = (img.width, img.height);
+    let mut mag = vec![0.0f32; w * h];
+    let mut angle = vec![0.0f32; w * h];
+    mag.par_chunks_mut(w * ROWS_PER_CHUNK)
+        .zip(angle.par_chunks_mut(w * ROWS_PER_CHUNK))
+        .enumerate()
+        .for_each(|(c, (m, a))| {
+            for (ry, (mr, ar)) in m.chunks_mut(w).zip(a.chunks_mut(w)).enumerate() {
+                let y = c * ROWS_PER_CHUNK + ry;
+                if y == 0 || y + 1 >= h {
+                    continue;
+                }
+                for x in 1..w.saturating_sub(1) {
+                    let gx = img.data[y * w + x + 1] - img.data[y * w + x - 1];
+                    let gy = img.data[(y + 1) * w + x] - img.data[(y - 1) * w + x];
+                    mr[x] = (gx * gx + gy * gy).sqrt();
+                    ar[x] = gy.atan2(gx);
+                }
+            }
+        });
+    Polar {
+        width: w,
+        height: h,
+        mag,
+        angle,
+    }
+}
+
+/// A DoG extremum, in octave coordinates.
+#[derive(Clone, Copy, Debug)]
+struct Blob {
+    x: f32,
+    y: f32,
+    /// Blur of the blob (px of the octave).
+    sigma: f32,
+    /// Gaussian image the blob's gradients are taken from.
+    scale: usize,
+    response: f32,
+}
+
+/// Value of `dog[s]` at `(x, y)`.
+#[inline]
+fn at(dog: &[GreyImage], s: usize, x: usize, y: usize) -> f32 {
+    dog[s].data[y * dog[s].width + x]
+}
+
+/// Extremum test on 26 neighbours, sub-pixel refinement, contrast and edge tests.
+fn blob_at(
+    dog: &[GreyImage],
+    s: usize,
+    x: usize,
+    y: usize,
+    contrast: f32,
+) -> Option<(f32, f32, f32, f32)> {
+    let v = at(dog, s, x, y);
+    if v.abs() < contrast {
+        return None;
+    }
+    let positive = v > 0.0;
+    for ds in 0..3 {
+        for dy in 0..3 {
+            for dx in 0..3 {
+                if ds == 1 && dy == 1 && dx == 1 {
+                    continue;
+                }
+                let n = at(dog, s + ds - 1, x + dx - 1, y + dy - 1);
+                if (positive && n >= v) || (!positive && n <= v) {
+                    return None;
+                }
             }
         }
-    };
-    (0..DESCRIPTOR_BITS)
-        .map(|_| [gauss(), gauss(), gauss(), gauss()])
-        .collect()
-}
-
-/// Harris response of one level.
-fn harris(level_img: &GreyImage) -> GreyImage {
-    let g = level_img.gradients();
-    let prod = |f: &dyn Fn(f32, f32) -> f32| GreyImage {
-        width: g.x.width,
-        height: g.x.height,
-        data: g
-            .x
-            .data
-            .iter()
-            .zip(g.y.data.iter())
-            .map(|(&a, &b)| f(a, b))
-            .collect(),
-    };
-    let sxx = prod(&|a, _| a * a).blur(&TENSOR_BLUR);
-    let syy = prod(&|_, b| b * b).blur(&TENSOR_BLUR);
-    let sxy = prod(&|a, b| a * b).blur(&TENSOR_BLUR);
-    GreyImage {
-        width: sxx.width,
-        height: sxx.height,
-        data: (0..sxx.data.len())
-            .map(|i| {
-                let (a, b, c) = (sxx.data[i], syy.data[i], sxy.data[i]);
-                a * b - c * c - HARRIS_K * (a + b) * (a + b)
-            })
-            .collect(),
     }
+    let d = |ds: isize, dy: isize, dx: isize| {
+        at(
+            dog,
+            (s as isize + ds) as usize,
+            (x as isize + dx) as usize,
+            (y as isize + dy) as usize,
+        )
+    };
+    let gx = 0.5 * (d(0, 0, 1) - d(0, 0, -1));
+    let gy = 0.5 * (d(0, 1, 0) - d(0, -1, 0));
+    let gs = 0.5 * (d(1, 0, 0) - d(-1, 0, 0));
+    let hxx = d(0, 0, 1) + d(0, 0, -1) - 2.0 * v;
+    let hyy = d(0, 1, 0) + d(0, -1, 0) - 2.0 * v;
+    let hss = d(1, 0, 0) + d(-1, 0, 0) - 2.0 * v;
+    let hxy = 0.25 * (d(0, 1, 1) - d(0, 1, -1) - d(0, -1, 1) + d(0, -1, -1));
+    let hxs = 0.25 * (d(1, 0, 1) - d(1, 0, -1) - d(-1, 0, 1) + d(-1, 0, -1));
+    let hys = 0.25 * (d(1, 1, 0) - d(1, -1, 0) - d(-1, 1, 0) + d(-1, -1, 0));
+    // Edge test on the spatial Hessian.
+    let tr = hxx + hyy;
+    let det = hxx * hyy - hxy * hxy;
+    if det <= 0.0 || tr * tr * EDGE_RATIO >= (EDGE_RATIO + 1.0).powi(2) * det {
+        return None;
+    }
+    let h = nalgebra::Matrix3::new(hxx, hxy, hxs, hxy, hyy, hys, hxs, hys, hss);
+    let g = nalgebra::Vector3::new(gx, gy, gs);
+    let off = h.lu().solve(&(-g))?;
+    if off.iter().any(|o| !o.is_finite() || o.abs() > MAX_OFFSET) {
+        return None;
+    }
+    let refined = v + 0.5 * g.dot(&off);
+    if refined.abs() < contrast {
+        return None;
+    }
+    Some((
+        x as f32 + off[0],
+        y as f32 + off[1],
+        s as f32 + off[2],
+        refined.abs(),
+    ))
 }
 
-/// Local maxima of the response, bucketed over a grid, strongest first.
-fn corners(resp: &GreyImage, budget: usize) -> Vec<(usize, usize)> {
-    let (w, h) = (resp.width, resp.height);
-    if w <= 2 * BORDER_MARGIN_PX || h <= 2 * BORDER_MARGIN_PX {
+/// Blobs of one octave, spread over a grid and capped at `budget`.
+fn octave_blobs(dog: &[GreyImage], budget: usize, contrast: f32) -> Vec<Blob> {
+    let (w, h) = (dog[0].width, dog[0].height);
+    if w <= 2 * BORDER_MARGIN_PX || h <= 2 * BORDER_MARGIN_PX || budget == 0 {
         return Vec::new();
     }
-    let max_r = resp.data.iter().copied().fold(0.0f32, f32::max);
-    let floor = max_r * RELATIVE_RESPONSE_FLOOR;
-    let mut cells: Vec<Vec<(f32, usize, usize)>> = vec![Vec::new(); GRID_COLUMNS * GRID_ROWS];
-    for y in BORDER_MARGIN_PX..h - BORDER_MARGIN_PX {
-        for x in BORDER_MARGIN_PX..w - BORDER_MARGIN_PX {
-            let r = resp.data[y * w + x];
-            if r <= floor {
-                continue;
-            }
-            let mut is_max = true;
-            'nb: for dy in -1isize..=1 {
-                for dx in -1isize..=1 {
-                    if (dx != 0 || dy != 0)
-                        && resp.at_clamped(x as isize + dx, y as isize + dy) >= r
-                    {
-                        is_max = false;
-                        break 'nb;
+    let rows: Vec<Vec<Blob>> = (BORDER_MARGIN_PX..h - BORDER_MARGIN_PX)
+        .into_par_iter()
+        .map(|y| {
+            let mut out = Vec::new();
+            for s in 1..=INTERVALS {
+                for x in BORDER_MARGIN_PX..w - BORDER_MARGIN_PX {
+                    if let Some((bx, by, bs, r)) = blob_at(dog, s, x, y, contrast) {
+                        let sigma = BASE_SIGMA * 2f32.powf(bs / INTERVALS as f32);
+                        out.push(Blob {
+                            x: bx,
+                            y: by,
+                            sigma,
+                            scale: (bs.round() as usize).clamp(1, INTERVALS),
+                            response: r,
+                        });
                     }
                 }
             }
-            if is_max {
-                let cell = (y * GRID_ROWS / h) * GRID_COLUMNS + x * GRID_COLUMNS / w;
-                cells[cell].push((r, x, y));
+            out
+        })
+        .collect();
+    let mut cells: Vec<Vec<Blob>> = vec![Vec::new(); GRID_COLUMNS * GRID_ROWS];
+    for b in rows.into_iter().flatten() {
+        let cx = ((b.x.max(0.0) as usize) * GRID_COLUMNS / w).min(GRID_COLUMNS - 1);
+        let cy = ((b.y.max(0.0) as usize) * GRID_ROWS / h).min(GRID_ROWS - 1);
+        cells[cy * GRID_COLUMNS + cx].push(b);
+    }
+    let order = |a: &Blob, b: &Blob| {
+        b.response
+            .total_cmp(&a.response)
+            .then(a.x.total_cmp(&b.x))
+            .then(a.y.total_cmp(&b.y))
+    };
+    let per_cell = budget.div_ceil(GRID_COLUMNS * GRID_ROWS).max(1);
+    let mut out = Vec::new();
+    for mut cell in cells {
+        cell.sort_by(order);
+        out.extend(cell.into_iter().take(per_cell));
+    }
+    out.sort_by(order);
+    out.truncate(budget);
+    out
+}
+
+/// Dominant gradient orientations around a blob (radians).
+fn orientations(p: &Polar, b: &Blob) -> Vec<f32> {
+    let sigma = ORIENTATION_SIGMA_FACTOR * b.sigma;
+    let r = (KERNEL_SIGMAS * sigma).round() as isize;
+    let (cx, cy) = (b.x.round() as isize, b.y.round() as isize);
+    let mut hist = [0.0f32; ORIENTATION_BINS];
+    let bin_per_rad = ORIENTATION_BINS as f32 / std::f32::consts::TAU;
+    for dy in -r..=r {
+        let y = cy + dy;
+        if y < 1 || y >= p.height as isize - 1 {
+            continue;
+        }
+        for dx in -r..=r {
+            let x = cx + dx;
+            if x < 1 || x >= p.width as isize - 1 {
+                continue;
+            }
+            let d2 = (dx * dx + dy * dy) as f32;
+            let i = y as usize * p.width + x as usize;
+            let wgt = (-d2 / (2.0 * sigma * sigma)).exp() * p.mag[i];
+            let bin = ((p.angle[i] * bin_per_rad).floor() as isize)
+                .rem_euclid(ORIENTATION_BINS as isize) as usize;
+            hist[bin] += wgt;
+        }
+    }
+    // Two passes of a [1 2 1] circular smoothing.
+    for _ in 0..2 {
+        let prev = hist;
+        for (k, h) in hist.iter_mut().enumerate() {
+            let l = prev[(k + ORIENTATION_BINS - 1) % ORIENTATION_BINS];
+            let rr = prev[(k + 1) % ORIENTATION_BINS];
+            *h = 0.25 * l + 0.5 * prev[k] + 0.25 * rr;
+        }
+    }
+    let max = hist.iter().copied().fold(0.0f32, f32::max);
+    if max <= 0.0 {
+        return Vec::new();
+    }
+    let mut peaks: Vec<(f32, f32)> = Vec::new();
+    for k in 0..ORIENTATION_BINS {
+        let l = hist[(k + ORIENTATION_BINS - 1) % ORIENTATION_BINS];
+        let rr = hist[(k + 1) % ORIENTATION_BINS];
+        let c = hist[k];
+        if c > l && c > rr && c >= SECONDARY_PEAK_RATIO * max {
+            // Parabola through the three bins.
+            let off = 0.5 * (l - rr) / (l - 2.0 * c + rr);
+            let angle = (k as f32 + 0.5 + off) / bin_per_rad;
+            peaks.push((c, angle));
+        }
+    }
+    peaks.sort_by(|a, b| b.0.total_cmp(&a.0));
+    peaks
+        .into_iter()
+        .take(MAX_ORIENTATIONS)
+        .map(|p| p.1)
+        .collect()
+}
+
+/// Gradient-histogram descriptor of a blob in the frame rotated by `theta`.
+fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
+    let cell_px = CELL_WIDTH_SIGMAS * b.sigma;
+    let half_cells = 0.5 * CELLS as f32;
+    let radius = (cell_px * std::f32::consts::SQRT_2 * (half_cells + 0.5)).ceil() as isize;
+    let (s, c) = theta.sin_cos();
+    let (cx, cy) = (b.x.round() as isize, b.y.round() as isize);
+    let window_sigma_sq = 2.0 * half_cells * half_cells;
+    let bin_per_rad = CELL_BINS as f32 / std::f32::consts::TAU;
+    let mut hist = [0.0f32; DESCRIPTOR_LEN];
+    let mut add = |ix: isize, iy: isize, io: usize, w: f32| {
+        if ix >= 0 && iy >= 0 && (ix as usize) < CELLS && (iy as usize) < CELLS {
+            hist[(iy as usize * CELLS + ix as usize) * CELL_BINS + io % CELL_BINS] += w;
+        }
+    };
+    for dy in -radius..=radius {
+        let y = cy + dy;
+        if y < 1 || y >= p.height as isize - 1 {
+            continue;
+        }
+        for dx in -radius..=radius {
+            let x = cx + dx;
+            if x < 1 || x >= p.width as isize - 1 {
+                continue;
+            }
+            let (fx, fy) = (x as f32 - b.x, y as f32 - b.y);
+            // Keypoint frame, in cells.
+            let rx = (c * fx + s * fy) / cell_px;
+            let ry = (-s * fx + c * fy) / cell_px;
+            let (gx, gy) = (rx + half_cells - 0.5, ry + half_cells - 0.5);
+            if gx <= -1.0 || gy <= -1.0 || gx >= CELLS as f32 || gy >= CELLS as f32 {
+                continue;
+            }
+            let i = y as usize * p.width + x as usize;
+            let wgt = p.mag[i] * (-(rx * rx + ry * ry) / window_sigma_sq).exp();
+            let rel = (p.angle[i] - theta).rem_euclid(std::f32::consts::TAU) * bin_per_rad;
+            let (x0, y0, o0) = (gx.floor(), gy.floor(), rel.floor());
+            let (ax, ay, ao) = (gx - x0, gy - y0, rel - o0);
+            let (x0, y0, o0) = (x0 as isize, y0 as isize, o0 as usize);
+            for (ix, wx) in [(x0, 1.0 - ax), (x0 + 1, ax)] {
+                for (iy, wy) in [(y0, 1.0 - ay), (y0 + 1, ay)] {
+                    let w_xy = wgt * wx * wy;
+                    add(ix, iy, o0, w_xy * (1.0 - ao));
+                    add(ix, iy, o0 + 1, w_xy * ao);
+                }
             }
         }
     }
-    let per_cell = budget.div_ceil(GRID_COLUMNS * GRID_ROWS).max(1);
-    let mut out: Vec<(f32, usize, usize)> = Vec::new();
-    for mut cell in cells {
-        cell.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
-        out.extend(cell.into_iter().take(per_cell));
+    let norm = hist.iter().map(|v| v * v).sum::<f32>().sqrt();
+    if !(norm > 0.0) {
+        return None;
     }
-    out.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
-    out.truncate(budget);
-    out.into_iter().map(|(_, x, y)| (x, y)).collect()
+    hist.iter_mut()
+        .for_each(|v| *v = (*v / norm).min(DESCRIPTOR_CLIP));
+    let norm = hist.iter().map(|v| v * v).sum::<f32>().sqrt();
+    if !(norm > 0.0) {
+        return None;
+    }
+    hist.iter_mut().for_each(|v| *v /= norm);
+    Some(hist)
 }
 
-/// Orientation by the intensity centroid (radians).
-fn orientation(img: &GreyImage, x: usize, y: usize) -> f32 {
-    let (mut m10, mut m01) = (0.0f32, 0.0f32);
-    let r2 = ORIENTATION_RADIUS_PX * ORIENTATION_RADIUS_PX;
-    for dy in -ORIENTATION_RADIUS_PX..=ORIENTATION_RADIUS_PX {
-        // Circular window: the half width of this row.
-        let half = ((r2 - dy * dy) as f32).sqrt() as isize;
-        let yy = (y as isize + dy).clamp(0, img.height as isize - 1) as usize;
-        let row = &img.data[yy * img.width..(yy + 1) * img.width];
-        let mut row_sum = 0.0;
-        for dx in -half..=half {
-            let xx = (x as isize + dx).clamp(0, img.width as isize - 1) as usize;
-            let v = row[xx];
-            m10 += dx as f32 * v;
-            row_sum += v;
-        }
-        m01 += dy as f32 * row_sum;
-    }
-    m01.atan2(m10)
-}
-
-fn describe(img: &GreyImage, x: f32, y: f32, angle: f32, pat: &[[f32; 4]]) -> [u64; 4] {
-    let (s, c) = angle.sin_cos();
-    let mut desc = [0u64; DESCRIPTOR_WORDS];
-    for (k, p) in pat.iter().enumerate() {
-        let ax = x + c * p[0] - s * p[1];
-        let ay = y + s * p[0] + c * p[1];
-        let bx = x + c * p[2] - s * p[3];
-        let by = y + s * p[2] + c * p[3];
-        // Nearest-pixel tests on the blurred image: as good as bilinear here.
-        if img.nearest(ax, ay) < img.nearest(bx, by) {
-            desc[k / 64] |= 1u64 << (k % 64);
-        }
-    }
-    desc
-}
-
-/// Detect and describe keypoints on the first `params.levels` pyramid levels.
-pub(crate) fn detect(pyr: &Pyramid, params: &FeatureParams) -> Vec<Keypoint> {
-    let pat = pattern();
-    let levels = params.levels.min(pyr.levels.len());
-    let per_level: Vec<Vec<Keypoint>> = (0..levels)
-        .into_par_iter()
-        .map(|l| {
-            let img = &pyr.levels[l].image;
-            let resp = harris(img);
-            // Fewer corners on coarser levels: they cover more area each.
-            let budget = (params.max_per_level >> l).max(16);
-            let pts = corners(&resp, budget);
-            let desc_img = img.blur(&DESCRIPTOR_BLUR);
-            let scale = (1u32 << l) as f32;
-            pts.into_iter()
-                .map(|(x, y)| {
-                    let angle = if params.oriented {
-                        orientation(&desc_img, x, y)
-                    } else {
-                        0.0
-                    };
-                    let desc = describe(&desc_img, x as f32, y as f32, angle, &pat);
-                    // Level index -> full-resolution index: x_f = 2^l x + (2^l - 1) / 2.
-                    let offset = 0.5 * (scale - 1.0);
-                    Keypoint {
-                        x_px: scale * x as f32 + offset,
-                        y_px: scale * y as f32 + offset,
-                        desc,
-                    }
-                })
-                .collect()
-        })
+/// Detect and describe keypoints of a full-resolution grey image.
+pub(crate) fn detect(image: &GreyImage, params: &FeatureParams) -> Vec<Keypoint> {
+    let k = 2f32.powf(1.0 / INTERVALS as f32);
+    let sigmas: Vec<f32> = (0..GAUSSIANS)
+        .map(|i| BASE_SIGMA * k.powi(i as i32))
         .collect();
-    per_level.into_iter().flatten().collect()
+    let increments: Vec<Vec<f32>> = (1..GAUSSIANS)
+        .map(|i| gaussian_kernel((sigmas[i].powi(2) - sigmas[i - 1].powi(2)).sqrt()))
+        .collect();
+    let first = gaussian_kernel((BASE_SIGMA.powi(2) - INPUT_SIGMA.powi(2)).max(0.01).sqrt());
+    let mut base = image.blur(&first);
+    let mut out = Vec::new();
+    for o in 0..params.octaves {
+        if base.width <= 2 * BORDER_MARGIN_PX + 2 || base.height <= 2 * BORDER_MARGIN_PX + 2 {
+            break;
+        }
+        let mut gauss = vec![base];
+        for kern in &increments {
+            let Some(last) = gauss.last() else { break };
+            let next = last.blur(kern);
+            gauss.push(next);
+        }
+        let dog: Vec<GreyImage> = gauss
+            .windows(2)
+            .map(|g| GreyImage {
+                width: g[0].width,
+                height: g[0].height,
+                data: g[1]
+                    .data
+                    .iter()
+                    .zip(g[0].data.iter())
+                    .map(|(a, b)| a - b)
+                    .collect(),
+            })
+            .collect();
+        let budget = params.max_per_octave >> o;
+        let blobs = octave_blobs(&dog, budget, params.contrast_threshold_grey);
+        let polars: Vec<Polar> = gauss[1..=INTERVALS].par_iter().map(polar).collect();
+        let scale = (1u32 << o) as f32;
+        let described: Vec<Vec<Keypoint>> = blobs
+            .par_iter()
+            .map(|b| {
+                let p = &polars[b.scale - 1];
+                orientations(p, b)
+                    .into_iter()
+                    .filter_map(|theta| {
+                        describe(p, b, theta).map(|desc| Keypoint {
+                            x_px: scale * b.x,
+                            y_px: scale * b.y,
+                            desc,
+                        })
+                    })
+                    .collect()
+            })
+            .collect();
+        out.extend(described.into_iter().flatten());
+        // The next octave starts from the image at twice the base blur.
+        base = decimate(&gauss[INTERVALS]);
+    }
+    out
 }
 
 #[inline]
-fn hamming(a: &[u64; 4], b: &[u64; 4]) -> u32 {
-    a.iter()
-        .zip(b.iter())
-        .map(|(x, y)| (x ^ y).count_ones())
-        .sum()
-}
-
-/// Best and second-best distances and the best index.
-fn nearest(q: &[u64; 4], set: &[Keypoint]) -> Option<(usize, u32, u32)> {
-    let mut best = (usize::MAX, u32::MAX, u32::MAX);
-    for (j, k) in set.iter().enumerate() {
-        let d = hamming(q, &k.desc);
-        if d < best.1 {
-            best = (j, d, best.1);
-        } else if d < best.2 {
-            best.2 = d;
+fn dot(a: &[f32; DESCRIPTOR_LEN], b: &[f32; DESCRIPTOR_LEN]) -> f32 {
+    // Eight accumulators so the loop vectorises.
+    let mut acc = [0.0f32; 8];
+    for (ca, cb) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
+        for k in 0..8 {
+            acc[k] += ca[k] * cb[k];
         }
     }
-    (best.0 != usize::MAX).then_some(best)
+    acc.iter().sum()
 }
 
-/// Mutual nearest neighbours passing the ratio test and a distance cap.
-pub(crate) fn match_keypoints(
-    a: &[Keypoint],
-    b: &[Keypoint],
-    params: &FeatureParams,
-) -> Vec<Match> {
-    let forward: Vec<Option<(usize, u32, u32)>> =
-        a.par_iter().map(|k| nearest(&k.desc, b)).collect();
-    let backward: Vec<Option<usize>> = b
-        .par_iter()
-        .map(|k| nearest(&k.desc, a).map(|n| n.0))
-        .collect();
-    forward
-        .iter()
+fn same_location(a: &Keypoint, b: &Keypoint) -> bool {
+    (a.x_px - b.x_px).abs() < SAME_LOCATION_PX && (a.y_px - b.y_px).abs() < SAME_LOCATION_PX
+}
+
+/// Mutual nearest neighbours passing the ratio test.
+pub(crate) fn match_keypoints(a: &[Keypoint], b: &[Keypoint], params: &FeatureParams) -> Vec<Match> {
+    if a.is_empty() || b.is_empty() {
+        return Vec::new();
+    }
+    let nb = b.len();
+    let mut sim = vec![0.0f32; a.len() * nb];
+    sim.par_chunks_mut(nb)
+        .zip(a.par_iter())
+        .for_each(|(row, ka)| {
+            for (s, kb) in row.iter_mut().zip(b.iter()) {
+                *s = dot(&ka.desc, &kb.desc);
+            }
+        });
+    // Column-wise best: the backward nearest neighbour of every b.
+    let mut back = vec![(f32::NEG_INFINITY, usize::MAX); nb];
+    for (i, row) in sim.chunks(nb).enumerate() {
+        for (j, &s) in row.iter().enumerate() {
+            if s > back[j].0 {
+                back[j] = (s, i);
+            }
+        }
+    }
+    let dist = |s: f32| (2.0 - 2.0 * s).max(0.0).sqrt();
+    sim.chunks(nb)
         .enumerate()
-        .filter_map(|(i, f)| {
-            let (j, d1, d2) = (*f)?;
-            let mutual = backward.get(j).copied().flatten() == Some(i);
-            let distinct = (d1 as f32) < params.ratio * d2 as f32;
-            (mutual && distinct && d1 <= params.max_hamming).then(|| Match {
+        .filter_map(|(i, row)| {
+            // Best, and best at another location (a blob may carry two orientations).
+            let mut best = (f32::NEG_INFINITY, usize::MAX);
+            for (j, &s) in row.iter().enumerate() {
+                if s > best.0 {
+                    best = (s, j);
+                }
+            }
+            let j = best.1;
+            let kb = b.get(j)?;
+            let second = row
+                .iter()
+                .zip(b.iter())
+                .filter(|(_, k)| !same_location(k, kb))
+                .map(|(&s, _)| s)
+                .fold(f32::NEG_INFINITY, f32::max);
+            let back_i = back.get(j)?.1;
+            let mutual = back_i == i || a.get(back_i).is_some_and(|k| same_location(k, &a[i]));
+            let distinct = dist(best.0) < params.ratio * dist(second);
+            (mutual && distinct).then(|| Match {
                 a: [a[i].x_px, a[i].y_px],
-                b: [b[j].x_px, b[j].y_px],
+                b: [kb.x_px, kb.y_px],
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernel_is_normalised_and_symmetric() {
+        let k = gaussian_kernel(1.3);
+        assert!((k.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        assert_eq!(k.len() % 2, 1);
+        for i in 0..k.len() / 2 {
+            assert!((k[i] - k[k.len() - 1 - i]).abs() < 1e-7);
+        }
+    }
 }
