@@ -1,8 +1,9 @@
-//! From sparse matches to a dense initial flow: sequential RANSAC fits several
-//! homographies (one per dominant plane), then every pixel blends the models of
-//! its nearest inlier matches with inverse-distance weights. Predicting with the
-//! local models (rather than copying match displacements) extrapolates
-//! perspective correctly into regions between matches.
+//! From sparse matches to a dense initial flow: a fundamental-matrix RANSAC
+//! rejects the outliers (the scene is 3D, not a plane), sequential RANSAC fits
+//! several homographies (dominant planes) to the survivors, then every pixel
+//! blends the predictions of its nearest inlier matches with inverse-distance
+//! weights: a match on a plane predicts with its homography (extrapolating
+//! perspective correctly), any other with its own displacement.
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use rayon::prelude::*;
@@ -18,6 +19,12 @@ const NORMALISATION_PX: f64 = 256.0;
 const RANSAC_CONFIDENCE: f64 = 0.999;
 /// Degenerate samples: the solved system's determinant below this is rejected.
 const MIN_ABS_DET: f64 = 1e-12;
+/// Pairs per fundamental-matrix sample (linear eight-point solve).
+const FUNDAMENTAL_SAMPLE: usize = 8;
+/// Below this many matches the epipolar test is not trusted.
+const MIN_FUNDAMENTAL_MATCHES: usize = 16;
+/// Decorrelates the fundamental sampler from the homography sampler.
+const FUNDAMENTAL_SEED_SALT: u64 = 0xF00D;
 
 /// Parameters of the model-fitting and densification stage.
 #[derive(Clone, Copy, Debug)]
@@ -26,24 +33,27 @@ pub(crate) struct DensifyParams {
     pub ransac_threshold_px: f32,
     pub max_models: usize,
     pub min_inliers: usize,
+    pub fundamental_threshold_px: f32,
     pub neighbours: usize,
     pub distance_floor_px: f32,
 }
 
-/// A homography with the matches it explains.
+/// A homography of one dominant plane.
 #[derive(Clone, Debug)]
 pub(crate) struct PlaneModel {
     /// Maps normalised a-coordinates to normalised b-coordinates.
     h: Matrix3<f64>,
-    pub inliers: Vec<usize>,
 }
 
 /// The fitted models and the inlier matches labelled with their model.
 #[derive(Clone, Debug)]
 pub(crate) struct MatchModels {
     pub models: Vec<PlaneModel>,
-    /// Inlier match positions in a, with the model index.
-    pub labelled: Vec<([f32; 2], usize)>,
+    /// Inlier match positions in a, with the model index (`None`: the
+    /// match predicts with its own displacement).
+    pub labelled: Vec<([f32; 2], Option<usize>)>,
+    /// Displacement of each labelled match (px).
+    displacement: Vec<[f32; 2]>,
     centre: [f64; 2],
 }
 
@@ -190,15 +200,135 @@ pub(crate) fn fit_models(
             break;
         }
         let m = models.len();
-        labelled.extend(inliers.iter().map(|&i| (matches[i].a, m)));
+        labelled.extend(inliers.iter().map(|&i| (i, Some(m))));
         remaining.retain(|i| !inliers.contains(i));
-        models.push(PlaneModel { h, inliers });
+        models.push(PlaneModel { h });
     }
+    // Epipolar-consistent matches off every plane still carry information.
+    labelled.extend(remaining.iter().map(|&i| (i, None)));
     MatchModels {
         models,
-        labelled,
+        displacement: labelled
+            .iter()
+            .map(|&(i, _)| [matches[i].b[0] - matches[i].a[0], matches[i].b[1] - matches[i].a[1]])
+            .collect(),
+        labelled: labelled.iter().map(|&(i, m)| (matches[i].a, m)).collect(),
         centre,
     }
+}
+
+/// Fundamental matrix (q^T F p = 0, normalised coordinates) of at least 8
+/// pairs: least-squares null vector, then rank 2 enforced.
+fn solve_fundamental(pairs: &[([f64; 2], [f64; 2])]) -> Option<Matrix3<f64>> {
+    if pairs.len() < FUNDAMENTAL_SAMPLE {
+        return None;
+    }
+    let mut ata = SMatrix::<f64, 9, 9>::zeros();
+    for (p, q) in pairs {
+        let r = SVector::<f64, 9>::from_column_slice(&[
+            q[0] * p[0],
+            q[0] * p[1],
+            q[0],
+            q[1] * p[0],
+            q[1] * p[1],
+            q[1],
+            p[0],
+            p[1],
+            1.0,
+        ]);
+        ata += r * r.transpose();
+    }
+    let eig = ata.symmetric_eigen();
+    let (k, _) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    let f = eig.eigenvectors.column(k);
+    let m = Matrix3::new(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8]);
+    let mut svd = m.svd(true, true);
+    svd.singular_values[2] = 0.0;
+    let m = svd.recompose().ok()?;
+    m.iter().all(|v| v.is_finite()).then_some(m)
+}
+
+/// Squared Sampson distance of a pair to the epipolar geometry.
+fn sampson_sq(f: &Matrix3<f64>, p: [f64; 2], q: [f64; 2]) -> f64 {
+    let pv = Vector3::new(p[0], p[1], 1.0);
+    let qv = Vector3::new(q[0], q[1], 1.0);
+    let fp = f * pv;
+    let ftq = f.transpose() * qv;
+    let e = qv.dot(&fp);
+    let den = fp[0] * fp[0] + fp[1] * fp[1] + ftq[0] * ftq[0] + ftq[1] * ftq[1];
+    if den <= 0.0 { f64::INFINITY } else { e * e / den }
+}
+
+/// Indices of the matches consistent with one rigid motion (RANSAC on the
+/// fundamental matrix). All matches when there are too few to decide.
+pub(crate) fn epipolar_inliers(
+    matches: &[Match],
+    width: usize,
+    height: usize,
+    params: &DensifyParams,
+) -> Vec<usize> {
+    let all: Vec<usize> = (0..matches.len()).collect();
+    if matches.len() < MIN_FUNDAMENTAL_MATCHES {
+        return all;
+    }
+    let centre = [0.5 * width as f64, 0.5 * height as f64];
+    let norm = |p: [f32; 2]| {
+        [
+            (f64::from(p[0]) - centre[0]) / NORMALISATION_PX,
+            (f64::from(p[1]) - centre[1]) / NORMALISATION_PX,
+        ]
+    };
+    let pts: Vec<([f64; 2], [f64; 2])> = matches.iter().map(|m| (norm(m.a), norm(m.b))).collect();
+    let thr = f64::from(params.fundamental_threshold_px) / NORMALISATION_PX;
+    let thr_sq = thr * thr;
+    let inliers_of = |f: &Matrix3<f64>| -> Vec<usize> {
+        (0..pts.len())
+            .filter(|&i| sampson_sq(f, pts[i].0, pts[i].1) < thr_sq)
+            .collect()
+    };
+    let mut rng = Rng(RANSAC_SEED ^ FUNDAMENTAL_SEED_SALT);
+    let mut best: Vec<usize> = Vec::new();
+    let mut needed = params.ransac_iterations;
+    let mut it = 0;
+    while it < needed.min(params.ransac_iterations) {
+        it += 1;
+        let mut idx = [0usize; FUNDAMENTAL_SAMPLE];
+        for slot in 0..FUNDAMENTAL_SAMPLE {
+            idx[slot] = rng.below(pts.len());
+        }
+        let mut sorted = idx;
+        sorted.sort_unstable();
+        if sorted.windows(2).any(|w| w[0] == w[1]) {
+            continue;
+        }
+        let sample: Vec<_> = idx.iter().map(|&i| pts[i]).collect();
+        let Some(f) = solve_fundamental(&sample) else {
+            continue;
+        };
+        let inl = inliers_of(&f);
+        if inl.len() > best.len() {
+            best = inl;
+            let ratio = best.len() as f64 / pts.len() as f64;
+            let p_all = ratio.powi(FUNDAMENTAL_SAMPLE as i32).clamp(1e-9, 1.0 - 1e-12);
+            needed = ((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - p_all).ln()).ceil() as usize;
+        }
+    }
+    // Refit on the inliers once (more points, less noise).
+    let sample: Vec<_> = best.iter().map(|&i| pts[i]).collect();
+    if let Some(f) = solve_fundamental(&sample) {
+        let refit = inliers_of(&f);
+        if refit.len() >= best.len() {
+            best = refit;
+        }
+    }
+    if best.len() < MIN_FUNDAMENTAL_MATCHES {
+        return all;
+    }
+    best
 }
 
 /// Dense flow at pyramid `level` (pixels of that level) from the models.
@@ -210,7 +340,7 @@ pub(crate) fn densify(
     height: usize,
     params: &DensifyParams,
 ) -> Option<FlowImage> {
-    if mm.models.is_empty() || mm.labelled.is_empty() {
+    if mm.labelled.is_empty() {
         return None;
     }
     let scale = (1u32 << level) as f64;
@@ -240,8 +370,15 @@ pub(crate) fn densify(
                     }
                     let (mut su, mut sv, mut sw) = (0.0, 0.0, 0.0);
                     for &(d, mi) in &nearest {
-                        let Some(t) = mm.predict(mm.labelled[mi].1, p) else {
-                            continue;
+                        let t = match mm.labelled[mi].1 {
+                            Some(m) => match mm.predict(m, p) {
+                                Some(t) => t,
+                                None => continue,
+                            },
+                            None => {
+                                let d = mm.displacement[mi];
+                                [p[0] + f64::from(d[0]), p[1] + f64::from(d[1])]
+                            }
                         };
                         let wgt = 1.0 / (d + floor_sq);
                         su += wgt * (t[0] - p[0]);
@@ -289,12 +426,13 @@ mod tests {
             ransac_threshold_px: 2.0,
             max_models: 1,
             min_inliers: 10,
+            fundamental_threshold_px: 2.0,
             neighbours: 4,
             distance_floor_px: 8.0,
         };
         let mm = fit_models(&matches, 512, 384, &params);
         assert_eq!(mm.models.len(), 1);
-        assert!(mm.models[0].inliers.len() >= 60);
+        assert!(mm.labelled.iter().filter(|l| l.1 == Some(0)).count() >= 60);
         let t = mm.predict(0, [100.0, 200.0]).unwrap();
         let e = h([100.0, 200.0]);
         assert!((t[0] - f64::from(e[0])).abs() < 0.05 && (t[1] - f64::from(e[1])).abs() < 0.05);

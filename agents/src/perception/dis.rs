@@ -82,7 +82,7 @@ pub struct DisConfig {
     pub feature_octaves: usize,
     /// Blob budget of the full-resolution octave (halved per octave). Default 1000.
     pub features_per_octave: usize,
-    /// Smallest difference-of-Gaussian response of a blob (grey levels 0..255). Default 2.
+    /// Smallest difference-of-Gaussian response of a blob (grey levels 0..255). Default 0.5.
     pub feature_contrast_grey: f32,
     /// Lowe ratio test on descriptor distances. Default 0.8.
     pub match_ratio: f32,
@@ -94,6 +94,9 @@ pub struct DisConfig {
     pub max_models: usize,
     /// A model needs at least this many inliers. Default 12.
     pub min_model_inliers: usize,
+    /// Sampson-distance threshold of the fundamental-matrix RANSAC that
+    /// rejects outlier matches (px at full resolution). Default 2.
+    pub fundamental_threshold_px: f32,
     /// Nearest inlier matches blended per pixel when densifying. Default 6.
     pub densify_neighbours: usize,
     /// Distance floor of the inverse-distance weights (px). Default 16.
@@ -128,12 +131,13 @@ impl Default for DisConfig {
             use_features: true,
             feature_octaves: 4,
             features_per_octave: 1000,
-            feature_contrast_grey: 2.0,
+            feature_contrast_grey: 0.5,
             match_ratio: 0.8,
             ransac_iterations: 1000,
             ransac_threshold_px: 6.0,
             max_models: 6,
             min_model_inliers: 12,
+            fundamental_threshold_px: 2.0,
             densify_neighbours: 6,
             densify_distance_floor_px: 16.0,
             feature_start_level: 3,
@@ -172,6 +176,7 @@ impl DisConfig {
             ("variational_gamma", self.variational_gamma),
             ("variational_delta", self.variational_delta),
             ("ransac_threshold_px", self.ransac_threshold_px),
+            ("fundamental_threshold_px", self.fundamental_threshold_px),
             ("densify_distance_floor_px", self.densify_distance_floor_px),
             ("residual_threshold_grey", self.residual_threshold_grey),
             ("feature_contrast_grey", self.feature_contrast_grey),
@@ -198,7 +203,7 @@ pub struct DisStats {
     pub keypoints: [usize; 2],
     /// Putative feature matches (cold calls).
     pub matches: usize,
-    /// Matches explained by the fitted homographies.
+    /// Matches kept by the outlier rejection (epipolar-consistent).
     pub inlier_matches: usize,
     /// Homographies fitted.
     pub models: usize,
@@ -679,13 +684,16 @@ fn feature_init(
         ransac_threshold_px: cfg.ransac_threshold_px,
         max_models: cfg.max_models,
         min_inliers: cfg.min_model_inliers,
+        fundamental_threshold_px: cfg.fundamental_threshold_px,
         neighbours: cfg.densify_neighbours,
         distance_floor_px: cfg.densify_distance_floor_px,
     };
     let base = &pa.levels[0].image;
+    let keep = densify::epipolar_inliers(&matches, base.width, base.height, &dp);
+    let matches: Vec<_> = keep.iter().filter_map(|&i| matches.get(i).copied()).collect();
     let mm = densify::fit_models(&matches, base.width, base.height, &dp);
     stats.models = mm.models.len();
-    stats.inlier_matches = mm.models.iter().map(|m| m.inliers.len()).sum();
+    stats.inlier_matches = mm.labelled.len();
     let lvl = &pa.levels[level].image;
     densify::densify(&mm, level, lvl.width, lvl.height, &dp)
 }
