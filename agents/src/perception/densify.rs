@@ -210,7 +210,12 @@ pub(crate) fn fit_models(
         models,
         displacement: labelled
             .iter()
-            .map(|&(i, _)| [matches[i].b[0] - matches[i].a[0], matches[i].b[1] - matches[i].a[1]])
+            .map(|&(i, _)| {
+                [
+                    matches[i].b[0] - matches[i].a[0],
+                    matches[i].b[1] - matches[i].a[1],
+                ]
+            })
             .collect(),
         labelled: labelled.iter().map(|&(i, m)| (matches[i].a, m)).collect(),
         centre,
@@ -260,7 +265,11 @@ fn sampson_sq(f: &Matrix3<f64>, p: [f64; 2], q: [f64; 2]) -> f64 {
     let ftq = f.transpose() * qv;
     let e = qv.dot(&fp);
     let den = fp[0] * fp[0] + fp[1] * fp[1] + ftq[0] * ftq[0] + ftq[1] * ftq[1];
-    if den <= 0.0 { f64::INFINITY } else { e * e / den }
+    if den <= 0.0 {
+        f64::INFINITY
+    } else {
+        e * e / den
+    }
 }
 
 /// Indices of the matches consistent with one rigid motion (RANSAC on the
@@ -297,8 +306,8 @@ pub(crate) fn epipolar_inliers(
     while it < needed.min(params.ransac_iterations) {
         it += 1;
         let mut idx = [0usize; FUNDAMENTAL_SAMPLE];
-        for slot in 0..FUNDAMENTAL_SAMPLE {
-            idx[slot] = rng.below(pts.len());
+        for slot in &mut idx {
+            *slot = rng.below(pts.len());
         }
         let mut sorted = idx;
         sorted.sort_unstable();
@@ -313,7 +322,9 @@ pub(crate) fn epipolar_inliers(
         if inl.len() > best.len() {
             best = inl;
             let ratio = best.len() as f64 / pts.len() as f64;
-            let p_all = ratio.powi(FUNDAMENTAL_SAMPLE as i32).clamp(1e-9, 1.0 - 1e-12);
+            let p_all = ratio
+                .powi(FUNDAMENTAL_SAMPLE as i32)
+                .clamp(1e-9, 1.0 - 1e-12);
             needed = ((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - p_all).ln()).ceil() as usize;
         }
     }

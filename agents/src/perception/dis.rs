@@ -23,6 +23,9 @@ use super::pyramid::{
 use super::variational::{self, Hessians, VariationalParams};
 use super::{FlowEstimate, FlowEstimator, PerceptionError};
 
+/// A feature match: (position in a, position in b), full-resolution px.
+pub type MatchPair = ([f32; 2], [f32; 2]);
+
 /// Images smaller than this on a side are refused.
 pub const MIN_IMAGE_SIDE_PX: u32 = 16;
 /// Patch Hessians whose determinant is below this (grey^4 per pixel^2, per
@@ -80,11 +83,11 @@ pub struct DisConfig {
     pub use_features: bool,
     /// Scale-space octaves searched for blobs (0 = full resolution). Default 4.
     pub feature_octaves: usize,
-    /// Blob budget of the full-resolution octave (halved per octave). Default 1000.
+    /// Blob budget of the full-resolution octave (halved per octave). Default 2000.
     pub features_per_octave: usize,
     /// Smallest difference-of-Gaussian response of a blob (grey levels 0..255). Default 0.5.
     pub feature_contrast_grey: f32,
-    /// Lowe ratio test on descriptor distances. Default 0.8.
+    /// Lowe ratio test on descriptor distances. Default 0.85.
     pub match_ratio: f32,
     /// RANSAC iterations per model (upper bound, adaptive). Default 1000.
     pub ransac_iterations: usize,
@@ -130,9 +133,9 @@ impl Default for DisConfig {
             sor_omega: 1.6,
             use_features: true,
             feature_octaves: 4,
-            features_per_octave: 1000,
+            features_per_octave: 2000,
             feature_contrast_grey: 0.5,
-            match_ratio: 0.8,
+            match_ratio: 0.85,
             ransac_iterations: 1000,
             ransac_threshold_px: 6.0,
             max_models: 6,
@@ -260,7 +263,7 @@ impl DisFlow {
         &self,
         a: &RgbImage,
         b: &RgbImage,
-    ) -> Result<Vec<([f32; 2], [f32; 2])>, PerceptionError> {
+    ) -> Result<Vec<MatchPair>, PerceptionError> {
         check_inputs(a, b, None)?;
         let (ga, gb) = (grey_of(a)?, grey_of(b)?);
         let cfg = &self.config;
@@ -690,7 +693,10 @@ fn feature_init(
     };
     let base = &pa.levels[0].image;
     let keep = densify::epipolar_inliers(&matches, base.width, base.height, &dp);
-    let matches: Vec<_> = keep.iter().filter_map(|&i| matches.get(i).copied()).collect();
+    let matches: Vec<_> = keep
+        .iter()
+        .filter_map(|&i| matches.get(i).copied())
+        .collect();
     let mm = densify::fit_models(&matches, base.width, base.height, &dp);
     stats.models = mm.models.len();
     stats.inlier_matches = mm.labelled.len();

@@ -380,13 +380,13 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
         }
     }
     let norm = hist.iter().map(|v| v * v).sum::<f32>().sqrt();
-    if !(norm > 0.0) {
+    if norm.is_nan() || norm <= 0.0 {
         return None;
     }
     hist.iter_mut()
         .for_each(|v| *v = (*v / norm).min(DESCRIPTOR_CLIP));
     let norm = hist.iter().map(|v| v * v).sum::<f32>().sqrt();
-    if !(norm > 0.0) {
+    if norm.is_nan() || norm <= 0.0 {
         return None;
     }
     hist.iter_mut().for_each(|v| *v /= norm);
@@ -472,7 +472,11 @@ fn same_location(a: &Keypoint, b: &Keypoint) -> bool {
 }
 
 /// Mutual nearest neighbours passing the ratio test.
-pub(crate) fn match_keypoints(a: &[Keypoint], b: &[Keypoint], params: &FeatureParams) -> Vec<Match> {
+pub(crate) fn match_keypoints(
+    a: &[Keypoint],
+    b: &[Keypoint],
+    params: &FeatureParams,
+) -> Vec<Match> {
     if a.is_empty() || b.is_empty() {
         return Vec::new();
     }
