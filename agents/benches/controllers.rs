@@ -20,7 +20,11 @@ fn benchmark_form_inputs() -> (mpcvs_env::FlowField, Vec<f32>, Vec<bool>, Intrin
     let a = r.render_depth(&p.world_from_initial, &k);
     let b = r.render_depth(&p.world_from_goal, &k);
     let flow = exact_flow(&a, &p.world_from_initial, &b, &p.world_from_goal, &k).expect("flow");
-    let rho = a.depth_m.iter().map(|d| if *d > 0.0 { 1.0 / d } else { 0.0 }).collect();
+    let rho = a
+        .depth_m
+        .iter()
+        .map(|d| if *d > 0.0 { 1.0 / d } else { 0.0 })
+        .collect();
     (flow, rho, a.valid, k)
 }
 
@@ -39,7 +43,9 @@ fn controllers(c: &mut Criterion) {
         b.iter(|| opt.plan(&form, &[0.1; 6], 1.0 / 240.0, &config))
     });
     let mut cem = CemMpc::new(CemConfig::default()).expect("cem");
-    c.bench_function("cem_mpc_step", |b| b.iter(|| cem.optimise(&form, 1.0 / 240.0)));
+    c.bench_function("cem_mpc_step", |b| {
+        b.iter(|| cem.optimise(&form, 1.0 / 240.0))
+    });
 }
 
 fn episode(c: &mut Criterion) {

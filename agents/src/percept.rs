@@ -85,10 +85,14 @@ impl Perception {
     pub fn new(config: PerceptionConfig) -> Result<Self, AgentError> {
         config.depth.validate()?;
         let dis = match config.flow {
-            FlowKind::Dis => Some(DisFlow::new(config.dis.clone()).map_err(|e| AgentError::Config {
-                field: "perception.dis".into(),
-                message: e.to_string(),
-            })?),
+            FlowKind::Dis => {
+                Some(
+                    DisFlow::new(config.dis.clone()).map_err(|e| AgentError::Config {
+                        field: "perception.dis".into(),
+                        message: e.to_string(),
+                    })?,
+                )
+            }
             FlowKind::Exact => None,
         };
         Ok(Perception {
@@ -247,7 +251,12 @@ impl Perception {
 
 /// The flow the interaction model predicts for flying `twist` for `dt_s`
 /// (negative to go back in time), from a depth estimate.
-pub fn predicted_flow(depth: &DepthEstimate, twist: &Twist, dt_s: f64, k: &Intrinsics) -> FlowField {
+pub fn predicted_flow(
+    depth: &DepthEstimate,
+    twist: &Twist,
+    dt_s: f64,
+    k: &Intrinsics,
+) -> FlowField {
     let w = k.width as usize;
     let u = twist.to_array().map(|c| c * dt_s);
     let n = k.pixel_count();
@@ -282,6 +291,11 @@ fn add_flows(a: &FlowField, b: &FlowField) -> FlowField {
             .zip(b.flow_px.iter())
             .map(|(p, q)| [p[0] + q[0], p[1] + q[1]])
             .collect(),
-        valid: a.valid.iter().zip(b.valid.iter()).map(|(p, q)| *p && *q).collect(),
+        valid: a
+            .valid
+            .iter()
+            .zip(b.valid.iter())
+            .map(|(p, q)| *p && *q)
+            .collect(),
     }
 }

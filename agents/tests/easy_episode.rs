@@ -18,14 +18,25 @@ fn plane_scene() -> Scene {
         height_px: 768,
         seed: 11,
         kind: TextureKind::Painting {
-            palette: [[200, 60, 40], [40, 120, 200], [240, 210, 80], [30, 160, 90], [90, 40, 120]],
+            palette: [
+                [200, 60, 40],
+                [40, 120, 200],
+                [240, 210, 80],
+                [30, 160, 90],
+                [90, 40, 120],
+            ],
             style: PaintingStyle::Abstract,
         },
     };
     Scene {
         name: "painting".into(),
         meshes: vec![Mesh {
-            positions_m: vec![[2.0, 2.0, 3.0], [2.0, -2.0, 3.0], [2.0, -2.0, 0.0], [2.0, 2.0, 0.0]],
+            positions_m: vec![
+                [2.0, 2.0, 3.0],
+                [2.0, -2.0, 3.0],
+                [2.0, -2.0, 0.0],
+                [2.0, 2.0, 0.0],
+            ],
             uvs: vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]],
             triangles: vec![[0, 1, 2], [0, 2, 3]],
             material: 0,
@@ -45,7 +56,9 @@ fn easy_poses() -> EpisodePoses {
     let goal = Isometry3::from_parts(Translation3::new(0.5, 0.0, 1.5), look_along_x);
     let offset = Isometry3::from_parts(
         Translation3::from(Vector3::new(0.06, -0.05, 0.06).normalize() * 0.1),
-        UnitQuaternion::from_scaled_axis(Vector3::new(0.3, 1.0, -0.4).normalize() * 5f64.to_radians()),
+        UnitQuaternion::from_scaled_axis(
+            Vector3::new(0.3, 1.0, -0.4).normalize() * 5f64.to_radians(),
+        ),
     );
     EpisodePoses {
         world_from_initial: goal * offset,
@@ -97,7 +110,10 @@ fn flow_and_photometric_agents_converge_on_the_easy_episode() {
         ("photovs", "lambda_per_s = 5.0"),
     ] {
         let (reason, steps, t, deg) = run(agent, &oracle_config(extra));
-        eprintln!("{agent}: {} after {steps} steps, {t:.4} m, {deg:.3} deg", reason.as_str());
+        eprintln!(
+            "{agent}: {} after {steps} steps, {t:.4} m, {deg:.3} deg",
+            reason.as_str()
+        );
         assert_eq!(reason, StopReason::Converged, "{agent}");
         assert!(t < t0 && deg < r0, "{agent} ended closer than it started");
     }
@@ -119,13 +135,21 @@ fn degenerate_input_is_an_error_not_a_nan() {
     }
     // Zero depth everywhere.
     let mut no_depth = obs.clone();
-    no_depth.privileged.depth.depth_m.iter_mut().for_each(|d| *d = 0.0);
+    no_depth
+        .privileged
+        .depth
+        .depth_m
+        .iter_mut()
+        .for_each(|d| *d = 0.0);
     for agent in ["dfvs", "mpc-lstm", "mpc-mlp", "cem-mpc"] {
         for bad in [&no_flow, &no_depth] {
             let mut a = build_agent(agent, &oracle_config("")).unwrap();
             a.reset(0);
             let r = a.act(bad);
-            assert!(matches!(r, Err(AgentError::Degenerate(_))), "{agent}: {r:?}");
+            assert!(
+                matches!(r, Err(AgentError::Degenerate(_))),
+                "{agent}: {r:?}"
+            );
         }
     }
     let mut a = build_agent("photovs", &oracle_config("")).unwrap();

@@ -95,10 +95,11 @@ pub fn estimate_flow(
     let t0 = Instant::now();
     let est = match make_estimator(name)? {
         None => exact_flow(&a.depth, pose_a, &b.depth, pose_b, k)?,
-        Some(mut dis) => dis
-            .estimate(&a.rgb, &b.rgb, None)
-            .map_err(|e| CliError::Usage(format!("dis: {e}")))?
-            .flow,
+        Some(mut dis) => {
+            dis.estimate(&a.rgb, &b.rgb, None)
+                .map_err(|e| CliError::Usage(format!("dis: {e}")))?
+                .flow
+        }
     };
     Ok((est, truth, t0.elapsed().as_secs_f64() * 1e3))
 }
@@ -130,21 +131,39 @@ pub fn run(args: &FlowBenchArgs) -> Result<(), CliError> {
         let goal = r.poses.world_from_goal;
         let near = goal
             * Isometry3::from_parts(
-                nalgebra::Translation3::new(NEAR_GOAL_M * 0.6, -NEAR_GOAL_M * 0.48, NEAR_GOAL_M * 0.64),
+                nalgebra::Translation3::new(
+                    NEAR_GOAL_M * 0.6,
+                    -NEAR_GOAL_M * 0.48,
+                    NEAR_GOAL_M * 0.64,
+                ),
                 nalgebra::UnitQuaternion::from_scaled_axis(
                     nalgebra::Vector3::new(0.48, 0.6, -0.64) * NEAR_GOAL_DEG.to_radians(),
                 ),
             );
         let start = r.poses.world_from_initial;
         let pairs = [
-            Pair { kind: "initial-goal", scene: r.label.clone(), pose_a: start, pose_b: goal },
+            Pair {
+                kind: "initial-goal",
+                scene: r.label.clone(),
+                pose_a: start,
+                pose_b: goal,
+            },
             Pair {
                 kind: "consecutive",
                 scene: r.label.clone(),
                 pose_a: start,
-                pose_b: start * exp_twist(&Twist::from_array(CONSECUTIVE_TWIST), mpcvs_env::env::DEFAULT_DT_S),
+                pose_b: start
+                    * exp_twist(
+                        &Twist::from_array(CONSECUTIVE_TWIST),
+                        mpcvs_env::env::DEFAULT_DT_S,
+                    ),
             },
-            Pair { kind: "near-goal", scene: r.label.clone(), pose_a: near, pose_b: goal },
+            Pair {
+                kind: "near-goal",
+                scene: r.label.clone(),
+                pose_a: near,
+                pose_b: goal,
+            },
         ];
         let mut cells = Vec::new();
         for p in &pairs {
@@ -153,7 +172,10 @@ pub fn run(args: &FlowBenchArgs) -> Result<(), CliError> {
                 let s = flow_error(&est, &truth).map_err(|e| CliError::Usage(e.to_string()))?;
                 eprintln!(
                     "{name:>5} {:<12} {:<20} EPE {:7.2} px  Fl {:5.1}%  {ms:7.1} ms",
-                    p.kind, p.scene, s.mean_epe_px, 100.0 * s.fl_all
+                    p.kind,
+                    p.scene,
+                    s.mean_epe_px,
+                    100.0 * s.fl_all
                 );
                 rows.push(Row {
                     estimator: name.clone(),
@@ -200,7 +222,10 @@ pub fn run(args: &FlowBenchArgs) -> Result<(), CliError> {
             let z = est.depth_m();
             let errs: Vec<f64> = (0..k.pixel_count())
                 .filter(|&i| est.valid[i] && cur.depth.valid[i] && flow.valid[i])
-                .map(|i| (f64::from(z[i]) - f64::from(cur.depth.depth_m[i])).abs() / f64::from(cur.depth.depth_m[i]))
+                .map(|i| {
+                    (f64::from(z[i]) - f64::from(cur.depth.depth_m[i])).abs()
+                        / f64::from(cur.depth.depth_m[i])
+                })
                 .collect();
             depth_rows.push(DepthRow {
                 flow: name.clone(),
@@ -213,11 +238,21 @@ pub fn run(args: &FlowBenchArgs) -> Result<(), CliError> {
     write_outputs(args, &estimators, &rows, &depth_rows)
 }
 
-fn write_outputs(args: &FlowBenchArgs, estimators: &[String], rows: &[Row], depth_rows: &[DepthRow]) -> Result<(), CliError> {
-    let mut md = String::from("# Flow benchmark (512x384)\n\nEPE and Fl-all over pixels valid in the exact flow; Fl-all counts errors above 3 px and 5% of the true magnitude; times are medians per pair.\n\n| estimator | pairs | mean EPE (px) | Fl-all (%) | median ms |\n| --- | --- | --- | --- | --- |\n");
+fn write_outputs(
+    args: &FlowBenchArgs,
+    estimators: &[String],
+    rows: &[Row],
+    depth_rows: &[DepthRow],
+) -> Result<(), CliError> {
+    let mut md = String::from(
+        "# Flow benchmark (512x384)\n\nEPE and Fl-all over pixels valid in the exact flow; Fl-all counts errors above 3 px and 5% of the true magnitude; times are medians per pair.\n\n| estimator | pairs | mean EPE (px) | Fl-all (%) | median ms |\n| --- | --- | --- | --- | --- |\n",
+    );
     for e in estimators {
         for kind in ["initial-goal", "consecutive", "near-goal"] {
-            let sel: Vec<&Row> = rows.iter().filter(|r| &r.estimator == e && r.kind == kind).collect();
+            let sel: Vec<&Row> = rows
+                .iter()
+                .filter(|r| &r.estimator == e && r.kind == kind)
+                .collect();
             if sel.is_empty() {
                 continue;
             }
@@ -235,7 +270,13 @@ fn write_outputs(args: &FlowBenchArgs, estimators: &[String], rows: &[Row], dept
     for r in rows {
         md.push_str(&format!(
             "| {} | {} | {} | {:.2} | {:.1} | {:.1} | {:.1} |\n",
-            r.estimator, r.kind, r.scene, r.mean_epe_px, r.fl_all_percent, r.mean_true_magnitude_px, r.ms
+            r.estimator,
+            r.kind,
+            r.scene,
+            r.mean_epe_px,
+            r.fl_all_percent,
+            r.mean_true_magnitude_px,
+            r.ms
         ));
     }
     md.push_str("\n## Flow depth (consecutive frames, 0.2 m/s translation)\n\n| flow | scene | median relative depth error | pixels |\n| --- | --- | --- | --- |\n");

@@ -23,13 +23,22 @@ const DEFAULT_EPISODES: usize = 4;
 fn grid(agent: &str) -> Option<(&'static str, [&'static str; 4])> {
     Some(match agent {
         "dfvs" | "photovs" => ("lambda_per_s", ["1.0", "3.0", "10.0", "30.0"]),
-        "mpc-lstm" | "mpc-mlp" => ("mpc.adam.learning_rate", ["0.0001", "0.001", "0.01", "0.05"]),
+        "mpc-lstm" | "mpc-mlp" => (
+            "mpc.adam.learning_rate",
+            ["0.0001", "0.001", "0.01", "0.05"],
+        ),
         "cem-mpc" => ("initial_std", ["0.25", "0.5", "1.0", "2.0"]),
         _ => return None,
     })
 }
 
-fn table_with(key: &str, value: &str, flow: &str, depth: &str, perceives: bool) -> Result<toml::Table, CliError> {
+fn table_with(
+    key: &str,
+    value: &str,
+    flow: &str,
+    depth: &str,
+    perceives: bool,
+) -> Result<toml::Table, CliError> {
     let mut text = String::new();
     let parts: Vec<&str> = key.split('.').collect();
     if parts.len() > 1 {
@@ -78,27 +87,45 @@ struct TuneRow {
 }
 
 pub fn run(args: &TuneArgs) -> Result<(), CliError> {
-    let k = Intrinsics::from_hfov(args.size.0, args.size.1, mpcvs_env::camera::DEFAULT_HFOV_DEG)?;
+    let k = Intrinsics::from_hfov(
+        args.size.0,
+        args.size.1,
+        mpcvs_env::camera::DEFAULT_HFOV_DEG,
+    )?;
     let train: Vec<String> = builtin::suite()
         .into_iter()
         .filter(|s| s.split == Split::Train)
         .map(|s| s.name)
         .collect();
     let stride = (train.len() / args.episodes.max(1)).max(1);
-    let scenes: Vec<String> = train.iter().step_by(stride).take(args.episodes).cloned().collect();
+    let scenes: Vec<String> = train
+        .iter()
+        .step_by(stride)
+        .take(args.episodes)
+        .cloned()
+        .collect();
     let agents = args.agents.clone().unwrap_or_else(|| {
-        ["mpc-lstm", "mpc-mlp", "cem-mpc", "dfvs", "photovs"].map(String::from).to_vec()
+        ["mpc-lstm", "mpc-mlp", "cem-mpc", "dfvs", "photovs"]
+            .map(String::from)
+            .to_vec()
     });
     let mut jobs = Vec::new();
     for a in &agents {
-        let (key, values) = grid(a).ok_or_else(|| CliError::Usage(format!("no tuning grid for `{a}`")))?;
+        let (key, values) =
+            grid(a).ok_or_else(|| CliError::Usage(format!("no tuning grid for `{a}`")))?;
         let perceives = build_agent(a, &toml::Table::new())
             .map_err(|e| CliError::Usage(e.to_string()))?
             .config()
             .contains_key("perception");
         for v in values {
             for s in &scenes {
-                jobs.push((a.clone(), key, v, s.clone(), table_with(key, v, &args.flow, &args.depth, perceives)?));
+                jobs.push((
+                    a.clone(),
+                    key,
+                    v,
+                    s.clone(),
+                    table_with(key, v, &args.flow, &args.depth, perceives)?,
+                ));
             }
         }
     }
@@ -110,14 +137,18 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
         jobs.par_iter()
             .map(|(a, key, v, s, table)| {
                 let e = builtin_episode(s, 0, &k)?;
-                let mut agent = build_agent(a, table).map_err(|e| CliError::Usage(e.to_string()))?;
+                let mut agent =
+                    build_agent(a, table).map_err(|e| CliError::Usage(e.to_string()))?;
                 let config = EnvConfig {
                     intrinsics: k,
                     ..EnvConfig::default()
                 };
                 let mut env = Env::new(&e.scene, e.episode.poses, config)?;
                 let r = run_episode(agent.as_mut(), &mut env, s, 0);
-                eprintln!("{a} {key}={v} {s}: {} in {}", r.summary.reason, r.summary.iterations);
+                eprintln!(
+                    "{a} {key}={v} {s}: {} in {}",
+                    r.summary.reason, r.summary.iterations
+                );
                 Ok(TuneRow {
                     agent: a.clone(),
                     key: key.to_string(),
@@ -142,13 +173,19 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
         args.depth
     );
     for a in &agents {
-        let Some((key, values)) = grid(a) else { continue };
+        let Some((key, values)) = grid(a) else {
+            continue;
+        };
         let stats: Vec<(&str, usize, f64, f64)> = values
             .iter()
             .map(|v| {
-                let sel: Vec<&TuneRow> = rows.iter().filter(|r| &r.agent == a && r.value == *v).collect();
+                let sel: Vec<&TuneRow> = rows
+                    .iter()
+                    .filter(|r| &r.agent == a && r.value == *v)
+                    .collect();
                 let conv = sel.iter().filter(|r| r.converged).count();
-                let it = sel.iter().map(|r| r.iterations as f64).sum::<f64>() / sel.len().max(1) as f64;
+                let it =
+                    sel.iter().map(|r| r.iterations as f64).sum::<f64>() / sel.len().max(1) as f64;
                 let te = sel.iter().map(|r| r.t_error_m).sum::<f64>() / sel.len().max(1) as f64;
                 (*v, conv, it, te)
             })

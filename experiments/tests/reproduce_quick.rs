@@ -1,0 +1,192 @@
+//! `reproduce --quick`: every output exists and parses; an interrupted run
+//! resumes without losing or redoing episodes; `--jobs 1` and `--jobs 2` give
+//! the same numbers except timings.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::SystemTime;
+
+fn mpcvs(args: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_mpcvs"))
+        .args(args)
+        .output()
+        .expect("run mpcvs");
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mpcvs-repro-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn summaries(dir: &Path) -> Vec<(PathBuf, SystemTime)> {
+    let mut v = Vec::new();
+    let runs = dir.join("runs");
+    for agent in std::fs::read_dir(&runs).into_iter().flatten().flatten() {
+        for scene in std::fs::read_dir(agent.path())
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            let s = scene.path().join("summary.json");
+            if let Ok(m) = std::fs::metadata(&s) {
+                v.push((s, m.modified().unwrap()));
+            }
+        }
+    }
+    v.sort();
+    v
+}
+
+/// table.csv without the timing columns.
+fn table_without_timings(dir: &Path) -> Vec<Vec<String>> {
+    let mut r = csv::Reader::from_path(dir.join("table.csv")).unwrap();
+    let headers = r.headers().unwrap().clone();
+    let keep: Vec<usize> = headers
+        .iter()
+        .enumerate()
+        .filter(|(_, h)| !h.contains("ms_per_iter"))
+        .map(|(i, _)| i)
+        .collect();
+    r.records()
+        .map(|rec| {
+            let rec = rec.unwrap();
+            keep.iter().map(|&i| rec[i].to_string()).collect()
+        })
+        .collect()
+}
+
+#[test]
+fn quick_reproduce_writes_everything_and_resumes() {
+    let dir = temp_dir("resume");
+    let d = dir.to_str().unwrap();
+    // "Killed" after 5 episodes: they are finished and kept.
+    mpcvs(&[
+        "reproduce",
+        "--quick",
+        "--out",
+        d,
+        "--no-progress",
+        "--stop-after",
+        "5",
+    ]);
+    let first = summaries(&dir);
+    assert_eq!(first.len(), 5);
+    // An episode killed before its summary was written is rerun, not trusted.
+    let (unfinished, _) = &first[0];
+    std::fs::remove_file(unfinished).unwrap();
+    mpcvs(&["reproduce", "--quick", "--out", d, "--no-progress"]);
+    let second = summaries(&dir);
+    assert!(second.len() > first.len(), "the rest ran");
+    assert!(
+        second.iter().any(|(p, _)| p == unfinished),
+        "the unfinished episode reran"
+    );
+    for (path, t) in &first[1..] {
+        let again = second.iter().find(|(p, _)| p == path).expect("kept");
+        assert_eq!(&again.1, t, "{} was not redone", path.display());
+    }
+    for f in [
+        "table.md",
+        "table.csv",
+        "config.toml",
+        "photometric_error.png",
+        "trajectories.png",
+        "final_error_grid.png",
+        "flow_examples.png",
+    ] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+    for png in [
+        "photometric_error.png",
+        "trajectories.png",
+        "final_error_grid.png",
+        "flow_examples.png",
+    ] {
+        let img = mpcvs_env::io::load_png(&dir.join(png)).unwrap();
+        assert!(img.width > 100 && img.height > 50, "{png}");
+    }
+    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(config.parse::<toml::Table>().is_ok());
+    let rows = table_without_timings(&dir);
+    assert!(rows.len() >= 5, "one row per agent");
+    for (path, _) in &second {
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        for key in [
+            "agent",
+            "scene",
+            "converged",
+            "reason",
+            "iterations",
+            "t_error_m",
+            "r_error_deg",
+            "traj_length_m",
+            "ms_per_iter_controller",
+            "ms_per_iter_total",
+        ] {
+            assert!(s.get(key).is_some(), "{}: {key}", path.display());
+        }
+        let steps = path.with_file_name("steps.csv");
+        let n = csv::Reader::from_path(&steps).unwrap().records().count();
+        assert_eq!(n as u64, s["iterations"].as_u64().unwrap());
+    }
+    // Another configuration into the same directory is refused.
+    let out = Command::new(env!("CARGO_BIN_EXE_mpcvs"))
+        .args([
+            "reproduce",
+            "--quick",
+            "--out",
+            d,
+            "--no-progress",
+            "--noise",
+            "0.1",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn jobs_do_not_change_the_numbers() {
+    let a = temp_dir("jobs1");
+    let b = temp_dir("jobs2");
+    mpcvs(&[
+        "reproduce",
+        "--quick",
+        "--out",
+        a.to_str().unwrap(),
+        "--no-progress",
+        "--jobs",
+        "1",
+    ]);
+    mpcvs(&[
+        "reproduce",
+        "--quick",
+        "--out",
+        b.to_str().unwrap(),
+        "--no-progress",
+        "--jobs",
+        "2",
+    ]);
+    assert_eq!(table_without_timings(&a), table_without_timings(&b));
+    for ((pa, _), (pb, _)) in summaries(&a).iter().zip(summaries(&b).iter()) {
+        let strip = |p: &Path| {
+            let mut v: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+            v["ms_per_iter_controller"] = 0.into();
+            v["ms_per_iter_total"] = 0.into();
+            v
+        };
+        assert_eq!(strip(pa), strip(pb));
+    }
+    let _ = std::fs::remove_dir_all(&a);
+    let _ = std::fs::remove_dir_all(&b);
+}
