@@ -1,6 +1,7 @@
 //! Subcommands. Adding one is a file here and one line in [`Command`].
 
 mod flow_bench;
+mod noise_sweep;
 mod render;
 pub mod reproduce;
 pub mod run;
@@ -38,6 +39,8 @@ enum Command {
     Reproduce(reproduce::ReproduceArgs),
     /// Flow estimators against the exact flow, and flow depth: flow_bench.md/csv.
     FlowBench(flow_bench::FlowBenchArgs),
+    /// The actuation-noise robustness sweep: noise.md/csv/png.
+    NoiseSweep(noise_sweep::NoiseSweepArgs),
     /// Tune every agent's main gain on training scenes, one procedure for all.
     Tune(tune::TuneArgs),
     /// List the registered agents.
@@ -54,6 +57,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Reproduce(a) => reproduce::run(&a),
         Command::FlowBench(a) => flow_bench::run(&a),
         Command::Tune(a) => tune::run(&a),
+        Command::NoiseSweep(a) => noise_sweep::run(&a),
         Command::Agents => {
             for e in mpcvs_agents::REGISTRY {
                 println!("{:<16} {}", e.name, e.summary);
