@@ -21,6 +21,20 @@ pub enum LossScaling {
     Sum,
 }
 
+/// What the optimiser minimises over the summed displacement `s = dt sum v_k`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LossMetric {
+    /// The paper's flow loss `|L s - F|^2` (as the 6x6 quadratic form).
+    Flow,
+    /// The same minimiser `s* = H^-1 g`, measured as `|s - s*|^2` in
+    /// metres and radians: Gauss-Newton preconditioning. The flow loss is
+    /// badly conditioned along the translation-rotation ambiguity (a sideways
+    /// shift looks like a pan on a far wall), where gradient descent stalls
+    /// centimetres from the goal; this metric has no weak direction.
+    Twist,
+}
+
 /// Settings of the MPC optimisation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -34,6 +48,7 @@ pub struct MpcConfig {
     /// second (the original code).
     pub execute_index: usize,
     pub loss_scaling: LossScaling,
+    pub loss_metric: LossMetric,
     /// Network outputs in (-1, 1) are multiplied by this: m/s for the three
     /// linear components, rad/s for the angular ones.
     pub velocity_scale: [f64; 6],
@@ -50,6 +65,9 @@ impl Default for MpcConfig {
             adam: AdamConfig::default(),
             execute_index: 0,
             loss_scaling: LossScaling::Mean,
+            // Chosen on training scenes: with the flow metric, MPC-LSTM stalled
+            // 2 cm from the goal on train-livingroom-01 at every learning rate.
+            loss_metric: LossMetric::Twist,
             velocity_scale: [1.0; 6],
             initial_velocity: 0.01,
         }
@@ -150,6 +168,27 @@ impl<N: ControlNetwork> MpcOptimizer<N> {
         let norm = match config.loss_scaling {
             LossScaling::Mean => form.pixel_count.max(1) as f64,
             LossScaling::Sum => 1.0,
+        };
+        let twist_form;
+        let form = match config.loss_metric {
+            LossMetric::Flow => form,
+            LossMetric::Twist => {
+                let target = form
+                    .h
+                    .cholesky()
+                    .map(|c| c.solve(&form.g))
+                    .unwrap_or_else(Vector6::zeros);
+                // |s - s*|^2 = s^T I s - 2 s^T s* + |s*|^2, scaled like the flow
+                // loss so that `Mean` and `Sum` keep their meaning.
+                let w = form.h.trace() / 6.0;
+                twist_form = FlowQuadraticForm {
+                    h: nalgebra::Matrix6::identity() * w,
+                    g: target * w,
+                    c: target.norm_squared() * w,
+                    pixel_count: form.pixel_count,
+                };
+                &twist_form
+            }
         };
         let scale = config.velocity_scale;
         let mut loss_before = f64::NAN;

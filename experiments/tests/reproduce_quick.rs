@@ -195,12 +195,25 @@ fn jobs_do_not_change_the_numbers() {
 fn quick_noise_sweep_writes_its_table_and_plot() {
     let dir = temp_dir("noise");
     mpcvs(&[
-        "noise-sweep", "--quick", "--sigmas", "0,0.1", "--seeds", "1", "--agents", "dfvs",
-        "--no-progress", "--out", dir.to_str().unwrap(),
+        "noise-sweep",
+        "--quick",
+        "--sigmas",
+        "0,0.1",
+        "--seeds",
+        "1",
+        "--agents",
+        "dfvs",
+        "--no-progress",
+        "--out",
+        dir.to_str().unwrap(),
     ]);
     let mut r = csv::Reader::from_path(dir.join("noise.csv")).unwrap();
     assert_eq!(r.records().count(), 2, "one row per agent and sigma");
-    assert!(std::fs::read_to_string(dir.join("noise.md")).unwrap().contains("| dfvs | 0.1 |"));
+    assert!(
+        std::fs::read_to_string(dir.join("noise.md"))
+            .unwrap()
+            .contains("| dfvs | 0.1 |")
+    );
     let png = mpcvs_env::io::load_png(&dir.join("noise.png")).unwrap();
     assert!(png.width > 100);
     let _ = std::fs::remove_dir_all(&dir);

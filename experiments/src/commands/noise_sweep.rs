@@ -53,15 +53,21 @@ struct NoiseRow {
 
 pub fn run(args: &NoiseSweepArgs) -> Result<(), CliError> {
     if args.sigmas.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
-        return Err(CliError::Usage("--sigmas: every sigma must be finite and >= 0".into()));
+        return Err(CliError::Usage(
+            "--sigmas: every sigma must be finite and >= 0".into(),
+        ));
     }
     let mut rows = Vec::new();
     let mut labels = Vec::new();
     for &sigma in &args.sigmas {
-        let mut per_agent: std::collections::BTreeMap<String, Vec<crate::runner::Summary>> = Default::default();
+        let mut per_agent: std::collections::BTreeMap<String, Vec<crate::runner::Summary>> =
+            Default::default();
         for seed in 0..args.seeds.max(1) {
             let r = ReproduceArgs {
-                out: args.out.join(format!("sigma-{sigma}")).join(format!("seed-{seed}")),
+                out: args
+                    .out
+                    .join(format!("sigma-{sigma}"))
+                    .join(format!("seed-{seed}")),
                 config: args.config.clone(),
                 quick: args.quick,
                 flow: args.flow.clone(),
@@ -94,7 +100,8 @@ pub fn run(args: &NoiseSweepArgs) -> Result<(), CliError> {
             }
             let conv: Vec<_> = sums.iter().filter(|s| s.converged).collect();
             let mean = |f: &dyn Fn(&crate::runner::Summary) -> f64| {
-                (!conv.is_empty()).then(|| conv.iter().map(|s| f(s)).sum::<f64>() / conv.len() as f64)
+                (!conv.is_empty())
+                    .then(|| conv.iter().map(|s| f(s)).sum::<f64>() / conv.len() as f64)
             };
             rows.push(NoiseRow {
                 agent,
@@ -147,7 +154,10 @@ pub fn run(args: &NoiseSweepArgs) -> Result<(), CliError> {
         iters.series.push(Series {
             label: label.clone(),
             rgb,
-            points: sel.iter().filter_map(|r| r.mean_iterations.map(|i| (r.sigma, i))).collect(),
+            points: sel
+                .iter()
+                .filter_map(|r| r.mean_iterations.map(|i| (r.sigma, i)))
+                .collect(),
             mark_ends: false,
         });
     }
@@ -155,7 +165,8 @@ pub fn run(args: &NoiseSweepArgs) -> Result<(), CliError> {
     let grid = mpcvs_env::io::image_grid(&[&a, &b], 2, 6);
     let tmp = args.out.join("noise.partial.png");
     mpcvs_env::io::save_png(&tmp, &grid)?;
-    std::fs::rename(&tmp, args.out.join("noise.png")).map_err(|e| CliError::io(args.out.join("noise.png"), e))?;
+    std::fs::rename(&tmp, args.out.join("noise.png"))
+        .map_err(|e| CliError::io(args.out.join("noise.png"), e))?;
     println!("{md}");
     Ok(())
 }
