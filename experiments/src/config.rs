@@ -48,7 +48,7 @@ fn default_agents() -> BTreeMap<String, AgentRun> {
     m.insert("mpc-lstm".into(), run("mpc-lstm", ""));
     m.insert("mpc-mlp".into(), run("mpc-mlp", ""));
     m.insert("cem-mpc".into(), run("cem-mpc", ""));
-    m.insert("dfvs".into(), run("dfvs", "lambda_per_s = 10.0"));
+    m.insert("dfvs".into(), run("dfvs", "lambda_per_s = 30.0"));
     m.insert("dfvs-paper".into(), run("dfvs", "lambda_per_s = 1.0"));
     m.insert("photovs".into(), run("photovs", ""));
     m

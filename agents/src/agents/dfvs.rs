@@ -30,7 +30,9 @@ pub struct DfvsConfig {
 impl Default for DfvsConfig {
     fn default() -> Self {
         DfvsConfig {
-            lambda_per_s: 1.0,
+            // Tuned on training scenes (`mpcvs tune`): 30 needed the fewest
+            // iterations of {1, 3, 10, 30}, converging on every episode.
+            lambda_per_s: 30.0,
             mu: 0.05,
             perception: PerceptionConfig::default(),
         }

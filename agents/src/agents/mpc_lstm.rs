@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::AgentError;
 use crate::agent::{Agent, AgentEntry, config_table, parse_config};
 use crate::mpc::{MpcAgent, MpcConfig};
+use crate::nn::adam::AdamConfig;
 use crate::nn::lstm::Lstm;
 use crate::percept::PerceptionConfig;
 
@@ -34,7 +35,14 @@ impl Default for MpcLstmConfig {
         MpcLstmConfig {
             layers: 5,
             hidden: 6,
-            mpc: MpcConfig::default(),
+            // Adam 1e-3 converged on 3/3 training episodes (1e-4: 2/3, 1e-2: 1/3).
+            mpc: MpcConfig {
+                adam: AdamConfig {
+                    learning_rate: 1e-3,
+                    ..AdamConfig::default()
+                },
+                ..MpcConfig::default()
+            },
             perception: PerceptionConfig::default(),
         }
     }
