@@ -52,6 +52,12 @@ pub struct MpcConfig {
     /// Network outputs in (-1, 1) are multiplied by this: m/s for the three
     /// linear components, rad/s for the angular ones.
     pub velocity_scale: [f64; 6],
+    /// Weight of the smoothness term `sum_k |v_k - v_{k-1}|^2 dt^2` inside the
+    /// horizon, relative to the main loss. The main loss sees only the sum of
+    /// the velocities, so without it the optimiser may push all the motion
+    /// into later steps and keep the executed first velocity at zero, a stall
+    /// measured on test-kitchen-a; any weight > 0 prefers even plans.
+    pub smoothness: f64,
     /// Magnitude of the seeded random initial velocity v0 fed to the network
     /// at the first step (in network units, i.e. a fraction of the scale).
     pub initial_velocity: f64,
@@ -69,6 +75,7 @@ impl Default for MpcConfig {
             // 2 cm from the goal on train-livingroom-01 at every learning rate.
             loss_metric: LossMetric::Twist,
             velocity_scale: [1.0; 6],
+            smoothness: 0.1,
             initial_velocity: 0.01,
         }
     }
@@ -104,6 +111,9 @@ impl MpcConfig {
         let lr = self.adam.learning_rate;
         if !(lr.is_finite() && lr > 0.0) {
             return bad("adam.learning_rate", format!("{lr} must be finite and > 0"));
+        }
+        if !(self.smoothness.is_finite() && self.smoothness >= 0.0) {
+            return bad("smoothness", format!("{} must be finite and >= 0", self.smoothness));
         }
         if !(self.initial_velocity.is_finite() && self.initial_velocity.abs() < 1.0) {
             return bad("initial_velocity", "must be finite and in (-1, 1)".into());
@@ -191,17 +201,27 @@ impl<N: ControlNetwork> MpcOptimizer<N> {
             }
         };
         let scale = config.velocity_scale;
+        // The smoothness term in the main loss's units (curvature per s^2).
+        let smooth_w = config.smoothness * form.h.trace() / 6.0 / norm * dt_s * dt_s;
         let mut loss_before = f64::NAN;
         for it in 0..config.iterations {
             let outputs = self.network.forward(previous);
-            let (loss, ds) = Self::loss_and_gradient(outputs, form, &scale, dt_s, norm);
-            if it == 0 {
-                loss_before = loss;
-            }
+            let (mut loss, ds) = Self::loss_and_gradient(outputs, form, &scale, dt_s, norm);
             for d in self.d_outputs.iter_mut() {
                 for a in 0..6 {
                     d[a] = dt_s * scale[a] * ds[a];
                 }
+            }
+            for k in 1..outputs.len() {
+                for a in 0..6 {
+                    let diff = scale[a] * (outputs[k][a] - outputs[k - 1][a]);
+                    loss += smooth_w * diff * diff;
+                    self.d_outputs[k][a] += 2.0 * smooth_w * diff * scale[a];
+                    self.d_outputs[k - 1][a] -= 2.0 * smooth_w * diff * scale[a];
+                }
+            }
+            if it == 0 {
+                loss_before = loss;
             }
             self.network.backward(&self.d_outputs, &mut self.grad);
             self.adam.step(self.network.parameters_mut(), &self.grad);

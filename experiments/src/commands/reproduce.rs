@@ -158,6 +158,15 @@ pub fn run_all(
     progress: bool,
 ) -> Result<usize, CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
+    // Every agent's full configuration, defaults included, so that a change
+    // of defaults in the code is caught like a change of the file.
+    let mut resolved = c.clone();
+    for (label, run) in resolved.agents.iter_mut() {
+        let agent = build_agent(&run.agent, &agent_table(c, run)?)
+            .map_err(|e| CliError::Usage(format!("agent `{label}`: {e}")))?;
+        run.config = agent.config();
+    }
+    let c = &resolved;
     let config_path = out.join("config.toml");
     let text = c.to_toml()?;
     if let Ok(old) = std::fs::read_to_string(&config_path)
