@@ -45,7 +45,7 @@ use nalgebra::{Isometry3, Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::{DepthImage, EnvError, Intrinsics, RgbImage};
-use sampler::{Sampler, log2_approx};
+use sampler::{Sampler, log2_approx, wrap_unit};
 
 /// Distance of the near clipping plane, metres.
 pub const NEAR_PLANE_M: f64 = 0.02;
@@ -356,6 +356,8 @@ impl Renderer {
     }
 
     /// Depth, validity and colour of one band from its visibility buffer.
+    /// Each row is walked in runs of pixels won by the same triangle, so the
+    /// triangle's constants and sampler are fetched once per run.
     #[allow(clippy::too_many_arguments)]
     fn resolve_band(
         &self,
@@ -367,45 +369,110 @@ impl Renderer {
         valid: &mut [bool],
         mut rgb: Option<&mut [u8]>,
     ) {
-        for (p, &id) in ids.iter().enumerate() {
-            let Some(t) = shade.get(id as usize) else {
-                continue;
-            };
-            let row = p / width;
-            let u = (p - row * width) as f64 + 0.5;
+        let rows = ids
+            .chunks_exact(width)
+            .zip(depth_m.chunks_exact_mut(width))
+            .zip(valid.chunks_exact_mut(width));
+        for (row, ((ids_row, depth_row), valid_row)) in rows.enumerate() {
             let v = (row_first + row) as f64 + 0.5;
-            let inv_z = t.inv_depth[0] * u + t.inv_depth[1] * v + t.inv_depth[2];
-            if inv_z.is_nan() || inv_z <= 0.0 {
+            let mut rgb_row = rgb
+                .as_deref_mut()
+                .and_then(|c| c.get_mut(3 * row * width..3 * (row + 1) * width));
+            let mut c0 = 0;
+            while let Some(&id) = ids_row.get(c0) {
+                let len = ids_row[c0..]
+                    .iter()
+                    .position(|&x| x != id)
+                    .unwrap_or(width - c0);
+                let c1 = c0 + len;
+                if let Some(t) = shade.get(id as usize) {
+                    let run = Run {
+                        tri: t,
+                        v,
+                        col_first: c0,
+                    };
+                    let depth_run = &mut depth_row[c0..c1];
+                    let valid_run = &mut valid_row[c0..c1];
+                    let sampler = self.samplers.get(t.material as usize);
+                    match (rgb_row.as_deref_mut(), sampler) {
+                        (Some(rgb_row), Some(sampler)) => {
+                            let rgb_run = &mut rgb_row[3 * c0..3 * c1];
+                            run.shade(sampler, depth_run, valid_run, rgb_run);
+                        }
+                        _ => run.depth(depth_run, valid_run),
+                    }
+                }
+                c0 = c1;
+            }
+        }
+    }
+}
+
+/// Consecutive pixels of one row won by the same triangle.
+struct Run<'a> {
+    tri: &'a ShadeTri,
+    /// Row centre, pixels.
+    v: f64,
+    /// Column of the first pixel.
+    col_first: usize,
+}
+
+impl Run<'_> {
+    /// Exact metric depth of the run's pixels: `z = 1 / (1/z plane)` in f64.
+    /// The plane's row part is hoisted but the sum keeps its
+    /// `(a u + b v) + c` order, so depth is the same with or without colour.
+    #[inline]
+    fn depth(&self, depth_m: &mut [f32], valid: &mut [bool]) {
+        let w = &self.tri.inv_depth;
+        let bv = w[1] * self.v;
+        for ((d, ok), col) in depth_m.iter_mut().zip(valid).zip(self.col_first..) {
+            let u = col as f64 + 0.5;
+            let inv_z = w[0] * u + bv + w[2];
+            // NaN fails the test too.
+            if inv_z > 0.0 {
+                *d = (1.0 / inv_z) as f32;
+                *ok = true;
+            }
+        }
+    }
+
+    /// Depth and colour of the run's pixels: perspective-correct texture
+    /// coordinates from the `tu/z`, `tv/z` planes and a per-pixel level of
+    /// detail from their analytic screen derivatives.
+    #[inline]
+    fn shade(&self, sampler: &Sampler, depth_m: &mut [f32], valid: &mut [bool], rgb: &mut [u8]) {
+        let t = self.tri;
+        let (w, uz, vz) = (&t.inv_depth, &t.u_over_z, &t.v_over_z);
+        let v = self.v;
+        let (w_bv, uz_row, vz_row) = (w[1] * v, uz[1] * v + uz[2], vz[1] * v + vz[2]);
+        let (width0, height0) = (
+            f64::from(sampler.width0_texels),
+            f64::from(sampler.height0_texels),
+        );
+        let pixels = depth_m.iter_mut().zip(valid).zip(rgb.chunks_exact_mut(3));
+        for (((d, ok), o), col) in pixels.zip(self.col_first..) {
+            let u = col as f64 + 0.5;
+            let inv_z = w[0] * u + w_bv + w[2];
+            if !(inv_z > 0.0) {
                 continue;
             }
             let z = 1.0 / inv_z;
-            depth_m[p] = z as f32;
-            valid[p] = true;
-            let Some(rgb) = rgb.as_deref_mut() else {
-                continue;
-            };
-            let Some(sampler) = self.samplers.get(t.material as usize) else {
-                continue;
-            };
-            let uz = t.u_over_z[0] * u + t.u_over_z[1] * v + t.u_over_z[2];
-            let vz = t.v_over_z[0] * u + t.v_over_z[1] * v + t.v_over_z[2];
-            let tu = uz * z;
-            let tv = vz * z;
+            *d = z as f32;
+            *ok = true;
+            let tu = (uz[0] * u + uz_row) * z;
+            let tv = (vz[0] * u + vz_row) * z;
             // d(U/W)/du = (U_u - tu W_u) / W, in level-0 texels.
-            let sx = sampler.width0_texels * z;
-            let sy = sampler.height0_texels * z;
-            let dtu_du = (t.u_over_z[0] - tu * t.inv_depth[0]) * sx;
-            let dtv_du = (t.v_over_z[0] - tv * t.inv_depth[0]) * sy;
-            let dtu_dv = (t.u_over_z[1] - tu * t.inv_depth[1]) * sx;
-            let dtv_dv = (t.v_over_z[1] - tv * t.inv_depth[1]) * sy;
+            let sx = width0 * z;
+            let sy = height0 * z;
+            let dtu_du = (uz[0] - tu * w[0]) * sx;
+            let dtv_du = (vz[0] - tv * w[0]) * sy;
+            let dtu_dv = (uz[1] - tu * w[1]) * sx;
+            let dtv_dv = (vz[1] - tv * w[1]) * sy;
             let footprint_sq =
                 (dtu_du * dtu_du + dtv_du * dtv_du).max(dtu_dv * dtu_dv + dtv_dv * dtv_dv) as f32;
             let lod = 0.5 * log2_approx(footprint_sq);
-            let c = sampler.sample(tu, tv, lod);
-            let o = &mut rgb[3 * p..3 * p + 3];
-            for (dst, src) in o.iter_mut().zip(c) {
-                *dst = (src + 0.5).clamp(0.0, 255.0) as u8;
-            }
+            let c = sampler.sample(wrap_unit(tu), wrap_unit(tv), lod);
+            o.copy_from_slice(&c.to_le_bytes()[..3]);
         }
     }
 }

@@ -4,6 +4,7 @@
 
 mod common;
 
+use mpcvs_env::episodes::builtin_episode;
 use mpcvs_env::se3::exp_twist;
 use mpcvs_env::{Intrinsics, Renderer, Twist, exact_flow};
 
@@ -32,6 +33,9 @@ fn median_cpu_ms(reps: usize, mut f: impl FnMut()) -> f64 {
     t[reps / 2]
 }
 
+/// The heaviest benchmark scene and its initial/goal poses.
+const BENCH_SCENE: &str = "test-library-a";
+
 #[test]
 #[ignore = "timing probe"]
 fn cpu_time_per_call() {
@@ -39,26 +43,57 @@ fn cpu_time_per_call() {
         .num_threads(1)
         .build()
         .unwrap();
-    let r = Renderer::new(&common::bench_room()).unwrap();
     let k = Intrinsics::default();
+    let room = Renderer::new(&common::bench_room()).unwrap();
     let a = common::room_pose();
     let b = a * exp_twist(&Twist::from_array([0.3, -0.2, 0.1, 0.1, 0.2, -0.1]), 0.2);
+    let e = builtin_episode(BENCH_SCENE, 0, &k).unwrap();
+    let lib = Renderer::new(&e.scene).unwrap();
+    let (goal, init) = (
+        e.episode.poses.world_from_goal,
+        e.episode.poses.world_from_initial,
+    );
     pool.install(|| {
-        let reps = 7;
-        let render = median_cpu_ms(reps, || {
-            std::hint::black_box(r.render(&a, &k));
-        });
-        let depth = median_cpu_ms(reps, || {
-            std::hint::black_box(r.render_depth(&a, &k));
-        });
-        let da = r.render_depth(&a, &k);
-        let db = r.render_depth(&b, &k);
-        let flow = median_cpu_ms(reps, || {
-            std::hint::black_box(exact_flow(&da, &a, &db, &b, &k).unwrap());
-        });
-        println!(
-            "{} triangles, one thread, median CPU ms: render {render:.2}, render_depth {depth:.2}, exact_flow {flow:.2}",
-            r.triangle_count()
-        );
+        for (name, r, a, b) in [("stand-in room", &room, a, b), (BENCH_SCENE, &lib, goal, init)] {
+            let reps = 7;
+            let render = median_cpu_ms(reps, || {
+                std::hint::black_box(r.render(&a, &k));
+            });
+            let depth = median_cpu_ms(reps, || {
+                std::hint::black_box(r.render_depth(&a, &k));
+            });
+            let da = r.render_depth(&a, &k);
+            let db = r.render_depth(&b, &k);
+            let flow = median_cpu_ms(reps, || {
+                std::hint::black_box(exact_flow(&da, &a, &db, &b, &k).unwrap());
+            });
+            println!(
+                "{name}: {} triangles, one thread, median CPU ms: render {render:.2}, render_depth {depth:.2}, exact_flow {flow:.2}",
+                r.triangle_count()
+            );
+        }
+    });
+}
+
+/// One call of each on the benchmark scene, for instruction-level profiling:
+/// `valgrind --tool=callgrind <test binary> --ignored --exact profile_once`.
+#[test]
+#[ignore = "profiling probe"]
+fn profile_once() {
+    let k = Intrinsics::default();
+    let e = builtin_episode(BENCH_SCENE, 0, &k).unwrap();
+    let r = Renderer::new(&e.scene).unwrap();
+    let (goal, init) = (
+        e.episode.poses.world_from_goal,
+        e.episode.poses.world_from_initial,
+    );
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let fa = std::hint::black_box(r.render(&goal, &k));
+        let db = std::hint::black_box(r.render_depth(&init, &k));
+        std::hint::black_box(exact_flow(&fa.depth, &goal, &db, &init, &k).unwrap());
     });
 }

@@ -1,58 +1,67 @@
 //! Mipmapped texture sampling with wrap addressing, bilinear filtering within
 //! a level and a continuous blend between levels ("brilinear").
 //!
-//! Texels are stored as `[f32; 4]` rows (a lerp is one SIMD operation) and
-//! addressed in 16.16 fixed point (one float-to-int conversion per axis).
+//! Texels are packed RGBA8 in a `u32` (4 bytes each, so a 2048-texel level
+//! is 16 MiB rather than 64) and filtered in 8.8 fixed point: the red and
+//! blue bytes, then green and alpha, are lerped together in one `u32` each
+//! ("SWAR": every 8-bit channel sits in a 16-bit lane, so products cannot
+//! carry into a neighbour), which makes a bilinear fetch a few dozen integer
+//! instructions.
 
 use mpcvs_scenes::Texture;
 
-/// `floor` without a libm call; exact for `|x| < 2^63` (texture coordinates).
-#[inline(always)]
-fn floor_f64(x: f64) -> f64 {
-    let t = x as i64 as f64;
-    if t > x { t - 1.0 } else { t }
-}
-
-/// One mip level. Texels are stored unpacked as `[r, g, b, 0]` f32 so that a
-/// lerp of two texels is one 4-lane SIMD operation (16 bytes per texel: the
-/// price of not unpacking bytes per sample).
+/// One mip level, texels packed as `0x00BBGGRR`.
 struct Level {
     width: u32,
     height: u32,
     width_f: f32,
     height_f: f32,
-    texels: Vec<[f32; 4]>,
+    texels: Vec<u32>,
 }
 
 /// A baked texture ready for filtered sampling.
 pub(crate) struct Sampler {
     levels: Vec<Level>,
+    /// Finest and coarsest usable level of detail, as f32.
+    max_lod: f32,
     /// Level-0 size in texels, to turn UV derivatives into texel footprints.
-    pub(crate) width0_texels: f64,
-    pub(crate) height0_texels: f64,
+    pub(crate) width0_texels: f32,
+    pub(crate) height0_texels: f32,
 }
 
-/// Width, in levels, of the trilinear blend between two mip levels ("brilinear"
-/// filtering); 1 would be full trilinear.
-const LOD_BLEND_BAND: f32 = 0.3;
+/// Width, in levels, of the blend between two mip levels ("brilinear"
+/// filtering; 1 would be full trilinear). Outside the band a pixel reads one
+/// level; inside it the blend weight still moves continuously with the LOD,
+/// so a small camera motion never makes the image jump.
+const LOD_BLEND_BAND: f32 = 0.25;
 
+/// Masks of the two interleaved 16-bit lanes (red and blue, or green and
+/// alpha once shifted down a byte) of a packed texel.
+const LANES: u32 = 0x00FF_00FF;
+/// One in the 8.8 fixed-point weights.
+const WEIGHT_ONE: u32 = 256;
+/// Rounding offset of both lanes after a weighted sum (half of `WEIGHT_ONE`).
+const LANE_HALF: u32 = 0x0080_0080;
+
+/// Pack 8-bit RGB as `0x00BBGGRR`.
 #[inline]
-fn unpack(rgb: &[u8]) -> [f32; 4] {
-    [f32::from(rgb[0]), f32::from(rgb[1]), f32::from(rgb[2]), 0.0]
+fn pack(rgb: &[u8]) -> u32 {
+    u32::from_le_bytes([rgb[0], rgb[1], rgb[2], 0])
 }
 
+/// Per-channel `a + (b - a) t / 256`, rounded, for packed texels and `t` in
+/// `0..=256`. Each lane's `x (256 - t) + y t` stays below 2^16, so the two
+/// lanes sharing a `u32` never interfere.
 #[inline(always)]
-fn lerp4(a: [f32; 4], b: [f32; 4], t: f32) -> [f32; 4] {
-    [
-        a[0] + (b[0] - a[0]) * t,
-        a[1] + (b[1] - a[1]) * t,
-        a[2] + (b[2] - a[2]) * t,
-        a[3] + (b[3] - a[3]) * t,
-    ]
+fn lerp_packed(a: u32, b: u32, t: u32) -> u32 {
+    let s = WEIGHT_ONE - t;
+    let rb = ((a & LANES) * s + (b & LANES) * t + LANE_HALF) >> 8;
+    let ga = (((a >> 8) & LANES) * s + ((b >> 8) & LANES) * t + LANE_HALF) >> 8;
+    (rb & LANES) | ((ga & LANES) << 8)
 }
 
 impl Sampler {
-    /// Unpack a texture's mip pyramid. Levels with inconsistent byte counts are
+    /// Pack a texture's mip pyramid. Levels with inconsistent byte counts are
     /// dropped (the pyramid builder never produces them); a texture with no
     /// usable level samples as mid grey.
     pub(crate) fn new(texture: &Texture) -> Self {
@@ -71,7 +80,7 @@ impl Sampler {
                 height: l.height,
                 width_f: l.width as f32,
                 height_f: l.height as f32,
-                texels: l.rgb.chunks_exact(3).map(unpack).collect(),
+                texels: l.rgb.chunks_exact(3).map(pack).collect(),
             });
         }
         const GREY: [u8; 3] = [128; 3];
@@ -81,59 +90,57 @@ impl Sampler {
                 height: 1,
                 width_f: 1.0,
                 height_f: 1.0,
-                texels: vec![unpack(&GREY)],
+                texels: vec![pack(&GREY)],
             });
         }
-        let (w0, h0) = (f64::from(levels[0].width), f64::from(levels[0].height));
+        let (w0, h0) = (levels[0].width_f, levels[0].height_f);
         Sampler {
+            max_lod: (levels.len() - 1) as f32,
             levels,
             width0_texels: w0,
             height0_texels: h0,
         }
     }
 
-    /// Filtered sample at texture coordinates `(tu, tv)` (any real value: the
-    /// texture wraps) with level of detail `lod` (log2 of the footprint in
-    /// level-0 texels). Returns RGB in 0..=255 as f32.
+    /// Filtered sample at wrapped texture coordinates `(fu, fv)` in `[0, 1]`
+    /// with level of detail `lod` (log2 of the footprint in level-0 texels).
+    /// Returns packed `0x00BBGGRR`.
     #[inline]
-    pub(crate) fn sample(&self, tu: f64, tv: f64, lod: f32) -> [f32; 3] {
-        // Wrap once in f64 so that large coordinates keep their sub-texel precision.
-        let fu = (tu - floor_f64(tu)) as f32;
-        let fv = (tv - floor_f64(tv)) as f32;
-        let max_level = (self.levels.len() - 1) as f32;
-        let lod = lod.clamp(0.0, max_level);
+    pub(crate) fn sample(&self, fu: f32, fv: f32, lod: f32) -> u32 {
+        // `clamp` keeps NaN, which the float-to-int cast below turns into 0.
+        let lod = lod.clamp(0.0, self.max_lod);
         // lod >= 0, so truncation floors.
-        let base = (lod as i32) as f32;
+        let base = lod as i32;
         // Blend the two levels only in a band around the midpoint between them
         // (continuous, so the image still changes smoothly with the camera),
         // so that most pixels need one bilinear footprint instead of two.
-        let t = ((lod - base - 0.5) * (1.0 / LOD_BLEND_BAND) + 0.5).clamp(0.0, 1.0);
+        let t = ((lod - base as f32 - 0.5) * (1.0 / LOD_BLEND_BAND) + 0.5).clamp(0.0, 1.0);
         let l0 = base as usize;
-        let c = if t <= 0.0 || l0 + 1 >= self.levels.len() {
+        let t8 = (t * WEIGHT_ONE as f32) as u32;
+        if t8 == 0 || l0 + 1 >= self.levels.len() {
             self.bilinear(l0, fu, fv)
-        } else if t >= 1.0 {
+        } else if t8 >= WEIGHT_ONE {
             self.bilinear(l0 + 1, fu, fv)
         } else {
-            lerp4(self.bilinear(l0, fu, fv), self.bilinear(l0 + 1, fu, fv), t)
-        };
-        [c[0], c[1], c[2]]
+            lerp_packed(self.bilinear(l0, fu, fv), self.bilinear(l0 + 1, fu, fv), t8)
+        }
     }
 
     /// Bilinear sample of one level at wrapped coordinates `fu, fv` in `[0, 1]`.
     #[inline]
-    fn bilinear(&self, level: usize, fu: f32, fv: f32) -> [f32; 4] {
+    fn bilinear(&self, level: usize, fu: f32, fv: f32) -> u32 {
         let Some(l) = self.levels.get(level) else {
-            return [0.0; 4];
+            return 0;
         };
-        // Texel centres sit at half-integers, as pixel centres do.
         let (x0, x1, tx) = wrap_pair(fu, l.width_f, l.width);
         let (y0, y1, ty) = wrap_pair(fv, l.height_f, l.height);
         let w = l.width as usize;
         let (row0, row1) = (y0 * w, y1 * w);
-        let fetch = |i: usize| l.texels.get(i).copied().unwrap_or([0.0; 4]);
-        let top = lerp4(fetch(row0 + x0), fetch(row0 + x1), tx);
-        let bottom = lerp4(fetch(row1 + x0), fetch(row1 + x1), tx);
-        lerp4(top, bottom, ty)
+        // Indices are in range by construction; the fallback is never taken.
+        let fetch = |i: usize| l.texels.get(i).copied().unwrap_or(0);
+        let top = lerp_packed(fetch(row0 + x0), fetch(row0 + x1), tx);
+        let bottom = lerp_packed(fetch(row1 + x0), fetch(row1 + x1), tx);
+        lerp_packed(top, bottom, ty)
     }
 }
 
@@ -144,13 +151,14 @@ const SUBTEXEL_ONE: i32 = 1 << SUBTEXEL_BITS;
 const MAX_SIDE_TEXELS: u32 = (i32::MAX >> SUBTEXEL_BITS) as u32;
 
 /// The two wrapped texel indices around wrapped coordinate `f` in `[0, 1]` on
-/// an axis of `size` texels (`size_f` as f32), and the weight of the second.
+/// an axis of `size` texels (`size_f` as f32), and the weight of the second
+/// in `0..256` (8.8 fixed point).
 /// Fixed point: one float-to-int conversion, and an arithmetic shift floors.
-#[inline]
-fn wrap_pair(f: f32, size_f: f32, size: u32) -> (usize, usize, f32) {
+#[inline(always)]
+fn wrap_pair(f: f32, size_f: f32, size: u32) -> (usize, usize, u32) {
     // Texel centres sit at half-integers, as pixel centres do.
     let x = (f * size_f * SUBTEXEL_ONE as f32) as i32 - SUBTEXEL_ONE / 2;
-    let t = (x & (SUBTEXEL_ONE - 1)) as f32 * (1.0 / SUBTEXEL_ONE as f32);
+    let t = ((x & (SUBTEXEL_ONE - 1)) >> (SUBTEXEL_BITS - 8)) as u32;
     let size_i = size as i32;
     let mut i0 = x >> SUBTEXEL_BITS;
     // x lies in [-1/2, size - 1/2] texels, so one correction step suffices.
@@ -162,6 +170,17 @@ fn wrap_pair(f: f32, size_f: f32, size: u32) -> (usize, usize, f32) {
     }
     let i1 = if i0 + 1 >= size_i { 0 } else { i0 + 1 };
     (i0.max(0) as usize, i1.max(0) as usize, t)
+}
+
+/// The fractional part `x - floor(x)` of a texture coordinate, in `[0, 1]`:
+/// wrap addressing, done in f64 so that large coordinates keep their
+/// sub-texel precision. Uses no libm call (the baseline x86-64 target has no
+/// rounding instruction); exact for `|x| < 2^63`.
+#[inline(always)]
+pub(crate) fn wrap_unit(x: f64) -> f32 {
+    let t = x as i64 as f64;
+    let floor = if t > x { t - 1.0 } else { t };
+    (x - floor) as f32
 }
 
 /// A continuous, monotone approximation of `log2(x)` for `x > 0` (exact at
@@ -203,20 +222,28 @@ mod tests {
 
     #[test]
     fn wrap_pair_wraps_both_ends() {
-        assert_eq!(wrap_pair(0.0, 4.0, 4), (3, 0, 0.5));
-        assert_eq!(wrap_pair(1.0, 4.0, 4), (3, 0, 0.5));
-        assert_eq!(wrap_pair(0.5, 4.0, 4), (1, 2, 0.5));
-        assert_eq!(wrap_pair(0.125, 4.0, 4), (0, 1, 0.0));
+        assert_eq!(wrap_pair(0.0, 4.0, 4), (3, 0, 128));
+        assert_eq!(wrap_pair(1.0, 4.0, 4), (3, 0, 128));
+        assert_eq!(wrap_pair(0.5, 4.0, 4), (1, 2, 128));
+        assert_eq!(wrap_pair(0.125, 4.0, 4), (0, 1, 0));
     }
 
     #[test]
     fn constant_texture_samples_constant() {
         let t = Texture::from_rgb8("c", 8, 8, [10u8, 20, 30].repeat(64)).unwrap();
         let s = Sampler::new(&t);
-        for (u, v, lod) in [(0.1, 0.2, 0.0), (-3.7, 12.25, 1.5), (0.999, 0.0, 9.0)] {
-            let c = s.sample(u, v, lod);
-            assert!((c[0] - 10.0).abs() < 1e-4 && (c[2] - 30.0).abs() < 1e-4);
+        for (u, v, lod) in [(0.1, 0.2, 0.0), (0.3, 0.25, 1.5), (0.999, 0.0, 9.0)] {
+            assert_eq!(s.sample(u, v, lod), 0x001e_140a);
         }
+    }
+
+    #[test]
+    fn packed_lerp_rounds_each_channel() {
+        let a = u32::from_le_bytes([0, 255, 10, 0]);
+        let b = u32::from_le_bytes([255, 0, 20, 0]);
+        assert_eq!(lerp_packed(a, b, 0), a);
+        assert_eq!(lerp_packed(a, b, WEIGHT_ONE), b);
+        assert_eq!(lerp_packed(a, b, 128).to_le_bytes(), [128, 128, 15, 0]);
     }
 }
 
@@ -235,9 +262,9 @@ mod probe {
             let mut acc = 0.0;
             let count = 2_000_000;
             for k in 0..count {
-                let u = (k % 512) as f64 * 0.004;
-                let v = (k / 512) as f64 * 0.004;
-                acc += s.sample(u, v, lod)[0];
+                let u = (k % 512) as f32 * (1.0 / 512.0);
+                let v = (k / 512 % 512) as f32 * (1.0 / 512.0);
+                acc += f64::from(s.sample(u, v, lod) & 0xff);
             }
             println!(
                 "lod {lod}: {:.1} ns per sample ({acc})",
