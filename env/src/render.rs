@@ -45,7 +45,7 @@ use nalgebra::{Isometry3, Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::{DepthImage, EnvError, Intrinsics, RgbImage};
-use sampler::{Sampler, log2_approx, wrap_unit};
+use sampler::{Sampler, log2_approx, to_rgb8, wrap_unit};
 
 /// Distance of the near clipping plane, metres.
 pub const NEAR_PLANE_M: f64 = 0.02;
@@ -64,6 +64,9 @@ const EDGE_ROUNDING_REL: f32 = 1e-5;
 /// Below this `|D| / (|P0| |P1| |P2|)` a triangle is edge-on (or degenerate)
 /// and covers no pixel centre.
 const DEGENERATE_TRIPLE_PRODUCT_REL: f64 = 1e-12;
+
+/// Triangles at most this many columns wide skip the per-row span search.
+const NARROW_TRIANGLE_PX: u32 = 8;
 
 /// Rows per band when the frame is split over several threads.
 const BAND_ROWS_MIN: usize = 16;
@@ -116,6 +119,8 @@ struct RasterTri {
     threshold: [f32; 3],
     /// `1/z` as `a u + b v + c`.
     inv_depth: [f32; 3],
+    /// Per edge `1/a` (0 when `a` is 0): spans need no division per row.
+    inv_edge_a: [f32; 3],
     row_first: u32,
     row_last: u32,
     col_first: u32,
@@ -425,8 +430,9 @@ impl Run<'_> {
     fn depth(&self, depth_m: &mut [f32], valid: &mut [bool]) {
         let w = &self.tri.inv_depth;
         let bv = w[1] * self.v;
-        for ((d, ok), col) in depth_m.iter_mut().zip(valid).zip(self.col_first..) {
-            let u = col as f64 + 0.5;
+        let mut u = self.col_first as f64 - 0.5;
+        for (d, ok) in depth_m.iter_mut().zip(valid) {
+            u += 1.0;
             let inv_z = w[0] * u + bv + w[2];
             // NaN fails the test too.
             if inv_z > 0.0 {
@@ -445,13 +451,12 @@ impl Run<'_> {
         let (w, uz, vz) = (&t.inv_depth, &t.u_over_z, &t.v_over_z);
         let v = self.v;
         let (w_bv, uz_row, vz_row) = (w[1] * v, uz[1] * v + uz[2], vz[1] * v + vz[2]);
-        let (width0, height0) = (
-            f64::from(sampler.width0_texels),
-            f64::from(sampler.height0_texels),
-        );
+        let (width0, height0) = (sampler.width0_texels, sampler.height0_texels);
         let pixels = depth_m.iter_mut().zip(valid).zip(rgb.chunks_exact_mut(3));
-        for (((d, ok), o), col) in pixels.zip(self.col_first..) {
-            let u = col as f64 + 0.5;
+        // Stepped rather than converted from the column (exact: small integers).
+        let mut u = self.col_first as f64 - 0.5;
+        for ((d, ok), o) in pixels {
+            u += 1.0;
             let inv_z = w[0] * u + w_bv + w[2];
             if !(inv_z > 0.0) {
                 continue;
@@ -472,7 +477,7 @@ impl Run<'_> {
                 (dtu_du * dtu_du + dtv_du * dtv_du).max(dtu_dv * dtu_dv + dtv_dv * dtv_dv) as f32;
             let lod = 0.5 * log2_approx(footprint_sq);
             let c = sampler.sample(wrap_unit(tu), wrap_unit(tv), lod);
-            o.copy_from_slice(&c.to_le_bytes()[..3]);
+            o.copy_from_slice(&to_rgb8(c));
         }
     }
 }
@@ -550,6 +555,7 @@ fn setup_triangle(
             edge: edge32,
             threshold,
             inv_depth: inv_depth.map(|c| c as f32),
+            inv_edge_a: edge32.map(|e| if e[0] == 0.0 { 0.0 } else { 1.0 / e[0] }),
             row_first: rows.0,
             row_last: rows.1,
             col_first: cols.0,
@@ -641,7 +647,14 @@ fn rasterise_band(
                 t.edge[1][1] * v + t.edge[1][2],
                 t.edge[2][1] * v + t.edge[2][2],
             ];
-            let Some((c0, c1)) = row_span(t, &r) else {
+            // A narrow triangle's rows are tested whole: cheaper than
+            // intersecting its edges with every row.
+            let span = if t.col_last - t.col_first < NARROW_TRIANGLE_PX {
+                Some((t.col_first, t.col_last))
+            } else {
+                row_span(t, &r)
+            };
+            let Some((c0, c1)) = span else {
                 continue;
             };
             let rw = t.inv_depth[1] * v + t.inv_depth[2];
@@ -693,7 +706,7 @@ fn covers(t: &RasterTri, u: f32, r: &[f32; 3]) -> bool {
 fn row_span(t: &RasterTri, r: &[f32; 3]) -> Option<(u32, u32)> {
     let mut lo = t.col_first as f32;
     let mut hi = t.col_last as f32;
-    for (e, &rk) in t.edge.iter().zip(r) {
+    for ((e, &rk), &inv_a) in t.edge.iter().zip(r).zip(&t.inv_edge_a) {
         let a = e[0];
         if a == 0.0 {
             if rk < 0.0 {
@@ -701,9 +714,11 @@ fn row_span(t: &RasterTri, r: &[f32; 3]) -> Option<(u32, u32)> {
             }
             continue;
         }
-        // a u + r >= 0 at u = -r / a, pixel index = u - 0.5, padded for rounding.
-        let boundary = -rk / a - 0.5;
-        let pad = 1.0 + EDGE_ROUNDING_REL * (rk.abs() / a.abs() + boundary.abs());
+        // a u + r >= 0 at u = -r / a, pixel index = u - 0.5, padded for
+        // rounding (of the reciprocal too: the pad dwarfs it).
+        let crossing = rk * inv_a;
+        let boundary = -crossing - 0.5;
+        let pad = 1.0 + EDGE_ROUNDING_REL * (crossing.abs() + boundary.abs());
         if a > 0.0 {
             lo = lo.max(ceil_f32(boundary - pad));
         } else {
