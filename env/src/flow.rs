@@ -12,7 +12,7 @@
 //! conservative band at silhouettes). When some of the four neighbours are
 //! invalid (no geometry), every valid one must agree on its own.
 
-use nalgebra::{Isometry3, Matrix3, Vector3};
+use nalgebra::{Isometry3, Matrix3};
 use rayon::prelude::*;
 
 use crate::render::NEAR_PLANE_M;
@@ -82,51 +82,65 @@ pub fn exact_flow(
         });
     }
     // Inverse depth of b, 0 where invalid: one division per pixel, not four.
-    let inv_depth_b: Vec<f64> = depth_b
+    // f32 is ample against the 1 % tolerance and halves the memory traffic.
+    let inv_depth_b: Vec<f32> = depth_b
         .depth_m
         .iter()
         .zip(&depth_b.valid)
-        .map(|(&d, &ok)| {
-            if ok && d > 0.0 {
-                1.0 / f64::from(d)
-            } else {
-                0.0
-            }
-        })
+        .map(|(&d, &ok)| if ok && d > 0.0 { 1.0 / d } else { 0.0 })
         .collect();
     let rotation: Matrix3<f64> = b_from_a.rotation.to_rotation_matrix().into_inner();
     let translation = b_from_a.translation.vector;
     let (inv_fx, inv_fy) = (1.0 / k.fx, 1.0 / k.fy);
+    let b_view = View {
+        inv_depth: &inv_depth_b,
+        width,
+        height,
+    };
+    let (width_f, height_f) = (width as f64, height as f64);
+    let rows_a = depth_a
+        .depth_m
+        .par_chunks(width)
+        .zip(depth_a.valid.par_chunks(width));
     flow_px
         .par_chunks_mut(width)
         .zip(valid.par_chunks_mut(width))
+        .zip(rows_a)
         .enumerate()
-        .for_each(|(j, (flow_row, valid_row))| {
-            let row_a = j * width;
-            for (i, (f, ok)) in flow_row.iter_mut().zip(valid_row.iter_mut()).enumerate() {
-                if !depth_a.valid[row_a + i] {
+        .for_each(|(j, ((flow_row, valid_row), (depth_row, valid_a_row)))| {
+            let v_a = j as f64 + 0.5;
+            let y = (v_a - k.cy) * inv_fy;
+            // R (x, y, 1) = x R_0 + (y R_1 + R_2): the row part once per row.
+            let ray_row = rotation.column(1) * y + rotation.column(2);
+            let ray_dx = rotation.column(0);
+            let pixels = flow_row
+                .iter_mut()
+                .zip(valid_row.iter_mut())
+                .zip(depth_row.iter().zip(valid_a_row));
+            // Stepped rather than converted from the column (exact: small integers).
+            let mut u_a = -0.5;
+            for ((f, ok), (&d, &valid_a)) in pixels {
+                u_a += 1.0;
+                if !valid_a {
                     continue;
                 }
-                let z_a = f64::from(depth_a.depth_m[row_a + i]);
-                let x = (i as f64 + 0.5 - k.cx) * inv_fx;
-                let y = (j as f64 + 0.5 - k.cy) * inv_fy;
-                let point_b = rotation * Vector3::new(x * z_a, y * z_a, z_a) + translation;
-                if point_b.z.is_nan() || point_b.z <= NEAR_PLANE_M {
+                let z_a = f64::from(d);
+                let x = (u_a - k.cx) * inv_fx;
+                // R (z (x, y, 1)) + t.
+                let point_b = (ray_row + ray_dx * x) * z_a + translation;
+                if !(point_b.z > NEAR_PLANE_M) {
                     continue;
                 }
                 let inv_z_b = 1.0 / point_b.z;
                 let u_b = k.fx * point_b.x * inv_z_b + k.cx;
                 let v_b = k.fy * point_b.y * inv_z_b + k.cy;
-                if !(u_b >= 0.0 && u_b < width as f64 && v_b >= 0.0 && v_b < height as f64) {
+                if !(u_b >= 0.0 && u_b < width_f && v_b >= 0.0 && v_b < height_f) {
                     continue;
                 }
-                if !visible_in(&inv_depth_b, width, height, u_b, v_b, inv_z_b) {
+                if !b_view.sees(u_b, v_b, inv_z_b) {
                     continue;
                 }
-                *f = [
-                    (u_b - (i as f64 + 0.5)) as f32,
-                    (v_b - (j as f64 + 0.5)) as f32,
-                ];
+                *f = [(u_b - u_a) as f32, (v_b - v_a) as f32];
                 *ok = true;
             }
         });
@@ -136,6 +150,59 @@ pub fn exact_flow(
         flow_px,
         valid,
     })
+}
+
+/// A view's inverse depth (0 where it saw nothing), for the visibility test.
+struct View<'a> {
+    inv_depth: &'a [f32],
+    width: usize,
+    height: usize,
+}
+
+impl View<'_> {
+    /// Whether a point at inverse depth `inv_z` projecting to `(u, v)` (inside
+    /// the image) is the surface this view sees there: the bilinear
+    /// interpolation of the four pixel centres around it agrees within
+    /// [`OCCLUSION_REL_TOL`], or, when some of them saw nothing, every valid
+    /// one agrees on its own.
+    #[inline(always)]
+    fn sees(&self, u: f64, v: f64, inv_z: f64) -> bool {
+        // As `bilinear_taps`, specialised to the image's inside: s + 1 > 0, so
+        // truncation floors, and clamping is a saturating step.
+        let (s1, t1) = (u + 0.5, v + 0.5);
+        let (i, j) = (s1 as usize, t1 as usize);
+        let (ts, tt) = (s1 - i as f64, t1 - j as f64);
+        let (i0, i1) = (i.saturating_sub(1), i.min(self.width - 1));
+        let (j0, j1) = (j.saturating_sub(1), j.min(self.height - 1));
+        let (row0, row1) = (j0 * self.width, j1 * self.width);
+        let taps = [row0 + i0, row0 + i1, row1 + i0, row1 + i1];
+        let weights = [
+            (1.0 - ts) * (1.0 - tt),
+            ts * (1.0 - tt),
+            (1.0 - ts) * tt,
+            ts * tt,
+        ];
+        let tol = OCCLUSION_REL_TOL * inv_z;
+        let mut interpolated = 0.0;
+        let mut all_valid = true;
+        let mut any_valid = false;
+        let mut all_agree = true;
+        for (&p, &w) in taps.iter().zip(&weights) {
+            let inv_d = f64::from(self.inv_depth.get(p).copied().unwrap_or(0.0));
+            if inv_d > 0.0 {
+                interpolated += w * inv_d;
+                any_valid = true;
+                all_agree &= (inv_d - inv_z).abs() <= tol;
+            } else {
+                all_valid = false;
+            }
+        }
+        if all_valid {
+            (interpolated - inv_z).abs() <= tol
+        } else {
+            any_valid && all_agree
+        }
+    }
 }
 
 /// The four pixel centres around continuous position `(u, v)` (clamped to the
@@ -168,33 +235,6 @@ fn bilinear_taps(width: usize, height: usize, u: f64, v: f64) -> ([usize; 4], [f
             ts * tt,
         ],
     )
-}
-
-/// Whether a point at inverse depth `inv_z` projecting to `(u, v)` is the
-/// surface seen there by a view with inverse depth `inv_depth` (0 = nothing).
-#[inline]
-fn visible_in(inv_depth: &[f64], width: usize, height: usize, u: f64, v: f64, inv_z: f64) -> bool {
-    let (taps, weights) = bilinear_taps(width, height, u, v);
-    let tol = OCCLUSION_REL_TOL * inv_z;
-    let mut interpolated = 0.0;
-    let mut all_valid = true;
-    let mut any_valid = false;
-    let mut all_agree = true;
-    for (&p, &w) in taps.iter().zip(&weights) {
-        let inv_d = inv_depth.get(p).copied().unwrap_or(0.0);
-        if inv_d > 0.0 {
-            interpolated += w * inv_d;
-            any_valid = true;
-            all_agree &= (inv_d - inv_z).abs() <= tol;
-        } else {
-            all_valid = false;
-        }
-    }
-    if all_valid {
-        (interpolated - inv_z).abs() <= tol
-    } else {
-        any_valid && all_agree
-    }
 }
 
 /// Sample `image_b` bilinearly at `p + F(p)` for every pixel `p` of the flow's
