@@ -65,6 +65,10 @@ const EDGE_ROUNDING_REL: f32 = 1e-5;
 /// and covers no pixel centre.
 const DEGENERATE_TRIPLE_PRODUCT_REL: f64 = 1e-12;
 
+/// Spacing, in columns, of the anchors where the level of detail is
+/// evaluated exactly (it is interpolated in between).
+const LOD_ANCHOR_PX: usize = 8;
+
 /// Triangles at most this many columns wide skip the per-row span search.
 const NARROW_TRIANGLE_PX: u32 = 8;
 
@@ -274,7 +278,8 @@ impl Renderer {
             return (rgb, depth);
         }
         let colour = with_colour && !self.samplers.is_empty();
-        if colour {
+        // `RgbImage::new` is already black: fill only for another background.
+        if colour && BACKGROUND_RGB != [0; 3] {
             for px in rgb.rgb.chunks_exact_mut(3) {
                 px.copy_from_slice(&BACKGROUND_RGB);
             }
@@ -443,8 +448,15 @@ impl Run<'_> {
     }
 
     /// Depth and colour of the run's pixels: perspective-correct texture
-    /// coordinates from the `tu/z`, `tv/z` planes and a per-pixel level of
-    /// detail from their analytic screen derivatives.
+    /// coordinates from the `tu/z`, `tv/z` planes, and a level of detail from
+    /// their analytic screen derivatives.
+    ///
+    /// The level of detail varies slowly, so it is evaluated exactly only at
+    /// fixed anchor columns (every [`LOD_ANCHOR_PX`], on the triangle's plane)
+    /// and interpolated linearly in between: per pixel it is two flops instead
+    /// of some fifty, and it stays a continuous function of the camera pose,
+    /// independent of where runs start (no popping). Where an anchor falls
+    /// behind the camera on the plane, the pixel's own value is used.
     #[inline]
     fn shade(&self, sampler: &Sampler, depth_m: &mut [f32], valid: &mut [bool], rgb: &mut [u8]) {
         let t = self.tri;
@@ -452,11 +464,51 @@ impl Run<'_> {
         let v = self.v;
         let (w_bv, uz_row, vz_row) = (w[1] * v, uz[1] * v + uz[2], vz[1] * v + vz[2]);
         let (width0, height0) = (sampler.width0_texels, sampler.height0_texels);
+        // Level of detail at column centre u from the texture coordinates
+        // there: d(U/W)/du = (U_u - tu W_u) / W, in level-0 texels.
+        let lod_from = |z: f64, tu: f64, tv: f64| {
+            let sx = width0 * z;
+            let sy = height0 * z;
+            let dtu_du = (uz[0] - tu * w[0]) * sx;
+            let dtv_du = (vz[0] - tv * w[0]) * sy;
+            let dtu_dv = (uz[1] - tu * w[1]) * sx;
+            let dtv_dv = (vz[1] - tv * w[1]) * sy;
+            let footprint_sq =
+                (dtu_du * dtu_du + dtv_du * dtv_du).max(dtu_dv * dtu_dv + dtv_dv * dtv_dv) as f32;
+            0.5 * log2_approx(footprint_sq)
+        };
+        // NaN where the plane is behind the camera at u.
+        let lod_at = |u: f64| {
+            let inv_z = w[0] * u + w_bv + w[2];
+            if inv_z > 0.0 {
+                let z = 1.0 / inv_z;
+                lod_from(z, (uz[0] * u + uz_row) * z, (vz[0] * u + vz_row) * z)
+            } else {
+                f32::NAN
+            }
+        };
+        let anchor_u = |anchor: usize| (anchor * LOD_ANCHOR_PX) as f64 + 0.5;
         let pixels = depth_m.iter_mut().zip(valid).zip(rgb.chunks_exact_mut(3));
         // Stepped rather than converted from the column (exact: small integers).
         let mut u = self.col_first as f64 - 0.5;
+        let mut col = self.col_first;
+        let mut anchor = usize::MAX;
+        let (mut lod_left, mut lod_right) = (f32::NAN, f32::NAN);
         for ((d, ok), o) in pixels {
             u += 1.0;
+            let c = col;
+            col += 1;
+            let a = c / LOD_ANCHOR_PX;
+            if a != anchor {
+                // The right anchor of the previous interval is this one's left.
+                lod_left = if a == anchor.wrapping_add(1) {
+                    lod_right
+                } else {
+                    lod_at(anchor_u(a))
+                };
+                lod_right = lod_at(anchor_u(a + 1));
+                anchor = a;
+            }
             let inv_z = w[0] * u + w_bv + w[2];
             if !(inv_z > 0.0) {
                 continue;
@@ -466,16 +518,11 @@ impl Run<'_> {
             *ok = true;
             let tu = (uz[0] * u + uz_row) * z;
             let tv = (vz[0] * u + vz_row) * z;
-            // d(U/W)/du = (U_u - tu W_u) / W, in level-0 texels.
-            let sx = width0 * z;
-            let sy = height0 * z;
-            let dtu_du = (uz[0] - tu * w[0]) * sx;
-            let dtv_du = (vz[0] - tv * w[0]) * sy;
-            let dtu_dv = (uz[1] - tu * w[1]) * sx;
-            let dtv_dv = (vz[1] - tv * w[1]) * sy;
-            let footprint_sq =
-                (dtu_du * dtu_du + dtv_du * dtv_du).max(dtu_dv * dtu_dv + dtv_dv * dtv_dv) as f32;
-            let lod = 0.5 * log2_approx(footprint_sq);
+            let along = (c - a * LOD_ANCHOR_PX) as f32 * (1.0 / LOD_ANCHOR_PX as f32);
+            let mut lod = lod_left + (lod_right - lod_left) * along;
+            if lod.is_nan() {
+                lod = lod_from(z, tu, tv);
+            }
             let c = sampler.sample(wrap_unit(tu), wrap_unit(tv), lod);
             o.copy_from_slice(&to_rgb8(c));
         }

@@ -33,7 +33,7 @@ pub(crate) struct Sampler {
 /// filtering; 1 would be full trilinear). Outside the band a pixel reads one
 /// level; inside it the blend weight still moves continuously with the LOD,
 /// so a small camera motion never makes the image jump.
-const LOD_BLEND_BAND: f32 = 0.25;
+const LOD_BLEND_BAND: f32 = 0.2;
 
 /// Fractional bits of the fixed-point texel coordinates and weights.
 const SUBTEXEL_BITS: u32 = 8;
