@@ -128,7 +128,7 @@ pub fn exact_flow(
                 let x = (u_a - k.cx) * inv_fx;
                 // R (z (x, y, 1)) + t.
                 let point_b = (ray_row + ray_dx * x) * z_a + translation;
-                if !(point_b.z > NEAR_PLANE_M) {
+                if point_b.z.is_nan() || point_b.z <= NEAR_PLANE_M {
                     continue;
                 }
                 let inv_z_b = 1.0 / point_b.z;

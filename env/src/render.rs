@@ -389,24 +389,26 @@ impl Renderer {
                 .as_deref_mut()
                 .and_then(|c| c.get_mut(3 * row * width..3 * (row + 1) * width));
             let mut c0 = 0;
-            while let Some(&id) = ids_row.get(c0) {
-                let len = ids_row[c0..]
-                    .iter()
-                    .position(|&x| x != id)
-                    .unwrap_or(width - c0);
-                let c1 = c0 + len;
-                if let Some(t) = shade.get(id as usize) {
+            while let Some(rest) = ids_row.get(c0..) {
+                let Some(&id) = rest.first() else {
+                    break;
+                };
+                let c1 = c0 + rest.iter().position(|&x| x != id).unwrap_or(rest.len());
+                let runs = (depth_row.get_mut(c0..c1), valid_row.get_mut(c0..c1));
+                if let (Some(t), (Some(depth_run), Some(valid_run))) =
+                    (shade.get(id as usize), runs)
+                {
                     let run = Run {
                         tri: t,
                         v,
                         col_first: c0,
                     };
-                    let depth_run = &mut depth_row[c0..c1];
-                    let valid_run = &mut valid_row[c0..c1];
                     let sampler = self.samplers.get(t.material as usize);
-                    match (rgb_row.as_deref_mut(), sampler) {
-                        (Some(rgb_row), Some(sampler)) => {
-                            let rgb_run = &mut rgb_row[3 * c0..3 * c1];
+                    let rgb_run = rgb_row
+                        .as_deref_mut()
+                        .and_then(|c| c.get_mut(3 * c0..3 * c1));
+                    match (rgb_run, sampler) {
+                        (Some(rgb_run), Some(sampler)) => {
                             run.shade(sampler, depth_run, valid_run, rgb_run);
                         }
                         _ => run.depth(depth_run, valid_run),
@@ -491,13 +493,10 @@ impl Run<'_> {
         let pixels = depth_m.iter_mut().zip(valid).zip(rgb.chunks_exact_mut(3));
         // Stepped rather than converted from the column (exact: small integers).
         let mut u = self.col_first as f64 - 0.5;
-        let mut col = self.col_first;
         let mut anchor = usize::MAX;
         let (mut lod_left, mut lod_right) = (f32::NAN, f32::NAN);
-        for ((d, ok), o) in pixels {
+        for (c, ((d, ok), o)) in (self.col_first..).zip(pixels) {
             u += 1.0;
-            let c = col;
-            col += 1;
             let a = c / LOD_ANCHOR_PX;
             if a != anchor {
                 // The right anchor of the previous interval is this one's left.
@@ -510,7 +509,7 @@ impl Run<'_> {
                 anchor = a;
             }
             let inv_z = w[0] * u + w_bv + w[2];
-            if !(inv_z > 0.0) {
+            if inv_z.is_nan() || inv_z <= 0.0 {
                 continue;
             }
             let z = 1.0 / inv_z;

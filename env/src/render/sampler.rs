@@ -67,7 +67,7 @@ fn round_to_i32(x: f32) -> i32 {
 
 /// Spread 8-bit RGB into the 16-bit lanes of a `u64`.
 #[inline]
-fn unpack(rgb: &[u8]) -> u64 {
+fn unpack(rgb: &[u8; 3]) -> u64 {
     u64::from(rgb[0]) | u64::from(rgb[1]) << 16 | u64::from(rgb[2]) << 32
 }
 
@@ -115,7 +115,7 @@ impl Sampler {
                 height: l.height,
                 width_sub: (l.width << SUBTEXEL_BITS) as f32,
                 height_sub: (l.height << SUBTEXEL_BITS) as f32,
-                texels: l.rgb.chunks_exact(3).map(unpack).collect(),
+                texels: l.rgb.as_chunks::<3>().0.iter().map(unpack).collect(),
             });
         }
         const GREY: [u8; 3] = [128; 3];
@@ -128,7 +128,9 @@ impl Sampler {
                 texels: vec![unpack(&GREY)],
             });
         }
-        let (w0, h0) = (f64::from(levels[0].width), f64::from(levels[0].height));
+        let (w0, h0) = levels
+            .first()
+            .map_or((1.0, 1.0), |l| (f64::from(l.width), f64::from(l.height)));
         Sampler {
             max_lod: (levels.len() - 1) as f32,
             levels,
