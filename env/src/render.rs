@@ -11,10 +11,12 @@
 //!    triangles that cross the camera plane. A pixel centre is covered when all
 //!    three (oriented by `sign(D)`) are non-negative; their sum is `1/z`,
 //!    which the z-buffer keeps (larger is nearer) along with a triangle id.
-//! 2. **Resolve.** Once per pixel, the winning triangle's f64 plane forms give
-//!    the exact metric depth `z = 1 / (sum lambda_i / z)`, the
-//!    perspective-correct texture coordinates and their analytic screen
-//!    derivatives (for the mip level).
+//! 2. **Resolve.** Each row is walked in runs of pixels won by the same
+//!    triangle. Per pixel, the triangle's f64 plane forms give the exact
+//!    metric depth `z = 1 / (sum lambda_i / z)` and the perspective-correct
+//!    texture coordinates; the mip level comes from their analytic screen
+//!    derivatives, evaluated on the triangle's plane at fixed anchor columns
+//!    (every 8) and interpolated linearly in between.
 //!
 //! # Guarantees
 //! - **Near plane**: points closer than [`NEAR_PLANE_M`] are not drawn (per
@@ -31,10 +33,11 @@
 //!   triangle's plane, not from an interpolated or quantised buffer value);
 //!   `valid` is false where no triangle covers the pixel centre.
 //! - **Colour** is the unlit base colour: wrap addressing, mipmapping with a
-//!   per-pixel level of detail from analytic derivatives, bilinear within a
-//!   level and a continuous blend between levels in a band around their
-//!   midpoint ("brilinear"), so a small camera motion changes the image
-//!   smoothly. Texture coordinate `(0, 0)` is the top-left of the image.
+//!   level of detail from analytic derivatives (continuous in the camera
+//!   pose), bilinear within a level (8-bit fixed-point weights) and a
+//!   continuous blend between levels in a band around their midpoint
+//!   ("brilinear"), so a small camera motion changes the image smoothly.
+//!   Texture coordinate `(0, 0)` is the top-left of the image.
 //! - **Determinism**: the image does not depend on the thread count (rows are
 //!   split into bands; every pixel's computation is the same in any band).
 
