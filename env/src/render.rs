@@ -73,7 +73,7 @@ const DEGENERATE_TRIPLE_PRODUCT_REL: f64 = 1e-12;
 const LOD_ANCHOR_PX: usize = 8;
 
 /// Triangles at most this many columns wide skip the per-row span search.
-const NARROW_TRIANGLE_PX: u32 = 8;
+const NARROW_TRIANGLE_PX: u32 = 16;
 
 /// Rows per band when the frame is split over several threads.
 const BAND_ROWS_MIN: usize = 16;
