@@ -282,9 +282,7 @@ pub fn sample_episode(
         (floor + CAMERA_HEIGHT_RANGE_M.1).min(hi(2)),
     );
     if zmin >= zmax {
-        return Err(fail(
-            "the interior is too low for the camera heights".into(),
-        ));
+        return Err(fail("the interior is too low for the camera heights".into()));
     }
     for _ in 0..MAX_GOAL_TRIES {
         let centre = Vector3::new(
@@ -297,8 +295,7 @@ pub fn sample_episode(
         let spread = YAW_SPREAD_DEG.to_radians();
         let rotation = camera_rotation(
             to_centre + rng.random_range(-spread..spread),
-            rng.random_range(PITCH_RANGE_DEG.0..PITCH_RANGE_DEG.1)
-                .to_radians(),
+            rng.random_range(PITCH_RANGE_DEG.0..PITCH_RANGE_DEG.1).to_radians(),
             rng.random_range(-MAX_ROLL_DEG..MAX_ROLL_DEG).to_radians(),
         );
         let goal_clearance_m = clearance.clearance_m(&centre);
@@ -361,13 +358,7 @@ pub fn sample_episode(
 pub fn test_magnitudes(count: usize) -> Vec<Magnitudes> {
     let n = count.max(1);
     let q: Vec<f64> = (0..n)
-        .map(|i| {
-            if n == 1 {
-                0.0
-            } else {
-                -1.0 + 2.0 * i as f64 / (n - 1) as f64
-            }
-        })
+        .map(|i| if n == 1 { 0.0 } else { -1.0 + 2.0 * i as f64 / (n - 1) as f64 })
         .collect();
     let mut rng = StdRng::seed_from_u64(MAGNITUDE_SHUFFLE_SEED);
     let mut qt = q.clone();

@@ -32,14 +32,8 @@ fn read_error(path: &Path, message: impl Into<String>) -> EnvError {
 
 /// Save an RGB image as PNG.
 pub fn save_png(path: &Path, img: &RgbImage) -> Result<(), EnvError> {
-    image::save_buffer(
-        path,
-        &img.rgb,
-        img.width,
-        img.height,
-        image::ColorType::Rgb8,
-    )
-    .map_err(|e| write_error(path, e))
+    image::save_buffer(path, &img.rgb, img.width, img.height, image::ColorType::Rgb8)
+        .map_err(|e| write_error(path, e))
 }
 
 /// Save a mask as a black/white PNG (white = true).
@@ -72,11 +66,7 @@ pub fn write_pfm(path: &Path, depth: &DepthImage) -> Result<(), EnvError> {
     for row in (0..ht).rev() {
         for col in 0..wd {
             let i = row * wd + col;
-            let d = if depth.valid[i] {
-                depth.depth_m[i]
-            } else {
-                0.0
-            };
+            let d = if depth.valid[i] { depth.depth_m[i] } else { 0.0 };
             bytes.extend_from_slice(&d.to_le_bytes());
         }
     }
@@ -106,22 +96,13 @@ pub fn read_pfm(path: &Path) -> Result<DepthImage, EnvError> {
     }
     pos += 1; // the single whitespace byte that ends the header
     if fields.len() < 4 || fields[0] != "Pf" {
-        return Err(read_error(
-            path,
-            "not a greyscale PFM (expected `Pf` header)",
-        ));
+        return Err(read_error(path, "not a greyscale PFM (expected `Pf` header)"));
     }
-    let parse = |s: &str| {
-        s.parse::<usize>()
-            .ok()
-            .filter(|&v| v > 0 && v <= MAX_SIDE_PX)
-    };
+    let parse = |s: &str| s.parse::<usize>().ok().filter(|&v| v > 0 && v <= MAX_SIDE_PX);
     let (Some(wd), Some(ht)) = (parse(&fields[1]), parse(&fields[2])) else {
         return Err(read_error(path, "bad PFM size"));
     };
-    let scale: f32 = fields[3]
-        .parse()
-        .map_err(|_| read_error(path, "bad PFM scale"))?;
+    let scale: f32 = fields[3].parse().map_err(|_| read_error(path, "bad PFM scale"))?;
     let body = data.get(pos..).unwrap_or(&[]);
     if body.len() < wd * ht * 4 {
         return Err(read_error(path, "truncated PFM"));
@@ -129,11 +110,7 @@ pub fn read_pfm(path: &Path) -> Result<DepthImage, EnvError> {
     let mut depth_m = vec![0.0f32; wd * ht];
     for (k, chunk) in body.chunks_exact(4).take(wd * ht).enumerate() {
         let b = [chunk[0], chunk[1], chunk[2], chunk[3]];
-        let v = if scale < 0.0 {
-            f32::from_le_bytes(b)
-        } else {
-            f32::from_be_bytes(b)
-        };
+        let v = if scale < 0.0 { f32::from_le_bytes(b) } else { f32::from_be_bytes(b) };
         let (row, col) = (ht - 1 - k / wd, k % wd);
         depth_m[row * wd + col] = v;
     }
@@ -189,16 +166,9 @@ pub fn read_flo(path: &Path) -> Result<FlowField, EnvError> {
     let mut flow_px = Vec::with_capacity(n);
     let mut valid = Vec::with_capacity(n);
     for k in 0..n {
-        let get = |j: usize| {
-            word(3 + 2 * k + j)
-                .map(f32::from_le_bytes)
-                .unwrap_or(f32::NAN)
-        };
+        let get = |j: usize| word(3 + 2 * k + j).map(f32::from_le_bytes).unwrap_or(f32::NAN);
         let (u, v) = (get(0), get(1));
-        let ok = u.is_finite()
-            && v.is_finite()
-            && u.abs() < FLO_UNKNOWN_THRESHOLD
-            && v.abs() < FLO_UNKNOWN_THRESHOLD;
+        let ok = u.is_finite() && v.is_finite() && u.abs() < FLO_UNKNOWN_THRESHOLD && v.abs() < FLO_UNKNOWN_THRESHOLD;
         flow_px.push(if ok { [u, v] } else { [0.0; 2] });
         valid.push(ok);
     }
@@ -239,11 +209,7 @@ pub fn flow_to_color(flow: &FlowField, max_px: Option<f32>) -> RgbImage {
         let t = fk - fk.floor();
         for c in 0..3 {
             let col = ((1.0 - t) * wheel[k0][c] + t * wheel[k1][c]) / 255.0;
-            let col = if rad <= 1.0 {
-                1.0 - rad * (1.0 - col)
-            } else {
-                col * 0.75
-            };
+            let col = if rad <= 1.0 { 1.0 - rad * (1.0 - col) } else { col * 0.75 };
             out.rgb[3 * i + c] = (255.0 * col).round().clamp(0.0, 255.0) as u8;
         }
     }
@@ -324,12 +290,7 @@ pub fn abs_diff(a: &RgbImage, b: &RgbImage) -> Result<RgbImage, EnvError> {
     Ok(RgbImage {
         width: a.width,
         height: a.height,
-        rgb: a
-            .rgb
-            .iter()
-            .zip(b.rgb.iter())
-            .map(|(x, y)| x.abs_diff(*y))
-            .collect(),
+        rgb: a.rgb.iter().zip(b.rgb.iter()).map(|(x, y)| x.abs_diff(*y)).collect(),
     })
 }
 
@@ -371,14 +332,7 @@ mod tests {
         let flow = FlowField {
             width: 3,
             height: 2,
-            flow_px: vec![
-                [1.0, -2.0],
-                [0.5, 0.25],
-                [0.0; 2],
-                [3.0, 4.0],
-                [-1.0, 0.0],
-                [7.0, 7.0],
-            ],
+            flow_px: vec![[1.0, -2.0], [0.5, 0.25], [0.0; 2], [3.0, 4.0], [-1.0, 0.0], [7.0, 7.0]],
             valid: vec![true, true, false, true, true, true],
         };
         let p = dir.join("f.flo");
