@@ -11,10 +11,12 @@
 //!    triangles that cross the camera plane. A pixel centre is covered when all
 //!    three (oriented by `sign(D)`) are non-negative; their sum is `1/z`,
 //!    which the z-buffer keeps (larger is nearer) along with a triangle id.
-//! 2. **Resolve.** Once per pixel, the winning triangle's f64 plane forms give
-//!    the exact metric depth `z = 1 / (sum lambda_i / z)`, the
-//!    perspective-correct texture coordinates and their analytic screen
-//!    derivatives (for the mip level).
+//! 2. **Resolve.** Each row is walked in runs of pixels won by the same
+//!    triangle. Per pixel, the triangle's f64 plane forms give the exact
+//!    metric depth `z = 1 / (sum lambda_i / z)` and the perspective-correct
+//!    texture coordinates; the mip level comes from their analytic screen
+//!    derivatives, evaluated on the triangle's plane at fixed anchor columns
+//!    (every 8) and interpolated linearly in between.
 //!
 //! # Guarantees
 //! - **Near plane**: points closer than [`NEAR_PLANE_M`] are not drawn (per
@@ -31,10 +33,11 @@
 //!   triangle's plane, not from an interpolated or quantised buffer value);
 //!   `valid` is false where no triangle covers the pixel centre.
 //! - **Colour** is the unlit base colour: wrap addressing, mipmapping with a
-//!   per-pixel level of detail from analytic derivatives, bilinear within a
-//!   level and a continuous blend between levels in a band around their
-//!   midpoint ("brilinear"), so a small camera motion changes the image
-//!   smoothly. Texture coordinate `(0, 0)` is the top-left of the image.
+//!   level of detail from analytic derivatives (continuous in the camera
+//!   pose), bilinear within a level (8-bit fixed-point weights) and a
+//!   continuous blend between levels in a band around their midpoint
+//!   ("brilinear"), so a small camera motion changes the image smoothly.
+//!   Texture coordinate `(0, 0)` is the top-left of the image.
 //! - **Determinism**: the image does not depend on the thread count (rows are
 //!   split into bands; every pixel's computation is the same in any band).
 
@@ -45,7 +48,7 @@ use nalgebra::{Isometry3, Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::{DepthImage, EnvError, Intrinsics, RgbImage};
-use sampler::{Sampler, log2_approx};
+use sampler::{Sampler, log2_approx, to_rgb8, wrap_unit};
 
 /// Distance of the near clipping plane, metres.
 pub const NEAR_PLANE_M: f64 = 0.02;
@@ -64,6 +67,13 @@ const EDGE_ROUNDING_REL: f32 = 1e-5;
 /// Below this `|D| / (|P0| |P1| |P2|)` a triangle is edge-on (or degenerate)
 /// and covers no pixel centre.
 const DEGENERATE_TRIPLE_PRODUCT_REL: f64 = 1e-12;
+
+/// Spacing, in columns, of the anchors where the level of detail is
+/// evaluated exactly (it is interpolated in between).
+const LOD_ANCHOR_PX: usize = 8;
+
+/// Triangles at most this many columns wide skip the per-row span search.
+const NARROW_TRIANGLE_PX: u32 = 16;
 
 /// Rows per band when the frame is split over several threads.
 const BAND_ROWS_MIN: usize = 16;
@@ -116,6 +126,8 @@ struct RasterTri {
     threshold: [f32; 3],
     /// `1/z` as `a u + b v + c`.
     inv_depth: [f32; 3],
+    /// Per edge `1/a` (0 when `a` is 0): spans need no division per row.
+    inv_edge_a: [f32; 3],
     row_first: u32,
     row_last: u32,
     col_first: u32,
@@ -269,7 +281,8 @@ impl Renderer {
             return (rgb, depth);
         }
         let colour = with_colour && !self.samplers.is_empty();
-        if colour {
+        // `RgbImage::new` is already black: fill only for another background.
+        if colour && BACKGROUND_RGB != [0; 3] {
             for px in rgb.rgb.chunks_exact_mut(3) {
                 px.copy_from_slice(&BACKGROUND_RGB);
             }
@@ -356,6 +369,8 @@ impl Renderer {
     }
 
     /// Depth, validity and colour of one band from its visibility buffer.
+    /// Each row is walked in runs of pixels won by the same triangle, so the
+    /// triangle's constants and sampler are fetched once per run.
     #[allow(clippy::too_many_arguments)]
     fn resolve_band(
         &self,
@@ -367,45 +382,151 @@ impl Renderer {
         valid: &mut [bool],
         mut rgb: Option<&mut [u8]>,
     ) {
-        for (p, &id) in ids.iter().enumerate() {
-            let Some(t) = shade.get(id as usize) else {
-                continue;
-            };
-            let row = p / width;
-            let u = (p - row * width) as f64 + 0.5;
+        let rows = ids
+            .chunks_exact(width)
+            .zip(depth_m.chunks_exact_mut(width))
+            .zip(valid.chunks_exact_mut(width));
+        for (row, ((ids_row, depth_row), valid_row)) in rows.enumerate() {
             let v = (row_first + row) as f64 + 0.5;
-            let inv_z = t.inv_depth[0] * u + t.inv_depth[1] * v + t.inv_depth[2];
+            let mut rgb_row = rgb
+                .as_deref_mut()
+                .and_then(|c| c.get_mut(3 * row * width..3 * (row + 1) * width));
+            let mut c0 = 0;
+            while let Some(rest) = ids_row.get(c0..) {
+                let Some(&id) = rest.first() else {
+                    break;
+                };
+                let c1 = c0 + rest.iter().position(|&x| x != id).unwrap_or(rest.len());
+                let runs = (depth_row.get_mut(c0..c1), valid_row.get_mut(c0..c1));
+                if let (Some(t), (Some(depth_run), Some(valid_run))) =
+                    (shade.get(id as usize), runs)
+                {
+                    let run = Run {
+                        tri: t,
+                        v,
+                        col_first: c0,
+                    };
+                    let sampler = self.samplers.get(t.material as usize);
+                    let rgb_run = rgb_row
+                        .as_deref_mut()
+                        .and_then(|c| c.get_mut(3 * c0..3 * c1));
+                    match (rgb_run, sampler) {
+                        (Some(rgb_run), Some(sampler)) => {
+                            run.shade(sampler, depth_run, valid_run, rgb_run);
+                        }
+                        _ => run.depth(depth_run, valid_run),
+                    }
+                }
+                c0 = c1;
+            }
+        }
+    }
+}
+
+/// Consecutive pixels of one row won by the same triangle.
+struct Run<'a> {
+    tri: &'a ShadeTri,
+    /// Row centre, pixels.
+    v: f64,
+    /// Column of the first pixel.
+    col_first: usize,
+}
+
+impl Run<'_> {
+    /// Exact metric depth of the run's pixels: `z = 1 / (1/z plane)` in f64.
+    /// The plane's row part is hoisted but the sum keeps its
+    /// `(a u + b v) + c` order, so depth is the same with or without colour.
+    #[inline]
+    fn depth(&self, depth_m: &mut [f32], valid: &mut [bool]) {
+        let w = &self.tri.inv_depth;
+        let bv = w[1] * self.v;
+        let mut u = self.col_first as f64 - 0.5;
+        for (d, ok) in depth_m.iter_mut().zip(valid) {
+            u += 1.0;
+            let inv_z = w[0] * u + bv + w[2];
+            // NaN fails the test too.
+            if inv_z > 0.0 {
+                *d = (1.0 / inv_z) as f32;
+                *ok = true;
+            }
+        }
+    }
+
+    /// Depth and colour of the run's pixels: perspective-correct texture
+    /// coordinates from the `tu/z`, `tv/z` planes, and a level of detail from
+    /// their analytic screen derivatives.
+    ///
+    /// The level of detail varies slowly, so it is evaluated exactly only at
+    /// fixed anchor columns (every [`LOD_ANCHOR_PX`], on the triangle's plane)
+    /// and interpolated linearly in between: per pixel it is two flops instead
+    /// of some fifty, and it stays a continuous function of the camera pose,
+    /// independent of where runs start (no popping). Where an anchor falls
+    /// behind the camera on the plane, the pixel's own value is used.
+    #[inline]
+    fn shade(&self, sampler: &Sampler, depth_m: &mut [f32], valid: &mut [bool], rgb: &mut [u8]) {
+        let t = self.tri;
+        let (w, uz, vz) = (&t.inv_depth, &t.u_over_z, &t.v_over_z);
+        let v = self.v;
+        let (w_bv, uz_row, vz_row) = (w[1] * v, uz[1] * v + uz[2], vz[1] * v + vz[2]);
+        let (width0, height0) = (sampler.width0_texels, sampler.height0_texels);
+        // Level of detail at column centre u from the texture coordinates
+        // there: d(U/W)/du = (U_u - tu W_u) / W, in level-0 texels.
+        let lod_from = |z: f64, tu: f64, tv: f64| {
+            let sx = width0 * z;
+            let sy = height0 * z;
+            let dtu_du = (uz[0] - tu * w[0]) * sx;
+            let dtv_du = (vz[0] - tv * w[0]) * sy;
+            let dtu_dv = (uz[1] - tu * w[1]) * sx;
+            let dtv_dv = (vz[1] - tv * w[1]) * sy;
+            let footprint_sq =
+                (dtu_du * dtu_du + dtv_du * dtv_du).max(dtu_dv * dtu_dv + dtv_dv * dtv_dv) as f32;
+            0.5 * log2_approx(footprint_sq)
+        };
+        // NaN where the plane is behind the camera at u.
+        let lod_at = |u: f64| {
+            let inv_z = w[0] * u + w_bv + w[2];
+            if inv_z > 0.0 {
+                let z = 1.0 / inv_z;
+                lod_from(z, (uz[0] * u + uz_row) * z, (vz[0] * u + vz_row) * z)
+            } else {
+                f32::NAN
+            }
+        };
+        let anchor_u = |anchor: usize| (anchor * LOD_ANCHOR_PX) as f64 + 0.5;
+        let pixels = depth_m.iter_mut().zip(valid).zip(rgb.chunks_exact_mut(3));
+        // Stepped rather than converted from the column (exact: small integers).
+        let mut u = self.col_first as f64 - 0.5;
+        let mut anchor = usize::MAX;
+        let (mut lod_left, mut lod_right) = (f32::NAN, f32::NAN);
+        for (c, ((d, ok), o)) in (self.col_first..).zip(pixels) {
+            u += 1.0;
+            let a = c / LOD_ANCHOR_PX;
+            if a != anchor {
+                // The right anchor of the previous interval is this one's left.
+                lod_left = if a == anchor.wrapping_add(1) {
+                    lod_right
+                } else {
+                    lod_at(anchor_u(a))
+                };
+                lod_right = lod_at(anchor_u(a + 1));
+                anchor = a;
+            }
+            let inv_z = w[0] * u + w_bv + w[2];
             if inv_z.is_nan() || inv_z <= 0.0 {
                 continue;
             }
             let z = 1.0 / inv_z;
-            depth_m[p] = z as f32;
-            valid[p] = true;
-            let Some(rgb) = rgb.as_deref_mut() else {
-                continue;
-            };
-            let Some(sampler) = self.samplers.get(t.material as usize) else {
-                continue;
-            };
-            let uz = t.u_over_z[0] * u + t.u_over_z[1] * v + t.u_over_z[2];
-            let vz = t.v_over_z[0] * u + t.v_over_z[1] * v + t.v_over_z[2];
-            let tu = uz * z;
-            let tv = vz * z;
-            // d(U/W)/du = (U_u - tu W_u) / W, in level-0 texels.
-            let sx = sampler.width0_texels * z;
-            let sy = sampler.height0_texels * z;
-            let dtu_du = (t.u_over_z[0] - tu * t.inv_depth[0]) * sx;
-            let dtv_du = (t.v_over_z[0] - tv * t.inv_depth[0]) * sy;
-            let dtu_dv = (t.u_over_z[1] - tu * t.inv_depth[1]) * sx;
-            let dtv_dv = (t.v_over_z[1] - tv * t.inv_depth[1]) * sy;
-            let footprint_sq =
-                (dtu_du * dtu_du + dtv_du * dtv_du).max(dtu_dv * dtu_dv + dtv_dv * dtv_dv) as f32;
-            let lod = 0.5 * log2_approx(footprint_sq);
-            let c = sampler.sample(tu, tv, lod);
-            let o = &mut rgb[3 * p..3 * p + 3];
-            for (dst, src) in o.iter_mut().zip(c) {
-                *dst = (src + 0.5).clamp(0.0, 255.0) as u8;
+            *d = z as f32;
+            *ok = true;
+            let tu = (uz[0] * u + uz_row) * z;
+            let tv = (vz[0] * u + vz_row) * z;
+            let along = (c - a * LOD_ANCHOR_PX) as f32 * (1.0 / LOD_ANCHOR_PX as f32);
+            let mut lod = lod_left + (lod_right - lod_left) * along;
+            if lod.is_nan() {
+                lod = lod_from(z, tu, tv);
             }
+            let c = sampler.sample(wrap_unit(tu), wrap_unit(tv), lod);
+            o.copy_from_slice(&to_rgb8(c));
         }
     }
 }
@@ -483,6 +604,7 @@ fn setup_triangle(
             edge: edge32,
             threshold,
             inv_depth: inv_depth.map(|c| c as f32),
+            inv_edge_a: edge32.map(|e| if e[0] == 0.0 { 0.0 } else { 1.0 / e[0] }),
             row_first: rows.0,
             row_last: rows.1,
             col_first: cols.0,
@@ -574,7 +696,14 @@ fn rasterise_band(
                 t.edge[1][1] * v + t.edge[1][2],
                 t.edge[2][1] * v + t.edge[2][2],
             ];
-            let Some((c0, c1)) = row_span(t, &r) else {
+            // A narrow triangle's rows are tested whole: cheaper than
+            // intersecting its edges with every row.
+            let span = if t.col_last - t.col_first < NARROW_TRIANGLE_PX {
+                Some((t.col_first, t.col_last))
+            } else {
+                row_span(t, &r)
+            };
+            let Some((c0, c1)) = span else {
                 continue;
             };
             let rw = t.inv_depth[1] * v + t.inv_depth[2];
@@ -626,7 +755,7 @@ fn covers(t: &RasterTri, u: f32, r: &[f32; 3]) -> bool {
 fn row_span(t: &RasterTri, r: &[f32; 3]) -> Option<(u32, u32)> {
     let mut lo = t.col_first as f32;
     let mut hi = t.col_last as f32;
-    for (e, &rk) in t.edge.iter().zip(r) {
+    for ((e, &rk), &inv_a) in t.edge.iter().zip(r).zip(&t.inv_edge_a) {
         let a = e[0];
         if a == 0.0 {
             if rk < 0.0 {
@@ -634,9 +763,11 @@ fn row_span(t: &RasterTri, r: &[f32; 3]) -> Option<(u32, u32)> {
             }
             continue;
         }
-        // a u + r >= 0 at u = -r / a, pixel index = u - 0.5, padded for rounding.
-        let boundary = -rk / a - 0.5;
-        let pad = 1.0 + EDGE_ROUNDING_REL * (rk.abs() / a.abs() + boundary.abs());
+        // a u + r >= 0 at u = -r / a, pixel index = u - 0.5, padded for
+        // rounding (of the reciprocal too: the pad dwarfs it).
+        let crossing = rk * inv_a;
+        let boundary = -crossing - 0.5;
+        let pad = 1.0 + EDGE_ROUNDING_REL * (crossing.abs() + boundary.abs());
         if a > 0.0 {
             lo = lo.max(ceil_f32(boundary - pad));
         } else {
