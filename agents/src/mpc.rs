@@ -113,7 +113,10 @@ impl MpcConfig {
             return bad("adam.learning_rate", format!("{lr} must be finite and > 0"));
         }
         if !(self.smoothness.is_finite() && self.smoothness >= 0.0) {
-            return bad("smoothness", format!("{} must be finite and >= 0", self.smoothness));
+            return bad(
+                "smoothness",
+                format!("{} must be finite and >= 0", self.smoothness),
+            );
         }
         if !(self.initial_velocity.is_finite() && self.initial_velocity.abs() < 1.0) {
             return bad("initial_velocity", "must be finite and in (-1, 1)".into());
