@@ -248,6 +248,8 @@ impl<N: ControlNetwork> MpcOptimizer<N> {
 /// An MPC agent around any control network: perception, planning, execution.
 pub struct MpcAgent<N: ControlNetwork> {
     name: &'static str,
+    /// The full configuration of the agent that wraps this loop.
+    config_table: toml::Table,
     pub config: MpcConfig,
     perception: crate::percept::Perception,
     make_network: Box<dyn Fn(u64) -> N + Send>,
@@ -261,6 +263,7 @@ pub struct MpcAgent<N: ControlNetwork> {
 impl<N: ControlNetwork> MpcAgent<N> {
     pub fn new(
         name: &'static str,
+        config_table: toml::Table,
         config: MpcConfig,
         perception: crate::percept::PerceptionConfig,
         make_network: Box<dyn Fn(u64) -> N + Send>,
@@ -270,6 +273,7 @@ impl<N: ControlNetwork> MpcAgent<N> {
         let optimizer = MpcOptimizer::new(make_network(0), config.adam.clone());
         let mut agent = MpcAgent {
             name,
+            config_table,
             config,
             perception,
             make_network,
@@ -328,6 +332,35 @@ impl<N: ControlNetwork> MpcAgent<N> {
         self.last_plan = Some(plan);
         self.last_command = Some(t);
         Ok(t)
+    }
+}
+
+/// Reject network sizes no laptop should train 100 times per step.
+pub fn validate_network_size(layers: usize, hidden: usize) -> Result<(), AgentError> {
+    if layers == 0 || hidden == 0 || layers > 16 || hidden > 512 {
+        return Err(AgentError::Config {
+            field: "layers/hidden".into(),
+            message: format!("{layers} layers of {hidden} units: expected 1..=16 of 1..=512"),
+        });
+    }
+    Ok(())
+}
+
+impl<N: ControlNetwork + 'static> crate::Agent for MpcAgent<N> {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+
+    fn reset(&mut self, seed: u64) {
+        MpcAgent::reset(self, seed);
+    }
+
+    fn act(&mut self, obs: &mpcvs_env::Observation) -> Result<mpcvs_env::Twist, AgentError> {
+        MpcAgent::act(self, obs)
+    }
+
+    fn config(&self) -> toml::Table {
+        self.config_table.clone()
     }
 }
 

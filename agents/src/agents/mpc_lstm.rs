@@ -1,12 +1,11 @@
 //! `mpc-lstm`: the paper's method. An autoregressive LSTM, trained online at
 //! every step through the flow-based predictive model (SPEC section 3).
 
-use mpcvs_env::{Observation, Twist};
 use serde::{Deserialize, Serialize};
 
 use crate::AgentError;
-use crate::agent::{Agent, AgentEntry, config_table, parse_config};
-use crate::mpc::{MpcAgent, MpcConfig};
+use crate::agent::{AgentEntry, config_table, parse_config};
+use crate::mpc::{MpcAgent, MpcConfig, validate_network_size};
 use crate::nn::adam::AdamConfig;
 use crate::nn::lstm::Lstm;
 use crate::percept::PerceptionConfig;
@@ -16,7 +15,7 @@ pub const NAME: &str = "mpc-lstm";
 pub const ENTRY: AgentEntry = AgentEntry {
     name: NAME,
     summary: "MPC with an LSTM control network trained online (DeepMPCVS)",
-    build: |table| Ok(Box::new(MpcLstm::new(parse_config(NAME, table)?)?)),
+    build: |table| Ok(Box::new(new(parse_config(NAME, table)?)?)),
 };
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -48,52 +47,18 @@ impl Default for MpcLstmConfig {
     }
 }
 
-pub struct MpcLstm {
-    config: MpcLstmConfig,
-    inner: MpcAgent<Lstm>,
-}
+/// The agent: the shared MPC loop around this file's network.
+pub type MpcLstm = MpcAgent<Lstm>;
 
-impl MpcLstm {
-    pub fn new(config: MpcLstmConfig) -> Result<Self, AgentError> {
-        if config.layers == 0 || config.hidden == 0 || config.layers > 16 || config.hidden > 512 {
-            return Err(AgentError::Config {
-                field: "layers/hidden".into(),
-                message: format!(
-                    "{} layers of {} units: expected 1..=16 of 1..=512",
-                    config.layers, config.hidden
-                ),
-            });
-        }
-        let (layers, hidden, horizon) = (config.layers, config.hidden, config.mpc.horizon);
-        let inner = MpcAgent::new(
-            NAME,
-            config.mpc.clone(),
-            config.perception.clone(),
-            Box::new(move |seed| Lstm::new(layers, hidden, horizon, seed)),
-        )?;
-        Ok(MpcLstm { config, inner })
-    }
-
-    /// The last MPC plan (velocities and losses), for diagnostics.
-    pub fn last_plan(&self) -> Option<&crate::mpc::Plan> {
-        self.inner.last_plan.as_ref()
-    }
-}
-
-impl Agent for MpcLstm {
-    fn name(&self) -> &'static str {
-        NAME
-    }
-
-    fn reset(&mut self, seed: u64) {
-        self.inner.reset(seed);
-    }
-
-    fn act(&mut self, obs: &Observation) -> Result<Twist, AgentError> {
-        self.inner.act(obs)
-    }
-
-    fn config(&self) -> toml::Table {
-        config_table(&self.config)
-    }
+/// Build the agent from its configuration.
+pub fn new(config: MpcLstmConfig) -> Result<MpcLstm, AgentError> {
+    validate_network_size(config.layers, config.hidden)?;
+    let (layers, hidden, horizon) = (config.layers, config.hidden, config.mpc.horizon);
+    MpcAgent::new(
+        NAME,
+        config_table(&config),
+        config.mpc.clone(),
+        config.perception.clone(),
+        Box::new(move |seed| Lstm::new(layers, hidden, horizon, seed)),
+    )
 }
