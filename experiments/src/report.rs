@@ -83,8 +83,7 @@ pub fn write_reports(c: &ExperimentConfig, out: &Path) -> Result<(), CliError> {
     write_table(c, out, &runs)?;
     write_error_plot(out, &runs, &c.scenes)?;
     write_trajectories(out, &runs, &c.scenes)?;
-    write_final_grid(c, out, &runs)?;
-    write_flow_examples(c, out)?;
+    write_image_grids(c, out, &runs)?;
     Ok(())
 }
 
@@ -321,20 +320,22 @@ pub fn thumbnail(img: &RgbImage, max_w: u32) -> RgbImage {
     t
 }
 
-fn write_final_grid(
+/// `final_error_grid.png` and `flow_examples.png` in one pass: each scene is
+/// resolved and its textures baked once, and its goal view rendered once.
+fn write_image_grids(
     c: &ExperimentConfig,
     out: &Path,
     runs: &BTreeMap<String, AgentRuns>,
 ) -> Result<(), CliError> {
-    let mut cells = Vec::new();
-    let columns = runs.len() + 1;
+    let k: Intrinsics = c.env.intrinsics;
+    let mut final_cells = Vec::new();
+    let mut flow_cells = Vec::new();
     for scene in &c.scenes {
-        let r = resolve(scene, &c.env.intrinsics)?;
+        let r = resolve(scene, &k)?;
         let renderer = Renderer::new(&r.scene)?;
-        let goal = renderer
-            .render(&r.poses.world_from_goal, &c.env.intrinsics)
-            .rgb;
-        cells.push(thumbnail(&goal, THUMB_MAX_WIDTH_PX));
+        let a = renderer.render(&r.poses.world_from_initial, &k);
+        let b = renderer.render(&r.poses.world_from_goal, &k);
+        final_cells.push(thumbnail(&b.rgb, THUMB_MAX_WIDTH_PX));
         for label in runs.keys() {
             let p = out
                 .join("runs")
@@ -342,26 +343,13 @@ fn write_final_grid(
                 .join(scene_dir(scene))
                 .join("final.png");
             let cell = match load_png(&p) {
-                Ok(img) => abs_diff(&img, &goal)
+                Ok(img) => abs_diff(&img, &b.rgb)
                     .map(|d| thumbnail(&d, THUMB_MAX_WIDTH_PX))
                     .unwrap_or_else(|_| RgbImage::new(1, 1)),
                 Err(_) => RgbImage::new(1, 1),
             };
-            cells.push(cell);
+            final_cells.push(cell);
         }
-    }
-    let refs: Vec<&RgbImage> = cells.iter().collect();
-    save(out, "final_error_grid.png", &image_grid(&refs, columns, 4))
-}
-
-fn write_flow_examples(c: &ExperimentConfig, out: &Path) -> Result<(), CliError> {
-    let mut cells = Vec::new();
-    let k: Intrinsics = c.env.intrinsics;
-    for scene in &c.scenes {
-        let r = resolve(scene, &k)?;
-        let renderer = Renderer::new(&r.scene)?;
-        let a = renderer.render(&r.poses.world_from_initial, &k);
-        let b = renderer.render(&r.poses.world_from_goal, &k);
         let flow = exact_flow(
             &a.depth,
             &r.poses.world_from_initial,
@@ -369,13 +357,19 @@ fn write_flow_examples(c: &ExperimentConfig, out: &Path) -> Result<(), CliError>
             &r.poses.world_from_goal,
             &k,
         )?;
-        cells.push(thumbnail(&a.rgb, THUMB_MAX_WIDTH_PX * 2));
-        cells.push(thumbnail(&b.rgb, THUMB_MAX_WIDTH_PX * 2));
-        cells.push(thumbnail(
+        flow_cells.push(thumbnail(&a.rgb, THUMB_MAX_WIDTH_PX * 2));
+        flow_cells.push(thumbnail(&b.rgb, THUMB_MAX_WIDTH_PX * 2));
+        flow_cells.push(thumbnail(
             &flow_to_color(&flow, None),
             THUMB_MAX_WIDTH_PX * 2,
         ));
     }
-    let refs: Vec<&RgbImage> = cells.iter().collect();
+    let refs: Vec<&RgbImage> = final_cells.iter().collect();
+    save(
+        out,
+        "final_error_grid.png",
+        &image_grid(&refs, runs.len() + 1, 4),
+    )?;
+    let refs: Vec<&RgbImage> = flow_cells.iter().collect();
     save(out, "flow_examples.png", &image_grid(&refs, 3, 4))
 }
