@@ -67,6 +67,28 @@ impl FlowQuadraticForm {
         2.0 * (self.h * s - self.g)
     }
 
+    /// The same minimiser `s* = H^-1 g` in the twist metric: `w |s - s*|^2`
+    /// with `w = trace(H) / 6`, so the loss keeps the flow loss's scale (and
+    /// `Mean`/`Sum` scaling their meaning). Gauss-Newton preconditioning: the
+    /// flow loss is badly conditioned along the translation-rotation ambiguity
+    /// (a sideways shift looks like a pan on a far wall), where first-order
+    /// and sampling optimisers stall centimetres from the goal. A singular `H`
+    /// (nothing observed) gives the target 0.
+    pub fn in_twist_metric(&self) -> FlowQuadraticForm {
+        let target = self
+            .h
+            .cholesky()
+            .map(|c| c.solve(&self.g))
+            .unwrap_or_else(Vector6::zeros);
+        let w = self.h.trace() / 6.0;
+        FlowQuadraticForm {
+            h: Matrix6::identity() * w,
+            g: target * w,
+            c: target.norm_squared() * w,
+            pixel_count: self.pixel_count,
+        }
+    }
+
     /// Build the form from a target flow (pixels), an inverse-depth map and
     /// the intrinsics. Pixels count where both `flow.valid` and
     /// `inverse_depth_valid` hold.

@@ -186,20 +186,7 @@ impl<N: ControlNetwork> MpcOptimizer<N> {
         let form = match config.loss_metric {
             LossMetric::Flow => form,
             LossMetric::Twist => {
-                let target = form
-                    .h
-                    .cholesky()
-                    .map(|c| c.solve(&form.g))
-                    .unwrap_or_else(Vector6::zeros);
-                // |s - s*|^2 = s^T I s - 2 s^T s* + |s*|^2, scaled like the flow
-                // loss so that `Mean` and `Sum` keep their meaning.
-                let w = form.h.trace() / 6.0;
-                twist_form = FlowQuadraticForm {
-                    h: nalgebra::Matrix6::identity() * w,
-                    g: target * w,
-                    c: target.norm_squared() * w,
-                    pixel_count: form.pixel_count,
-                };
+                twist_form = form.in_twist_metric();
                 &twist_form
             }
         };

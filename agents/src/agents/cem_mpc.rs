@@ -1,6 +1,12 @@
 //! `cem-mpc`: the cross-entropy method over velocity sequences on the same
 //! predictive model as `mpc-lstm` (the original: 10 samples, 5 elites, 3
 //! iterations, mean 0, std 1, clipped to the actuator range).
+//!
+//! One deliberate difference from the original: the sampling mean starts from
+//! the previous step's plan shifted by one step (`warm_start`, default on), as
+//! `mpc-lstm` keeps its weights and optimiser state between steps; with only
+//! 3 x 10 samples per step a cold start throws away all earlier search.
+//! `warm_start = false` restores the original.
 
 use mpcvs_env::{Observation, Twist};
 use nalgebra::Vector6;
@@ -12,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::AgentError;
 use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
 use crate::interaction::FlowQuadraticForm;
+use crate::mpc::LossMetric;
 use crate::percept::{Perception, PerceptionConfig};
 
 pub const NAME: &str = "cem-mpc";
@@ -35,6 +42,9 @@ pub struct CemConfig {
     pub warm_start: bool,
     /// Samples are clipped to ±scale: m/s and rad/s.
     pub velocity_scale: [f64; 6],
+    /// The cost of a sample: the flow loss (the original) or the same
+    /// minimiser in the twist metric (as `mpc-lstm`'s option).
+    pub loss_metric: LossMetric,
     pub perception: PerceptionConfig,
 }
 
@@ -45,9 +55,12 @@ impl Default for CemConfig {
             samples: 10,
             elites: 5,
             iterations: 3,
-            initial_std: 1.0,
-            warm_start: false,
+            // Tuned on training scenes (docs/tuning.md); the original used 1.0.
+            initial_std: 0.5,
+            warm_start: true,
             velocity_scale: [1.0; 6],
+            // Tuned on training scenes (docs/tuning.md); the original is `Flow`.
+            loss_metric: LossMetric::Twist,
             perception: PerceptionConfig::default(),
         }
     }
@@ -102,6 +115,14 @@ impl CemMpc {
     pub fn optimise(&mut self, form: &FlowQuadraticForm, dt_s: f64) -> Vec<[f64; 6]> {
         let c = &self.config;
         let t = c.horizon;
+        let twist_form;
+        let form = match c.loss_metric {
+            LossMetric::Flow => form,
+            LossMetric::Twist => {
+                twist_form = form.in_twist_metric();
+                &twist_form
+            }
+        };
         let mut mean = if c.warm_start {
             let mut m = self.mean[1.min(t - 1)..].to_vec();
             m.resize(t, [0.0; 6]);

@@ -41,7 +41,9 @@ pub struct PhotoVsConfig {
 impl Default for PhotoVsConfig {
     fn default() -> Self {
         PhotoVsConfig {
-            lambda_per_s: 1.0,
+            // The tuning procedure's pick (docs/tuning.md), though no setting
+            // converged on the training episodes.
+            lambda_per_s: 30.0,
             mu: 0.01,
             perception: PerceptionConfig {
                 depth: DepthConfig {

@@ -1,8 +1,9 @@
 //! `mpcvs tune`: the one tuning procedure every agent gets, on training scenes
-//! only. Each agent has a grid over its main gain (the same number of
-//! settings for every agent); each setting runs the same training episodes;
-//! the chosen setting converges on the most episodes, then has the fewest mean
-//! iterations, then the smallest final error.
+//! only. Each agent has the same budget: a grid of its main gain (four
+//! values) times one structural option (two values), eight settings; each
+//! setting runs the same training episodes; the chosen setting converges on
+//! the most episodes, then has the fewest mean iterations, then the smallest
+//! final error.
 
 use std::path::PathBuf;
 
@@ -16,38 +17,116 @@ use rayon::prelude::*;
 use crate::error::CliError;
 use crate::runner::{run_episode, write_atomic};
 
+/// The agents `mpcvs tune` tunes by default (those with a grid).
+const TUNED_AGENTS: [&str; 5] = ["mpc-lstm", "mpc-mlp", "cem-mpc", "dfvs", "photovs"];
+
 /// Training episodes per setting (one per training scene, evenly spread).
 const DEFAULT_EPISODES: usize = 4;
 
-/// Agent -> (key, values) of its grid; four settings each.
-fn grid(agent: &str) -> Option<(&'static str, [&'static str; 4])> {
+/// One axis of a tuning grid: a dotted config key and its values (TOML).
+struct Axis<const N: usize> {
+    key: &'static str,
+    values: [&'static str; N],
+}
+
+/// An agent's grid: its main gain times one structural option.
+struct Grid {
+    gain: Axis<4>,
+    option: Axis<2>,
+}
+
+impl Grid {
+    /// Every setting as (label, [(key, value)]), gain-major.
+    fn settings(&self) -> Vec<(String, [(&'static str, &'static str); 2])> {
+        let mut out = Vec::new();
+        for g in self.gain.values {
+            for o in self.option.values {
+                out.push((
+                    format!("{} = {g}, {} = {o}", self.gain.key, self.option.key),
+                    [(self.gain.key, g), (self.option.key, o)],
+                ));
+            }
+        }
+        out
+    }
+}
+
+/// Agent -> its grid; eight settings each.
+fn grid(agent: &str) -> Option<Grid> {
+    const LAMBDAS: [&str; 4] = ["1.0", "3.0", "10.0", "30.0"];
+    const METRICS: [&str; 2] = ["\"flow\"", "\"twist\""];
     Some(match agent {
-        "dfvs" | "photovs" => ("lambda_per_s", ["1.0", "3.0", "10.0", "30.0"]),
-        "mpc-lstm" | "mpc-mlp" => (
-            "mpc.adam.learning_rate",
-            ["0.0001", "0.001", "0.01", "0.05"],
-        ),
-        "cem-mpc" => ("initial_std", ["0.25", "0.5", "1.0", "2.0"]),
+        "dfvs" => Grid {
+            gain: Axis {
+                key: "lambda_per_s",
+                values: LAMBDAS,
+            },
+            option: Axis {
+                key: "mu",
+                values: ["0.01", "0.05"],
+            },
+        },
+        "photovs" => Grid {
+            gain: Axis {
+                key: "lambda_per_s",
+                values: LAMBDAS,
+            },
+            option: Axis {
+                key: "mu",
+                values: ["0.01", "0.1"],
+            },
+        },
+        "mpc-lstm" | "mpc-mlp" => Grid {
+            gain: Axis {
+                key: "mpc.adam.learning_rate",
+                values: ["0.0001", "0.001", "0.01", "0.05"],
+            },
+            option: Axis {
+                key: "mpc.loss_metric",
+                values: METRICS,
+            },
+        },
+        "cem-mpc" => Grid {
+            gain: Axis {
+                key: "initial_std",
+                values: ["0.25", "0.5", "1.0", "2.0"],
+            },
+            option: Axis {
+                key: "loss_metric",
+                values: METRICS,
+            },
+        },
         _ => return None,
     })
 }
 
+/// An agent configuration table with `pairs` (dotted keys) set.
 fn table_with(
-    key: &str,
-    value: &str,
+    pairs: &[(&str, &str)],
     flow: &str,
     depth: &str,
     perceives: bool,
 ) -> Result<toml::Table, CliError> {
-    let mut text = String::new();
-    let parts: Vec<&str> = key.split('.').collect();
-    if parts.len() > 1 {
-        text.push_str(&format!("[{}]\n", parts[..parts.len() - 1].join(".")));
+    let mut t = toml::Table::new();
+    for (key, value) in pairs {
+        let parsed: toml::Table = format!("v = {value}")
+            .parse()
+            .map_err(|e: toml::de::Error| CliError::Usage(e.to_string()))?;
+        let Some(v) = parsed.get("v").cloned() else {
+            return Err(CliError::Usage(format!("bad grid value `{value}`")));
+        };
+        let parts: Vec<&str> = key.split('.').collect();
+        let mut node = &mut t;
+        for part in &parts[..parts.len() - 1] {
+            let entry = node
+                .entry(part.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            node = entry
+                .as_table_mut()
+                .ok_or_else(|| CliError::Usage(format!("grid key `{key}` is not a table")))?;
+        }
+        node.insert(parts[parts.len() - 1].to_string(), v);
     }
-    text.push_str(&format!("{} = {value}\n", parts[parts.len() - 1]));
-    let mut t: toml::Table = text
-        .parse()
-        .map_err(|e: toml::de::Error| CliError::Usage(e.to_string()))?;
     if perceives {
         crate::commands::run::apply_perception_overrides(&mut t, Some(flow), Some(depth))?;
     }
@@ -77,8 +156,7 @@ pub struct TuneArgs {
 #[derive(serde::Serialize)]
 struct TuneRow {
     agent: String,
-    key: String,
-    value: String,
+    setting: String,
     scene: String,
     converged: bool,
     iterations: usize,
@@ -105,26 +183,22 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
         .cloned()
         .collect();
     let agents = args.agents.clone().unwrap_or_else(|| {
-        ["mpc-lstm", "mpc-mlp", "cem-mpc", "dfvs", "photovs"]
-            .map(String::from)
-            .to_vec()
+        TUNED_AGENTS.map(String::from).to_vec()
     });
     let mut jobs = Vec::new();
     for a in &agents {
-        let (key, values) =
-            grid(a).ok_or_else(|| CliError::Usage(format!("no tuning grid for `{a}`")))?;
+        let g = grid(a).ok_or_else(|| CliError::Usage(format!("no tuning grid for `{a}`")))?;
         let perceives = build_agent(a, &toml::Table::new())
             .map_err(|e| CliError::Usage(e.to_string()))?
             .config()
             .contains_key("perception");
-        for v in values {
+        for (label, pairs) in g.settings() {
             for s in &scenes {
                 jobs.push((
                     a.clone(),
-                    key,
-                    v,
+                    label.clone(),
                     s.clone(),
-                    table_with(key, v, &args.flow, &args.depth, perceives)?,
+                    table_with(&pairs, &args.flow, &args.depth, perceives)?,
                 ));
             }
         }
@@ -135,7 +209,7 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
         .map_err(|e| CliError::Usage(e.to_string()))?;
     let rows: Vec<Result<TuneRow, CliError>> = pool.install(|| {
         jobs.par_iter()
-            .map(|(a, key, v, s, table)| {
+            .map(|(a, label, s, table)| {
                 let e = builtin_episode(s, 0, &k)?;
                 let mut agent =
                     build_agent(a, table).map_err(|e| CliError::Usage(e.to_string()))?;
@@ -146,13 +220,12 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
                 let mut env = Env::new(&e.scene, e.episode.poses, config)?;
                 let r = run_episode(agent.as_mut(), &mut env, s, 0);
                 eprintln!(
-                    "{a} {key}={v} {s}: {} in {}",
+                    "{a} {label} {s}: {} in {}",
                     r.summary.reason, r.summary.iterations
                 );
                 Ok(TuneRow {
                     agent: a.clone(),
-                    key: key.to_string(),
-                    value: v.to_string(),
+                    setting: label.clone(),
                     scene: s.clone(),
                     converged: r.summary.converged,
                     iterations: r.summary.iterations,
@@ -173,21 +246,22 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
         args.depth
     );
     for a in &agents {
-        let Some((key, values)) = grid(a) else {
+        let Some(g) = grid(a) else {
             continue;
         };
-        let stats: Vec<(&str, usize, f64, f64)> = values
+        let labels: Vec<String> = g.settings().into_iter().map(|(l, _)| l).collect();
+        let stats: Vec<(&str, usize, f64, f64)> = labels
             .iter()
-            .map(|v| {
+            .map(|l| {
                 let sel: Vec<&TuneRow> = rows
                     .iter()
-                    .filter(|r| &r.agent == a && r.value == *v)
+                    .filter(|r| &r.agent == a && &r.setting == l)
                     .collect();
                 let conv = sel.iter().filter(|r| r.converged).count();
                 let it =
                     sel.iter().map(|r| r.iterations as f64).sum::<f64>() / sel.len().max(1) as f64;
                 let te = sel.iter().map(|r| r.t_error_m).sum::<f64>() / sel.len().max(1) as f64;
-                (*v, conv, it, te)
+                (l.as_str(), conv, it, te)
             })
             .collect();
         let best = stats
@@ -200,7 +274,7 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
             .map(|s| s.0);
         for (v, conv, it, te) in &stats {
             md.push_str(&format!(
-                "| {a} | {key} = {v} | {conv}/{} | {it:.1} | {te:.4} | {} |\n",
+                "| {a} | {v} | {conv}/{} | {it:.1} | {te:.4} | {} |\n",
                 scenes.len(),
                 if Some(*v) == best { "yes" } else { "" }
             ));
@@ -215,4 +289,24 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
     write_atomic(&args.out.join("tune.csv"), &bytes)?;
     println!("{md}");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every tuned agent gets the same budget, and every setting names real
+    /// config fields (agent configs reject unknown keys).
+    #[test]
+    fn every_grid_has_eight_settings_that_build() {
+        for a in TUNED_AGENTS {
+            let g = grid(a).unwrap_or_else(|| panic!("no grid for {a}"));
+            let settings = g.settings();
+            assert_eq!(settings.len(), 8, "{a}");
+            for (label, pairs) in settings {
+                let t = table_with(&pairs, "exact", "exact", true).unwrap();
+                build_agent(a, &t).unwrap_or_else(|e| panic!("{a} {label}: {e}"));
+            }
+        }
+    }
 }
