@@ -6,7 +6,8 @@ mod common;
 
 use mpcvs_env::episodes::builtin_episode;
 use mpcvs_env::se3::exp_twist;
-use mpcvs_env::{Intrinsics, Renderer, Twist, exact_flow};
+use mpcvs_env::{DepthImage, FlowField, Frame, Intrinsics, Renderer, Twist, exact_flow};
+use nalgebra::Isometry3;
 
 /// This thread's CPU time so far, nanoseconds (Linux only; 0 elsewhere).
 fn thread_cpu_ns() -> u64 {
@@ -75,8 +76,11 @@ fn cpu_time_per_call() {
     });
 }
 
-/// One call of each on the benchmark scene, for instruction-level profiling:
-/// `valgrind --tool=callgrind <test binary> --ignored --exact profile_once`.
+/// Three calls of each benchmarked function on the benchmark scene, for
+/// instruction-level profiling. The named wrappers let callgrind count them
+/// apart from the scene set-up:
+/// `valgrind --tool=callgrind --toggle-collect='render_timing::profiled_*'
+/// <test binary> --ignored --exact profile_once`, then divide by three.
 #[test]
 #[ignore = "profiling probe"]
 fn profile_once() {
@@ -92,8 +96,33 @@ fn profile_once() {
         .build()
         .unwrap();
     pool.install(|| {
-        let fa = std::hint::black_box(r.render(&goal, &k));
-        let db = std::hint::black_box(r.render_depth(&init, &k));
-        std::hint::black_box(exact_flow(&fa.depth, &goal, &db, &init, &k).unwrap());
+        let dg = r.render_depth(&goal, &k);
+        let di = r.render_depth(&init, &k);
+        for _ in 0..3 {
+            std::hint::black_box(profiled_render(&r, &goal, &k));
+            std::hint::black_box(profiled_render_depth(&r, &goal, &k));
+            std::hint::black_box(profiled_exact_flow(&dg, &goal, &di, &init, &k));
+        }
     });
+}
+
+#[inline(never)]
+fn profiled_render(r: &Renderer, pose: &Isometry3<f64>, k: &Intrinsics) -> Frame {
+    r.render(pose, k)
+}
+
+#[inline(never)]
+fn profiled_render_depth(r: &Renderer, pose: &Isometry3<f64>, k: &Intrinsics) -> DepthImage {
+    r.render_depth(pose, k)
+}
+
+#[inline(never)]
+fn profiled_exact_flow(
+    da: &DepthImage,
+    a: &Isometry3<f64>,
+    db: &DepthImage,
+    b: &Isometry3<f64>,
+    k: &Intrinsics,
+) -> FlowField {
+    exact_flow(da, a, db, b, k).unwrap()
 }
