@@ -316,12 +316,17 @@ impl Renderer {
                     inv_depth.resize(padded, 0.0);
                     ids.clear();
                     ids.resize(padded, NO_TRIANGLE);
-                    rasterise_band(&raster, row_first, rows, width, inv_depth, ids);
-                    self.resolve_band(
-                        &shade,
+                    let job = BandJob {
+                        renderer: self,
+                        raster: &raster,
+                        shade: &shade,
                         row_first,
+                        rows,
                         width,
-                        ids.get(..rows * width).unwrap_or_default(),
+                    };
+                    job.run(
+                        inv_depth,
+                        ids,
                         depth_band,
                         valid_band,
                         colour.then_some(rgb_band),
@@ -377,6 +382,7 @@ impl Renderer {
     /// Each row is walked in runs of pixels won by the same triangle, so the
     /// triangle's constants and sampler are fetched once per run.
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     fn resolve_band(
         &self,
         shade: &[ShadeTri],
@@ -425,6 +431,79 @@ impl Renderer {
                 c0 = c1;
             }
         }
+    }
+}
+
+/// Both passes over one band of rows.
+struct BandJob<'a> {
+    renderer: &'a Renderer,
+    raster: &'a [RasterTri],
+    shade: &'a [ShadeTri],
+    row_first: usize,
+    rows: usize,
+    width: usize,
+}
+
+impl BandJob<'_> {
+    /// Runs the passes compiled for AVX2 where the CPU has it: the same
+    /// source and IEEE operations (Rust never fuses them), so the same
+    /// pixels, in fewer instructions (three-operand forms, wider blends).
+    fn run(
+        &self,
+        inv_depth: &mut [f32],
+        ids: &mut [u32],
+        depth_m: &mut [f32],
+        valid: &mut [bool],
+        rgb: Option<&mut [u8]>,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            unsafe { self.run_avx2(inv_depth, ids, depth_m, valid, rgb) };
+            return;
+        }
+        self.run_any(inv_depth, ids, depth_m, valid, rgb);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_avx2(
+        &self,
+        inv_depth: &mut [f32],
+        ids: &mut [u32],
+        depth_m: &mut [f32],
+        valid: &mut [bool],
+        rgb: Option<&mut [u8]>,
+    ) {
+        self.run_any(inv_depth, ids, depth_m, valid, rgb);
+    }
+
+    #[inline(always)]
+    fn run_any(
+        &self,
+        inv_depth: &mut [f32],
+        ids: &mut [u32],
+        depth_m: &mut [f32],
+        valid: &mut [bool],
+        rgb: Option<&mut [u8]>,
+    ) {
+        rasterise_band(
+            self.raster,
+            self.row_first,
+            self.rows,
+            self.width,
+            inv_depth,
+            ids,
+        );
+        self.renderer.resolve_band(
+            self.shade,
+            self.row_first,
+            self.width,
+            ids.get(..self.rows * self.width).unwrap_or_default(),
+            depth_m,
+            valid,
+            rgb,
+        );
     }
 }
 
@@ -680,6 +759,7 @@ fn pixel_range(lo: f64, hi: f64, size: u32) -> Option<(u32, u32)> {
 /// The visibility pass over rows `row_first..row_first + rows`: for each pixel
 /// centre keep the nearest covering triangle (`1/z` and id). Triangles are
 /// visited in a fixed order and ties keep the earlier one.
+#[inline(always)]
 fn rasterise_band(
     tris: &[RasterTri],
     row_first: usize,
