@@ -12,7 +12,7 @@
 //! conservative band at silhouettes). When some of the four neighbours are
 //! invalid (no geometry), every valid one must agree on its own.
 
-use nalgebra::{Isometry3, Matrix3};
+use nalgebra::{Isometry3, Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::render::NEAR_PLANE_M;
@@ -97,7 +97,6 @@ pub fn exact_flow(
         width,
         height,
     };
-    let (width_f, height_f) = (width as f64, height as f64);
     let rows_a = depth_a
         .depth_m
         .par_chunks(width)
@@ -108,41 +107,15 @@ pub fn exact_flow(
         .zip(rows_a)
         .enumerate()
         .for_each(|(j, ((flow_row, valid_row), (depth_row, valid_a_row)))| {
-            let v_a = j as f64 + 0.5;
-            let y = (v_a - k.cy) * inv_fy;
-            // R (x, y, 1) = x R_0 + (y R_1 + R_2): the row part once per row.
-            let ray_row = rotation.column(1) * y + rotation.column(2);
-            let ray_dx = rotation.column(0);
-            let pixels = flow_row
-                .iter_mut()
-                .zip(valid_row.iter_mut())
-                .zip(depth_row.iter().zip(valid_a_row));
-            // Stepped rather than converted from the column (exact: small integers).
-            let mut u_a = -0.5;
-            for ((f, ok), (&d, &valid_a)) in pixels {
-                u_a += 1.0;
-                if !valid_a {
-                    continue;
-                }
-                let z_a = f64::from(d);
-                let x = (u_a - k.cx) * inv_fx;
-                // R (z (x, y, 1)) + t.
-                let point_b = (ray_row + ray_dx * x) * z_a + translation;
-                if point_b.z.is_nan() || point_b.z <= NEAR_PLANE_M {
-                    continue;
-                }
-                let inv_z_b = 1.0 / point_b.z;
-                let u_b = k.fx * point_b.x * inv_z_b + k.cx;
-                let v_b = k.fy * point_b.y * inv_z_b + k.cy;
-                if !(u_b >= 0.0 && u_b < width_f && v_b >= 0.0 && v_b < height_f) {
-                    continue;
-                }
-                if !b_view.sees(u_b, v_b, inv_z_b) {
-                    continue;
-                }
-                *f = [(u_b - u_a) as f32, (v_b - v_a) as f32];
-                *ok = true;
-            }
+            let row = FlowRow {
+                k,
+                rotation: &rotation,
+                translation: &translation,
+                inv_fx,
+                inv_fy,
+                view: &b_view,
+            };
+            row.run(j, flow_row, valid_row, depth_row, valid_a_row);
         });
     Ok(FlowField {
         width: k.width,
@@ -150,6 +123,106 @@ pub fn exact_flow(
         flow_px,
         valid,
     })
+}
+
+/// The per-row constants of [`exact_flow`].
+struct FlowRow<'a> {
+    k: &'a Intrinsics,
+    rotation: &'a Matrix3<f64>,
+    translation: &'a Vector3<f64>,
+    inv_fx: f64,
+    inv_fy: f64,
+    view: &'a View<'a>,
+}
+
+impl FlowRow<'_> {
+    /// Flow of row `j`, compiled for AVX2 where the CPU has it: the same
+    /// source and IEEE operations (Rust never fuses them), so the same
+    /// result, in fewer instructions.
+    fn run(
+        &self,
+        j: usize,
+        flow_row: &mut [[f32; 2]],
+        valid_row: &mut [bool],
+        depth_row: &[f32],
+        valid_a_row: &[bool],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            unsafe { self.run_avx2(j, flow_row, valid_row, depth_row, valid_a_row) };
+            return;
+        }
+        self.run_any(j, flow_row, valid_row, depth_row, valid_a_row);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_avx2(
+        &self,
+        j: usize,
+        flow_row: &mut [[f32; 2]],
+        valid_row: &mut [bool],
+        depth_row: &[f32],
+        valid_a_row: &[bool],
+    ) {
+        self.run_any(j, flow_row, valid_row, depth_row, valid_a_row);
+    }
+
+    #[inline(always)]
+    fn run_any(
+        &self,
+        j: usize,
+        flow_row: &mut [[f32; 2]],
+        valid_row: &mut [bool],
+        depth_row: &[f32],
+        valid_a_row: &[bool],
+    ) {
+        let (k, rotation, translation, inv_fx, inv_fy, b_view) = (
+            self.k,
+            self.rotation,
+            *self.translation,
+            self.inv_fx,
+            self.inv_fy,
+            self.view,
+        );
+        let (width_f, height_f) = (b_view.width as f64, b_view.height as f64);
+        let v_a = j as f64 + 0.5;
+        let y = (v_a - k.cy) * inv_fy;
+        // R (x, y, 1) = x R_0 + (y R_1 + R_2): the row part once per row.
+        let ray_row = rotation.column(1) * y + rotation.column(2);
+        let ray_dx = rotation.column(0);
+        let pixels = flow_row
+            .iter_mut()
+            .zip(valid_row.iter_mut())
+            .zip(depth_row.iter().zip(valid_a_row));
+        // Stepped rather than converted from the column (exact: small integers).
+        let mut u_a = -0.5;
+        for ((f, ok), (&d, &valid_a)) in pixels {
+            u_a += 1.0;
+            if !valid_a {
+                continue;
+            }
+            let z_a = f64::from(d);
+            let x = (u_a - k.cx) * inv_fx;
+            // R (z (x, y, 1)) + t.
+            let point_b = (ray_row + ray_dx * x) * z_a + translation;
+            if point_b.z.is_nan() || point_b.z <= NEAR_PLANE_M {
+                continue;
+            }
+            let inv_z_b = 1.0 / point_b.z;
+            let u_b = k.fx * point_b.x * inv_z_b + k.cx;
+            let v_b = k.fy * point_b.y * inv_z_b + k.cy;
+            if !(u_b >= 0.0 && u_b < width_f && v_b >= 0.0 && v_b < height_f) {
+                continue;
+            }
+            if !b_view.sees(u_b, v_b, inv_z_b) {
+                continue;
+            }
+            *f = [(u_b - u_a) as f32, (v_b - v_a) as f32];
+            *ok = true;
+        }
+    }
 }
 
 /// A view's inverse depth (0 where it saw nothing), for the visibility test.
@@ -170,12 +243,19 @@ impl View<'_> {
         // As `bilinear_taps`, specialised to the image's inside: s + 1 > 0, so
         // truncation floors, and clamping is a saturating step.
         let (s1, t1) = (u + 0.5, v + 0.5);
-        let (i, j) = (s1 as usize, t1 as usize);
+        // Below 2^31 (images are far smaller): the i32 conversion is one instruction.
+        let (i, j) = (s1 as i32 as usize, t1 as i32 as usize);
         let (ts, tt) = (s1 - i as f64, t1 - j as f64);
         let (i0, i1) = (i.saturating_sub(1), i.min(self.width - 1));
         let (j0, j1) = (j.saturating_sub(1), j.min(self.height - 1));
         let (row0, row1) = (j0 * self.width, j1 * self.width);
-        let taps = [row0 + i0, row0 + i1, row1 + i0, row1 + i1];
+        let fetch = |p: usize| f64::from(self.inv_depth.get(p).copied().unwrap_or(0.0));
+        let inv_d = [
+            fetch(row0 + i0),
+            fetch(row0 + i1),
+            fetch(row1 + i0),
+            fetch(row1 + i1),
+        ];
         let weights = [
             (1.0 - ts) * (1.0 - tt),
             ts * (1.0 - tt),
@@ -183,24 +263,17 @@ impl View<'_> {
             ts * tt,
         ];
         let tol = OCCLUSION_REL_TOL * inv_z;
-        let mut interpolated = 0.0;
-        let mut all_valid = true;
-        let mut any_valid = false;
-        let mut all_agree = true;
-        for (&p, &w) in taps.iter().zip(&weights) {
-            let inv_d = f64::from(self.inv_depth.get(p).copied().unwrap_or(0.0));
-            if inv_d > 0.0 {
-                interpolated += w * inv_d;
-                any_valid = true;
-                all_agree &= (inv_d - inv_z).abs() <= tol;
-            } else {
-                all_valid = false;
-            }
-        }
-        if all_valid {
+        if inv_d.iter().all(|&d| d > 0.0) {
+            let interpolated = inv_d
+                .iter()
+                .zip(&weights)
+                .fold(0.0, |acc, (&d, &w)| acc + w * d);
             (interpolated - inv_z).abs() <= tol
         } else {
-            any_valid && all_agree
+            // Every valid neighbour must agree on its own.
+            let valid = inv_d.iter().filter(|&&d| d > 0.0);
+            valid.clone().next().is_some()
+                && valid.fold(true, |ok, &d| ok & ((d - inv_z).abs() <= tol))
         }
     }
 }
