@@ -520,7 +520,7 @@ impl Run<'_> {
     /// Exact metric depth of the run's pixels: `z = 1 / (1/z plane)` in f64.
     /// The plane's row part is hoisted but the sum keeps its
     /// `(a u + b v) + c` order, so depth is the same with or without colour.
-    #[inline]
+    #[inline(always)]
     fn depth(&self, depth_m: &mut [f32], valid: &mut [bool]) {
         let w = &self.tri.inv_depth;
         let bv = w[1] * self.v;
@@ -576,7 +576,7 @@ impl Run<'_> {
                 f32::NAN
             }
         };
-        let anchor_u = |anchor: usize| (anchor * LOD_ANCHOR_PX) as f64 + 0.5;
+        let anchor_u = |anchor: usize| f64::from((anchor * LOD_ANCHOR_PX) as u32) + 0.5;
         let pixels = depth_m.iter_mut().zip(valid).zip(rgb.chunks_exact_mut(3));
         // Stepped rather than converted from the column (exact: small integers).
         let mut u = self.col_first as f64 - 0.5;
@@ -604,7 +604,8 @@ impl Run<'_> {
             *ok = true;
             let tu = (uz[0] * u + uz_row) * z;
             let tv = (vz[0] * u + vz_row) * z;
-            let along = (c - a * LOD_ANCHOR_PX) as f32 * (1.0 / LOD_ANCHOR_PX as f32);
+            // Via i32: a usize to f32 conversion costs several instructions.
+            let along = (c - a * LOD_ANCHOR_PX) as i32 as f32 * (1.0 / LOD_ANCHOR_PX as f32);
             let mut lod = lod_left + (lod_right - lod_left) * along;
             if lod.is_nan() {
                 lod = lod_from(z, tu, tv);
