@@ -8,7 +8,7 @@
 //! through a window, screens, atlases) are mapped once over their surface.
 //!
 //! Contrast is kept at scales of two texels and more (noise cells of at least
-//! [`noise::MIN_CELL_PX`], edges antialiased over about 1.5 texels), so the
+//! `noise::MIN_CELL_PX`, edges antialiased over about 1.5 texels), so the
 //! textures do not alias when sampled.
 
 use rand::rngs::StdRng;
