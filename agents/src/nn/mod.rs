@@ -31,9 +31,10 @@ pub trait ControlNetwork: Send {
 /// x86-64 CPU (glibc picks an FMA code path by CPU).
 #[inline]
 pub(crate) fn exp(x: f64) -> f64 {
-    // x = k ln2 + r with |r| <= ln2 / 2; ln2 split as in fdlibm so that k * LN2_HI is exact.
-    const LN2_HI: f64 = 6.931_471_803_691_238_164_9e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+    // x = k ln2 + r with |r| <= ln2 / 2; ln2 split as in fdlibm, the high
+    // part with 32 trailing zero bits so that k * LN2_HI is exact.
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
     // Adding 1.5 * 2^52 rounds to an integer, which then sits in the low mantissa bits.
     const SHIFT: f64 = 6_755_399_441_055_744.0;
     // e^709 is finite, and e^-708 still a normal number.
