@@ -11,11 +11,15 @@ use mpcvs_env::episodes::builtin_episode;
 use mpcvs_env::{Intrinsics, Renderer, exact_flow};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let steps: usize = std::env::args()
-        .nth(1)
-        .map(|s| s.parse())
-        .transpose()?
-        .unwrap_or(10);
+    // Arguments: steps, then optionally layers and hidden size (default 5 x 6).
+    let arg = |i: usize, default: usize| -> Result<usize, std::num::ParseIntError> {
+        std::env::args()
+            .nth(i)
+            .map(|s| s.parse())
+            .transpose()
+            .map(|v| v.unwrap_or(default))
+    };
+    let (steps, layers, hidden) = (arg(1, 10)?, arg(2, 5)?, arg(3, 6)?);
     let k = Intrinsics::default();
     let e = builtin_episode("test-livingroom-a", 0, &k)?;
     let r = Renderer::new_geometry_only(&e.scene)?;
@@ -30,7 +34,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     let form = FlowQuadraticForm::from_flow(&flow, &rho, &a.valid, &k)?;
     let config = MpcConfig::default();
-    let mut opt = MpcOptimizer::new(Lstm::new(5, 6, 5, 1), AdamConfig::default());
+    let mut opt = MpcOptimizer::new(Lstm::new(layers, hidden, 5, 1), AdamConfig::default());
     let start = std::time::Instant::now();
     let mut last = None;
     for _ in 0..steps {
