@@ -241,25 +241,16 @@ impl Lstm {
                     *tc = tanh(*c);
                 }
                 // h feeds the next layer now and this layer at the next step.
-                let above = if l + 1 < nl {
-                    t * stride + self.layers[l + 1].concat
-                } else {
-                    usize::MAX
-                };
-                let next = if t + 1 < self.horizon {
-                    (t + 1) * stride + lay.concat + input
-                } else {
-                    usize::MAX
-                };
+                let above = (l + 1 < nl).then(|| t * stride + self.layers[l + 1].concat);
+                let next = (t + 1 < self.horizon).then(|| (t + 1) * stride + lay.concat + input);
                 for k in 0..hd {
                     let h = og[k] * self.tanh_cell[at + k];
-                    if above != usize::MAX {
-                        self.concat[above + k] = h;
-                    } else {
-                        self.top_h[t * hd + k] = h;
+                    match above {
+                        Some(a) => self.concat[a + k] = h,
+                        None => self.top_h[t * hd + k] = h,
                     }
-                    if next != usize::MAX {
-                        self.concat[next + k] = h;
+                    if let Some(n) = next {
+                        self.concat[n + k] = h;
                     }
                 }
             }
