@@ -46,7 +46,7 @@ fn config() -> DisConfig {
 
 fn brief(s: &mpcvs_agents::perception::DisStats) -> String {
     format!(
-        "start {} kp {:?} matches {} inl {} models {} its {} | pyr {:.1} feat {:.1} (det {:.1} match {:.1}) patch {:.1} var {:.1} valid {:.1} ms",
+        "start {} kp {:?} matches {} inl {} models {} its {} | pyr {:.1} feat {:.1} (det {:.1} match {:.1}) search {:.1} patch {:.1} var {:.1} valid {:.1} ms",
         s.start_level,
         s.keypoints,
         s.matches,
@@ -57,6 +57,7 @@ fn brief(s: &mpcvs_agents::perception::DisStats) -> String {
         s.features_ms,
         s.detect_ms,
         s.match_ms,
+        s.search_ms,
         s.patch_ms,
         s.variational_ms,
         s.validity_ms
@@ -255,6 +256,32 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
             match_check(dis, &pair);
         }
         let e = report(&label, dis, &pair);
+        if let (0, Ok(dir)) = (ci, std::env::var("FLOW_DUMP")) {
+            // Every pixel, for error images (the CLI's .flo drops invalid ones).
+            let dir = std::path::Path::new(&dir).join(format!("{scene}-{index}"));
+            std::fs::create_dir_all(&dir).unwrap();
+            let mut est = dis.estimate(&pair.a, &pair.b, None).unwrap().flow;
+            est.valid.iter_mut().for_each(|v| *v = true);
+            mpcvs_env::io::write_flo(&dir.join("est.flo"), &est).unwrap();
+            mpcvs_env::io::write_flo(&dir.join("truth.flo"), &pair.truth).unwrap();
+            mpcvs_env::io::save_png(&dir.join("a.png"), &pair.a).unwrap();
+            mpcvs_env::io::save_png(&dir.join("b.png"), &pair.b).unwrap();
+        }
+        if ci == 0 && std::env::var("FLOW_BREAKDOWN").is_ok() {
+            let est = dis.estimate(&pair.a, &pair.b, None).unwrap();
+            breakdown("final", &est.flow, &pair);
+            for (name, search) in [("search", true), ("seed", false)] {
+                let seed_cfg = DisConfig {
+                    patch_iterations: 0,
+                    variational_outer_iterations: 0,
+                    search: search && dis.config().search,
+                    ..dis.config().clone()
+                };
+                let mut seed = DisFlow::new(seed_cfg).unwrap();
+                let est = seed.estimate(&pair.a, &pair.b, None).unwrap();
+                breakdown(name, &est.flow, &pair);
+            }
+        }
         sums.sums[ci][0] += e.mean_epe_px;
         sums.sums[ci][1] += e.fl_all;
         sums.sums[ci][2] += dis.last_stats().total_ms;
@@ -313,4 +340,105 @@ fn training_report() {
         }
     }
     sums.print("TRAIN");
+}
+
+/// Where the error of `est` sits: near flow discontinuities or occlusion
+/// borders, in textureless areas, elsewhere; and how much comes from gross
+/// (> 30 px) errors.
+fn breakdown(label: &str, est: &mpcvs_env::FlowField, pair: &synthetic::SyntheticPair) {
+    const EDGE_RADIUS: isize = 3;
+    const JUMP_PX: f32 = 1.5;
+    const FLAT_GRAD: f32 = 2.0;
+    const GROSS_PX: f32 = 30.0;
+    let t = &pair.truth;
+    let (w, h) = (t.width as isize, t.height as isize);
+    let idx = |x: isize, y: isize| (y * w + x) as usize;
+    let mut jump = vec![false; (w * h) as usize];
+    for y in 0..h {
+        for x in 0..w {
+            let i = idx(x, y);
+            for (nx, ny) in [(x + 1, y), (x, y + 1)] {
+                if nx >= w || ny >= h {
+                    continue;
+                }
+                let j = idx(nx, ny);
+                let d = if t.valid[i] && t.valid[j] {
+                    let (a, b) = (t.flow_px[i], t.flow_px[j]);
+                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+                } else if t.valid[i] != t.valid[j] {
+                    f32::INFINITY
+                } else {
+                    0.0
+                };
+                if d > JUMP_PX {
+                    jump[i] = true;
+                    jump[j] = true;
+                }
+            }
+        }
+    }
+    let grey = pair.a.grey();
+    let r = 3isize;
+    let (mut sums, mut counts) = ([0.0f64; 3], [0usize; 3]);
+    let (mut gross_sum, mut gross_n, mut total, mut n) = (0.0f64, 0usize, 0.0f64, 0usize);
+    for y in 0..h {
+        for x in 0..w {
+            let i = idx(x, y);
+            if !t.valid[i] {
+                continue;
+            }
+            let near_edge = (-EDGE_RADIUS..=EDGE_RADIUS).any(|dy| {
+                (-EDGE_RADIUS..=EDGE_RADIUS).any(|dx| {
+                    let (xx, yy) = (x + dx, y + dy);
+                    xx >= 0 && yy >= 0 && xx < w && yy < h && jump[idx(xx, yy)]
+                })
+            });
+            let mut g = 0.0f32;
+            let mut c = 0.0f32;
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let (xx, yy) = (x + dx, y + dy);
+                    if xx > 0 && yy > 0 && xx < w - 1 && yy < h - 1 {
+                        let gx = grey[idx(xx + 1, yy)] - grey[idx(xx - 1, yy)];
+                        let gy = grey[idx(xx, yy + 1)] - grey[idx(xx, yy - 1)];
+                        g += 0.5 * (gx * gx + gy * gy).sqrt();
+                        c += 1.0;
+                    }
+                }
+            }
+            let flat = g / c.max(1.0) < FLAT_GRAD;
+            let (e, tf) = (est.flow_px[i], t.flow_px[i]);
+            let epe = ((e[0] - tf[0]).powi(2) + (e[1] - tf[1]).powi(2)).sqrt();
+            let cat = if near_edge {
+                0
+            } else if flat {
+                1
+            } else {
+                2
+            };
+            sums[cat] += f64::from(epe);
+            counts[cat] += 1;
+            total += f64::from(epe);
+            n += 1;
+            if epe > GROSS_PX {
+                gross_sum += f64::from(epe);
+                gross_n += 1;
+            }
+        }
+    }
+    let share = |s: f64| 100.0 * s / total.max(1e-9);
+    let mean = |s: f64, c: usize| s / c.max(1) as f64;
+    println!(
+        "    {label:>6}: EPE {:6.2} | edge {:4.1}% px, {:4.1}% err, mean {:6.2} | flat {:4.1}% px, {:4.1}% err, mean {:6.2} | rest mean {:6.2} | gross>30px {:4.1}% px, {:4.1}% err",
+        total / n.max(1) as f64,
+        100.0 * counts[0] as f64 / n as f64,
+        share(sums[0]),
+        mean(sums[0], counts[0]),
+        100.0 * counts[1] as f64 / n as f64,
+        share(sums[1]),
+        mean(sums[1], counts[1]),
+        mean(sums[2], counts[2]),
+        100.0 * gross_n as f64 / n as f64,
+        share(gross_sum),
+    );
 }

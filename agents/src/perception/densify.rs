@@ -59,7 +59,7 @@ pub(crate) struct MatchModels {
 
 impl MatchModels {
     /// Map a full-resolution a-position through model `m`.
-    fn predict(&self, m: usize, p: [f64; 2]) -> Option<[f64; 2]> {
+    pub(crate) fn predict(&self, m: usize, p: [f64; 2]) -> Option<[f64; 2]> {
         let model = self.models.get(m)?;
         let q = model.h
             * Vector3::new(

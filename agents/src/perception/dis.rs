@@ -20,6 +20,7 @@ use super::features::{self, FeatureParams};
 use super::pyramid::{
     FlowImage, GreyImage, Level, Pyramid, ROWS_PER_CHUNK, Tap, fast_floor, upsample_flow,
 };
+use super::search;
 use super::variational::{self, Hessians, VariationalParams};
 use super::{FlowEstimate, FlowEstimator, PerceptionError};
 
@@ -106,6 +107,28 @@ pub struct DisConfig {
     pub densify_distance_floor_px: f32,
     /// Level at which a feature-seeded cold call starts the pyramid. Default 3.
     pub feature_start_level: usize,
+    /// Run the dense candidate search on cold calls. Default true.
+    pub search: bool,
+    /// Finest level of the candidate search (it runs from the start level
+    /// down to this one, before the patch alignment). Default 2.
+    pub finest_search_level: usize,
+    /// Propagation and random-search rounds per level. Default 8.
+    pub search_iterations: usize,
+    /// First random-search radius (px of the level). Default 4.
+    pub search_radius_px: f32,
+    /// Cost (1 - ZNCC) per px of the level of leaving the seed. Default 0.05.
+    pub search_prior_weight: f32,
+    /// Templates with less grey variance keep their seed (grey^2). Default 1.
+    pub search_min_variance: f32,
+    /// Nearest feature matches whose displacement each patch tries. Default 8.
+    pub search_match_candidates: usize,
+    /// Compare patches under the seed field's local affine deformation
+    /// (rotation, scale change) rather than as translations. Default true.
+    pub search_affine: bool,
+    /// Draw candidates from every putative match (outliers lose on cost),
+    /// not only from the epipolar inliers. Default false: on training pairs
+    /// the outliers won too often.
+    pub search_all_matches: bool,
     /// Level at which a warm-started call starts the pyramid. Default 1.
     pub warm_start_level: usize,
     /// Photometric residual (grey levels 0..255, 5x5 box-averaged) at which
@@ -144,6 +167,15 @@ impl Default for DisConfig {
             densify_neighbours: 6,
             densify_distance_floor_px: 16.0,
             feature_start_level: 3,
+            search: true,
+            finest_search_level: 2,
+            search_iterations: 8,
+            search_radius_px: 4.0,
+            search_prior_weight: 0.05,
+            search_min_variance: 1.0,
+            search_match_candidates: 8,
+            search_affine: true,
+            search_all_matches: false,
             warm_start_level: 1,
             residual_threshold_grey: 20.0,
         }
@@ -182,6 +214,9 @@ impl DisConfig {
             ("fundamental_threshold_px", self.fundamental_threshold_px),
             ("densify_distance_floor_px", self.densify_distance_floor_px),
             ("residual_threshold_grey", self.residual_threshold_grey),
+            ("search_radius_px", self.search_radius_px),
+            ("search_prior_weight", self.search_prior_weight),
+            ("search_min_variance", self.search_min_variance),
             ("feature_contrast_grey", self.feature_contrast_grey),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -221,6 +256,8 @@ pub struct DisStats {
     pub detect_ms: f64,
     /// Of which descriptor matching (ms).
     pub match_ms: f64,
+    /// Wall time of the dense candidate searches (ms).
+    pub search_ms: f64,
     /// Wall time of the patch searches and their densification (ms).
     pub patch_ms: f64,
     /// Wall time of the variational refinements (ms).
@@ -378,7 +415,14 @@ struct PatchResult {
 /// Sample a `size x size` patch of `img` at integer origin plus a displacement.
 /// The fractional part is the same for every pixel, so the bilinear weights are
 /// computed once.
-fn sample_patch(img: &GreyImage, ox: usize, oy: usize, d: [f32; 2], size: usize, out: &mut [f32]) {
+pub(crate) fn sample_patch(
+    img: &GreyImage,
+    ox: usize,
+    oy: usize,
+    d: [f32; 2],
+    size: usize,
+    out: &mut [f32],
+) {
     let sx = ox as f32 + d[0];
     let sy = oy as f32 + d[1];
     let fx0 = fast_floor(sx);
@@ -534,44 +578,88 @@ impl PatchBuffers {
 /// and the summed iteration count.
 fn patch_stage(a: &Level, b: &Level, init: &FlowImage, cfg: &DisConfig) -> (FlowImage, u64) {
     let (w, h) = (a.image.width, a.image.height);
-    let size = cfg.patch_size_px.min(w).min(h);
-    let xs = patch_origins(w, size, cfg.patch_stride_px);
-    let ys = patch_origins(h, size, cfg.patch_stride_px);
+    let grid = PatchGrid::of(w, h, cfg);
+    let size = grid.size;
     let half = 0.5 * (size as f32 - 1.0);
     let local_cfg = DisConfig {
         patch_size_px: size,
         ..cfg.clone()
     };
     let n = size * size;
-    let nx = xs.len();
-    let mut patches = vec![PatchResult::default(); nx * ys.len()];
-    // Raw residual of every patch pixel at the patch's final displacement,
-    // for the densification weights (constant-fraction sampling is cheap).
-    let mut residuals = vec![0.0f32; nx * ys.len() * n];
+    let nx = grid.xs.len();
+    let mut patches = vec![PatchResult::default(); nx * grid.ys.len()];
     patches
         .par_chunks_mut(nx)
-        .zip(residuals.par_chunks_mut(nx * n))
-        .zip(ys.par_iter())
-        .for_each(|((row, res_row), &oy)| {
+        .zip(grid.ys.par_iter())
+        .for_each(|(row, &oy)| {
             let mut buf = PatchBuffers::new(n);
-            for ((p, res), &ox) in row.iter_mut().zip(res_row.chunks_mut(n)).zip(xs.iter()) {
-                let cx = ox as f32 + half;
-                let cy = oy as f32 + half;
-                let tap = Tap::new(w, h, cx, cy);
+            for (p, &ox) in row.iter_mut().zip(grid.xs.iter()) {
+                let tap = Tap::new(w, h, ox as f32 + half, oy as f32 + half);
                 let start = [tap.apply(&init.u), tap.apply(&init.v)];
                 *p = align_patch(a, &b.image, ox, oy, start, &local_cfg, &mut buf);
-                sample_patch(&b.image, ox, oy, p.flow, size, res);
+            }
+        });
+    let iterations: u64 = patches.iter().map(|p| u64::from(p.iterations)).sum();
+    let flows: Vec<[f32; 2]> = patches.iter().map(|p| p.flow).collect();
+    (
+        blend_patches(&a.image, &b.image, init, &grid, &flows),
+        iterations,
+    )
+}
+
+/// Patch origins of one level.
+struct PatchGrid {
+    xs: Vec<usize>,
+    ys: Vec<usize>,
+    size: usize,
+}
+
+impl PatchGrid {
+    fn of(w: usize, h: usize, cfg: &DisConfig) -> PatchGrid {
+        let size = cfg.patch_size_px.min(w).min(h);
+        PatchGrid {
+            xs: patch_origins(w, size, cfg.patch_stride_px),
+            ys: patch_origins(h, size, cfg.patch_stride_px),
+            size,
+        }
+    }
+}
+
+/// Blend per-patch displacements into a dense field: every pixel averages the
+/// patches covering it, weighted by `1 / max(1, |residual|)` of that pixel
+/// under each patch's displacement (a patch straddling a depth edge is
+/// trusted only on the side it fits).
+fn blend_patches(
+    a: &GreyImage,
+    b: &GreyImage,
+    init: &FlowImage,
+    grid: &PatchGrid,
+    flows: &[[f32; 2]],
+) -> FlowImage {
+    let (w, h) = (a.width, a.height);
+    let (xs, ys, size) = (&grid.xs, &grid.ys, grid.size);
+    let n = size * size;
+    let nx = xs.len();
+    // Raw residual of every patch pixel at the patch's final displacement
+    // (constant-fraction sampling is cheap).
+    let mut residuals = vec![0.0f32; nx * ys.len() * n];
+    residuals
+        .par_chunks_mut(nx * n)
+        .zip(ys.par_iter())
+        .zip(flows.par_chunks(nx))
+        .for_each(|((res_row, &oy), frow)| {
+            for ((res, &ox), f) in res_row.chunks_mut(n).zip(xs.iter()).zip(frow) {
+                sample_patch(b, ox, oy, *f, size, res);
                 for ky in 0..size {
-                    let src = &a.image.data[(oy + ky) * w + ox..(oy + ky) * w + ox + size];
+                    let src = &a.data[(oy + ky) * w + ox..(oy + ky) * w + ox + size];
                     for (r, t) in res[ky * size..(ky + 1) * size].iter_mut().zip(src) {
                         *r -= t;
                     }
                 }
             }
         });
-    let iterations: u64 = patches.iter().map(|p| u64::from(p.iterations)).sum();
-    let cover_x = coverage(&xs, size, w);
-    let cover_y = coverage(&ys, size, h);
+    let cover_x = coverage(xs, size, w);
+    let cover_y = coverage(ys, size, h);
     let mut out = FlowImage::zeros(w, h);
     out.u
         .data
@@ -588,7 +676,7 @@ fn patch_stage(a: &Level, b: &Level, init: &FlowImage, cfg: &DisConfig) -> (Flow
                     for (py, &oy) in ys.iter().enumerate().take(yhi).skip(ylo) {
                         for (px, &ox) in xs.iter().enumerate().take(xhi).skip(xlo) {
                             let pi = py * nx + px;
-                            let f = patches[pi].flow;
+                            let f = flows[pi];
                             let k = (y - oy) * size + (x - ox);
                             let r = residuals[pi * n + k];
                             let wgt = 1.0 / r.abs().max(DENSIFY_RESIDUAL_FLOOR);
@@ -608,7 +696,7 @@ fn patch_stage(a: &Level, b: &Level, init: &FlowImage, cfg: &DisConfig) -> (Flow
                 }
             }
         });
-    (out, iterations)
+    out
 }
 
 /// Bring a full-resolution warm start down to `level` by normalised
@@ -662,6 +750,16 @@ fn feature_params(cfg: &DisConfig) -> FeatureParams {
     }
 }
 
+/// What the feature stage found: the densified seed and the matches and plane
+/// models the candidate search draws from.
+struct FeatureSeed {
+    /// The densified seed at the start level.
+    flow: FlowImage,
+    /// Candidate sources: every putative match, or only the epipolar inliers.
+    matches: Vec<features::Match>,
+    models: densify::MatchModels,
+}
+
 /// The feature-seeded initial field at `level`, or `None` when matching failed.
 fn feature_init(
     pa: &Pyramid,
@@ -669,7 +767,7 @@ fn feature_init(
     level: usize,
     cfg: &DisConfig,
     stats: &mut DisStats,
-) -> Option<FlowImage> {
+) -> Option<FeatureSeed> {
     let fp = feature_params(cfg);
     let t = Instant::now();
     let (ka, kb) = rayon::join(
@@ -679,9 +777,9 @@ fn feature_init(
     stats.detect_ms = ms_since(t);
     stats.keypoints = [ka.len(), kb.len()];
     let t = Instant::now();
-    let matches = features::match_keypoints(&ka, &kb, &fp);
+    let putative = features::match_keypoints(&ka, &kb, &fp);
     stats.match_ms = ms_since(t);
-    stats.matches = matches.len();
+    stats.matches = putative.len();
     let dp = DensifyParams {
         ransac_iterations: cfg.ransac_iterations,
         ransac_threshold_px: cfg.ransac_threshold_px,
@@ -692,16 +790,119 @@ fn feature_init(
         distance_floor_px: cfg.densify_distance_floor_px,
     };
     let base = &pa.levels[0].image;
-    let keep = densify::epipolar_inliers(&matches, base.width, base.height, &dp);
-    let matches: Vec<_> = keep
+    let keep = densify::epipolar_inliers(&putative, base.width, base.height, &dp);
+    let inliers: Vec<_> = keep
         .iter()
-        .filter_map(|&i| matches.get(i).copied())
+        .filter_map(|&i| putative.get(i).copied())
         .collect();
-    let mm = densify::fit_models(&matches, base.width, base.height, &dp);
-    stats.models = mm.models.len();
-    stats.inlier_matches = mm.labelled.len();
+    let models = densify::fit_models(&inliers, base.width, base.height, &dp);
+    stats.models = models.models.len();
+    stats.inlier_matches = models.labelled.len();
     let lvl = &pa.levels[level].image;
-    densify::densify(&mm, level, lvl.width, lvl.height, &dp)
+    let flow = densify::densify(&models, level, lvl.width, lvl.height, &dp)?;
+    Some(FeatureSeed {
+        flow,
+        matches: if cfg.search_all_matches {
+            putative
+        } else {
+            inliers
+        },
+        models,
+    })
+}
+
+/// Candidate search on one level (cold calls): see [`search`].
+fn search_stage(
+    a: &Level,
+    b: &Level,
+    level: usize,
+    init: &FlowImage,
+    seed: &FeatureSeed,
+    cfg: &DisConfig,
+) -> FlowImage {
+    let (w, h) = (a.image.width, a.image.height);
+    let grid = PatchGrid::of(w, h, cfg);
+    let half = 0.5 * (grid.size as f32 - 1.0);
+    let scale = (1u32 << level) as f32;
+    let offset = 0.5 * (scale - 1.0);
+    let k = cfg.search_match_candidates;
+    let mut nearest: Vec<(f32, usize)> = Vec::with_capacity(seed.matches.len());
+    let mut patches = Vec::with_capacity(grid.xs.len() * grid.ys.len());
+    for &oy in &grid.ys {
+        for &ox in &grid.xs {
+            let (cx, cy) = (ox as f32 + half, oy as f32 + half);
+            let tap = Tap::new(w, h, cx, cy);
+            let start = [tap.apply(&init.u), tap.apply(&init.v)];
+            // Full-resolution position of the patch centre.
+            let p = [scale * cx + offset, scale * cy + offset];
+            nearest.clear();
+            nearest.extend(
+                seed.matches
+                    .iter()
+                    .enumerate()
+                    .map(|(i, m)| ((m.a[0] - p[0]).powi(2) + (m.a[1] - p[1]).powi(2), i)),
+            );
+            let kk = k.min(nearest.len());
+            if kk > 0 && kk < nearest.len() {
+                nearest
+                    .select_nth_unstable_by(kk - 1, |x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+            }
+            let mut candidates: Vec<[f32; 2]> = nearest[..kk]
+                .iter()
+                .map(|&(_, i)| {
+                    let m = &seed.matches[i];
+                    [(m.b[0] - m.a[0]) / scale, (m.b[1] - m.a[1]) / scale]
+                })
+                .collect();
+            let pf = [f64::from(p[0]), f64::from(p[1])];
+            candidates.extend((0..seed.models.models.len()).filter_map(|m| {
+                let q = seed.models.predict(m, pf)?;
+                Some([
+                    ((q[0] - pf[0]) / f64::from(scale)) as f32,
+                    ((q[1] - pf[1]) / f64::from(scale)) as f32,
+                ])
+            }));
+            candidates.push([0.0, 0.0]);
+            let jacobian = cfg.search_affine.then(|| {
+                // Central differences over the patch extent.
+                let at = |x: f32, y: f32| {
+                    let t = Tap::new(w, h, x, y);
+                    [t.apply(&init.u), t.apply(&init.v)]
+                };
+                let (l, r) = (at(cx - half, cy), at(cx + half, cy));
+                let (u, d) = (at(cx, cy - half), at(cx, cy + half));
+                let s = 0.5 / half.max(0.5);
+                [
+                    s * (r[0] - l[0]),
+                    s * (d[0] - u[0]),
+                    s * (r[1] - l[1]),
+                    s * (d[1] - u[1]),
+                ]
+            });
+            patches.push(search::SearchPatch {
+                ox,
+                oy,
+                seed: start,
+                jacobian,
+                candidates,
+            });
+        }
+    }
+    let params = search::SearchParams {
+        iterations: cfg.search_iterations,
+        radius_px: cfg.search_radius_px,
+        prior_weight: cfg.search_prior_weight,
+        min_variance: cfg.search_min_variance,
+    };
+    let flows = search::search(
+        &a.image,
+        &b.image,
+        &patches,
+        grid.xs.len(),
+        grid.size,
+        &params,
+    );
+    blend_patches(&a.image, &b.image, init, &grid, &flows)
 }
 
 /// Photometric confidence at the processing level: `1 / (1 + (r / r0)^2)` of
@@ -794,6 +995,7 @@ impl FlowEstimator for DisFlow {
             ..DisStats::default()
         };
         let t = Instant::now();
+        let mut seed = None;
         let (start, mut flow) = match warm_start {
             Some(warm) => {
                 let l = cfg.warm_start_level.min(coarsest);
@@ -801,16 +1003,19 @@ impl FlowEstimator for DisFlow {
                 (l, warm_to_level(warm, l))
             }
             None => {
-                let seeded = if cfg.use_features {
-                    let l = cfg.feature_start_level.min(coarsest);
-                    feature_init(&pa, &pb, l, cfg, &mut stats).map(|f| (l, f))
+                let l = cfg.feature_start_level.min(coarsest);
+                seed = if cfg.use_features {
+                    feature_init(&pa, &pb, l, cfg, &mut stats)
                 } else {
                     None
                 };
-                seeded.unwrap_or_else(|| {
-                    let lvl = &pa.levels[coarsest].image;
-                    (coarsest, FlowImage::zeros(lvl.width, lvl.height))
-                })
+                match &seed {
+                    Some(s) => (l, s.flow.clone()),
+                    None => {
+                        let lvl = &pa.levels[coarsest].image;
+                        (coarsest, FlowImage::zeros(lvl.width, lvl.height))
+                    }
+                }
             }
         };
         stats.start_level = start;
@@ -833,6 +1038,14 @@ impl FlowEstimator for DisFlow {
             let (la, lb) = (&pa.levels[l], &pb.levels[l]);
             if l < start {
                 flow = upsample_flow(&flow, la.image.width, la.image.height);
+            }
+            if let Some(sd) = seed
+                .as_ref()
+                .filter(|_| cfg.search && l >= cfg.finest_search_level)
+            {
+                let t = Instant::now();
+                flow = search_stage(la, lb, l, &flow, sd, cfg);
+                stats.search_ms += ms_since(t);
             }
             if l >= cfg.finest_patch_level {
                 let t = Instant::now();

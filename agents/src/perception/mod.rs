@@ -12,6 +12,7 @@ mod dis;
 pub mod eval;
 mod features;
 pub mod pyramid;
+mod search;
 pub mod synthetic;
 mod variational;
 

@@ -1,0 +1,276 @@
+//! Dense candidate search on a coarse level (in the spirit of PatchMatch):
+//! every patch picks, by photometric cost, the best of a few candidate
+//! displacements (its densified seed, the predictions of nearby feature
+//! matches and of the plane models, zero), then improves it by propagation
+//! from its grid neighbours and by random sampling at shrinking radii.
+//!
+//! A sparse seed blended across a depth edge is wrong for one side; a patch
+//! that compares candidates keeps the one its own pixels agree with, and
+//! propagation spreads a good displacement over the whole surface even when
+//! only one match lands on it. Propagation reads the previous iteration's
+//! field (Jacobi order) and the sampler is keyed by patch and iteration, so the
+//! result does not depend on the thread count.
+
+use rayon::prelude::*;
+
+use super::dis::sample_patch;
+use super::pyramid::GreyImage;
+
+/// Random-search radii stop shrinking below this (px of the level).
+const MIN_RADIUS_PX: f32 = 0.5;
+/// Regularises the ZNCC denominator of flat patches (grey^4).
+const NCC_EPS: f32 = 1.0;
+/// Salt of the per-patch sampler.
+const SEARCH_SEED: u64 = 0x5EA_2C4;
+
+/// Parameters of the candidate search.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SearchParams {
+    /// Propagation + random-search rounds.
+    pub iterations: usize,
+    /// First random-search radius (px of the level).
+    pub radius_px: f32,
+    /// Cost (in 1 - ZNCC) per px of the level that a candidate pays for
+    /// leaving its seed: breaks ties in weakly textured patches towards it.
+    pub prior_weight: f32,
+    /// Templates with a grey variance below this keep their seed (grey^2).
+    pub min_variance: f32,
+}
+
+/// One patch of the search grid.
+pub(crate) struct SearchPatch {
+    pub ox: usize,
+    pub oy: usize,
+    /// The densified seed at the patch centre (px of the level).
+    pub seed: [f32; 2],
+    /// Local Jacobian of the seed flow `[du/dx, du/dy, dv/dx, dv/dy]`: the
+    /// patch is compared under this affine deformation. `None`: translation.
+    pub jacobian: Option<[f32; 4]>,
+    /// Extra candidate displacements (px of the level).
+    pub candidates: Vec<[f32; 2]>,
+}
+
+/// Deterministic hash of (patch, iteration, draw) to `[0, 1)`.
+fn unit(patch: usize, iteration: usize, draw: usize) -> f32 {
+    let mut z = SEARCH_SEED
+        ^ (patch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (iteration as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9)
+        ^ (draw as u64).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    // The top 24 bits are exact in an f32.
+    (z >> 40) as f32 / (1u64 << 24) as f32
+}
+
+/// A patch template with its mean removed.
+struct Template {
+    t: Vec<f32>,
+    variance: f32,
+}
+
+fn template(a: &GreyImage, ox: usize, oy: usize, size: usize) -> Template {
+    let w = a.width;
+    let mut t: Vec<f32> = (0..size * size)
+        .map(|k| a.data[(oy + k / size) * w + ox + k % size])
+        .collect();
+    let n = t.len() as f32;
+    let mean = t.iter().sum::<f32>() / n;
+    t.iter_mut().for_each(|v| *v -= mean);
+    let variance = t.iter().map(|v| v * v).sum::<f32>() / n;
+    Template { t, variance }
+}
+
+/// `1 - ZNCC` between the template and `b` at `d` (0 = perfect, 2 = inverted).
+/// Normalising both patches matters: a zero-mean SSD would prefer a flat
+/// target over the true one distorted by rotation and scale change.
+#[allow(clippy::too_many_arguments)]
+fn cost(
+    t: &Template,
+    b: &GreyImage,
+    ox: usize,
+    oy: usize,
+    d: [f32; 2],
+    jac: Option<[f32; 4]>,
+    size: usize,
+    buf: &mut [f32],
+) -> f32 {
+    match jac {
+        // The patch deformed like the seed field around it: rotation and
+        // scale change are mostly the camera's, shared by all candidates.
+        Some(j) => {
+            let half = 0.5 * (size as f32 - 1.0);
+            let (cx, cy) = (ox as f32 + half + d[0], oy as f32 + half + d[1]);
+            for (k, v) in buf.iter_mut().enumerate() {
+                let (qx, qy) = ((k % size) as f32 - half, (k / size) as f32 - half);
+                let x = cx + qx + j[0] * qx + j[1] * qy;
+                let y = cy + qy + j[2] * qx + j[3] * qy;
+                *v = b.sample(x, y);
+            }
+        }
+        None => sample_patch(b, ox, oy, d, size, buf),
+    }
+    let n = buf.len() as f32;
+    let mean = buf.iter().sum::<f32>() / n;
+    let (mut cross, mut energy) = (0.0f32, 0.0f32);
+    for (w, t) in buf.iter().zip(t.t.iter()) {
+        let v = w - mean;
+        cross += v * t;
+        energy += v * v;
+    }
+    let denominator = (energy * t.variance * n + NCC_EPS).sqrt();
+    1.0 - cross / denominator
+}
+
+/// Whether the patch centre moved by `d` stays inside the image.
+fn inside(b: &GreyImage, ox: usize, oy: usize, half: f32, d: [f32; 2]) -> bool {
+    let (x, y) = (ox as f32 + half + d[0], oy as f32 + half + d[1]);
+    x >= 0.0 && y >= 0.0 && x <= (b.width - 1) as f32 && y <= (b.height - 1) as f32
+}
+
+/// Best displacement per patch (px of the level), in the order of `patches`,
+/// which form a grid of `nx` columns.
+pub(crate) fn search(
+    a: &GreyImage,
+    b: &GreyImage,
+    patches: &[SearchPatch],
+    nx: usize,
+    size: usize,
+    params: &SearchParams,
+) -> Vec<[f32; 2]> {
+    let n = size * size;
+    let half = 0.5 * (size as f32 - 1.0);
+    let templates: Vec<Template> = patches
+        .par_iter()
+        .map(|p| template(a, p.ox, p.oy, size))
+        .collect();
+    let score = |i: usize, d: [f32; 2], buf: &mut [f32]| -> f32 {
+        let p = &patches[i];
+        if !inside(b, p.ox, p.oy, half, d) {
+            return f32::INFINITY;
+        }
+        let dist = ((d[0] - p.seed[0]).powi(2) + (d[1] - p.seed[1]).powi(2)).sqrt();
+        cost(&templates[i], b, p.ox, p.oy, d, p.jacobian, size, buf) + params.prior_weight * dist
+    };
+    let searchable = |i: usize| templates[i].variance >= params.min_variance;
+    // Initial choice among the patch's own candidates.
+    let mut best: Vec<([f32; 2], f32)> = (0..patches.len())
+        .into_par_iter()
+        .map(|i| {
+            let p = &patches[i];
+            let mut buf = vec![0.0; n];
+            let seed = (p.seed, score(i, p.seed, &mut buf));
+            if !searchable(i) {
+                return seed;
+            }
+            p.candidates.iter().fold(seed, |acc, &d| {
+                let c = score(i, d, &mut buf);
+                if c < acc.1 { (d, c) } else { acc }
+            })
+        })
+        .collect();
+    let ny = patches.len() / nx.max(1);
+    for it in 0..params.iterations {
+        let prev = best.clone();
+        best.par_iter_mut().enumerate().for_each(|(i, out)| {
+            if !searchable(i) {
+                return;
+            }
+            let mut buf = vec![0.0; n];
+            let (px, py) = (i % nx, i / nx);
+            let mut cur = prev[i];
+            let try_d = |d: [f32; 2], cur: &mut ([f32; 2], f32), buf: &mut [f32]| {
+                let c = score(i, d, buf);
+                if c < cur.1 {
+                    *cur = (d, c);
+                }
+            };
+            let neighbours = [
+                (px > 0).then(|| i - 1),
+                (px + 1 < nx).then(|| i + 1),
+                (py > 0).then(|| i - nx),
+                (py + 1 < ny).then(|| i + nx),
+            ];
+            for j in neighbours.into_iter().flatten() {
+                if prev[j].0 != cur.0 {
+                    try_d(prev[j].0, &mut cur, &mut buf);
+                }
+            }
+            let mut r = params.radius_px;
+            let mut draw = 0;
+            while r >= MIN_RADIUS_PX {
+                let dx = (2.0 * unit(i, it, draw) - 1.0) * r;
+                let dy = (2.0 * unit(i, it, draw + 1) - 1.0) * r;
+                draw += 2;
+                try_d([cur.0[0] + dx, cur.0[1] + dy], &mut cur, &mut buf);
+                r *= 0.5;
+            }
+            *out = cur;
+        });
+    }
+    best.into_iter().map(|(d, _)| d).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unit_draws_are_in_range_and_vary() {
+        let v: Vec<f32> = (0..100).map(|k| unit(k, 3, 1)).collect();
+        assert!(v.iter().all(|&x| (0.0..1.0).contains(&x)));
+        let mean = v.iter().sum::<f32>() / v.len() as f32;
+        assert!((mean - 0.5).abs() < 0.15);
+    }
+
+    #[test]
+    fn search_finds_a_shift_from_a_wrong_seed() {
+        // A smooth random texture shifted by (7, -4) px.
+        let (w, h) = (64, 48);
+        let tex = |x: f32, y: f32| {
+            128.0 + 40.0 * (0.37 * x).sin() * (0.23 * y).cos() + 30.0 * (0.11 * x + 0.29 * y).sin()
+        };
+        let mk = |dx: f32, dy: f32| GreyImage {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .map(|i| tex((i % w) as f32 + dx, (i / w) as f32 + dy))
+                .collect(),
+        };
+        let a = mk(0.0, 0.0);
+        let b = mk(-7.0, 4.0);
+        let size = 8;
+        let mut patches = Vec::new();
+        let (xs, ys): (Vec<usize>, Vec<usize>) =
+            ((16..40).step_by(4).collect(), (16..28).step_by(4).collect());
+        for &oy in &ys {
+            for &ox in &xs {
+                patches.push(SearchPatch {
+                    ox,
+                    oy,
+                    seed: [0.0, 0.0],
+                    jacobian: None,
+                    // One patch knows the answer; propagation must spread it.
+                    candidates: if ox == 16 && oy == 16 {
+                        vec![[7.0, -4.0]]
+                    } else {
+                        vec![]
+                    },
+                });
+            }
+        }
+        let params = SearchParams {
+            iterations: 8,
+            radius_px: 2.0,
+            prior_weight: 0.0,
+            min_variance: 1.0,
+        };
+        let out = search(&a, &b, &patches, xs.len(), size, &params);
+        for d in out {
+            assert!(
+                (d[0] - 7.0).abs() < 0.6 && (d[1] + 4.0).abs() < 0.6,
+                "{d:?}"
+            );
+        }
+    }
+}
