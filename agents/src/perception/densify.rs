@@ -273,16 +273,17 @@ fn sampson_sq(f: &Matrix3<f64>, p: [f64; 2], q: [f64; 2]) -> f64 {
 }
 
 /// Indices of the matches consistent with one rigid motion (RANSAC on the
-/// fundamental matrix). All matches when there are too few to decide.
+/// fundamental matrix), and that geometry. All matches and no geometry when
+/// there are too few to decide.
 pub(crate) fn epipolar_inliers(
     matches: &[Match],
     width: usize,
     height: usize,
     params: &DensifyParams,
-) -> Vec<usize> {
+) -> (Vec<usize>, Option<Epipolar>) {
     let all: Vec<usize> = (0..matches.len()).collect();
     if matches.len() < MIN_FUNDAMENTAL_MATCHES {
-        return all;
+        return (all, None);
     }
     let centre = [0.5 * width as f64, 0.5 * height as f64];
     let norm = |p: [f32; 2]| {
@@ -330,16 +331,52 @@ pub(crate) fn epipolar_inliers(
     }
     // Refit on the inliers once (more points, less noise).
     let sample: Vec<_> = best.iter().map(|&i| pts[i]).collect();
+    let mut geometry = None;
     if let Some(f) = solve_fundamental(&sample) {
         let refit = inliers_of(&f);
         if refit.len() >= best.len() {
             best = refit;
+            geometry = Some(Epipolar { f, centre });
         }
     }
     if best.len() < MIN_FUNDAMENTAL_MATCHES {
-        return all;
+        return (all, None);
     }
-    best
+    (best, geometry)
+}
+
+/// A fundamental matrix in the normalised coordinates of this module.
+#[derive(Clone, Debug)]
+pub(crate) struct Epipolar {
+    f: Matrix3<f64>,
+    centre: [f64; 2],
+}
+
+impl Epipolar {
+    /// The epipolar line in b of the a-position `p` (full-resolution px): the
+    /// point of the line closest to `q` and the line's unit direction.
+    pub(crate) fn line(&self, p: [f64; 2], q: [f64; 2]) -> Option<([f64; 2], [f64; 2])> {
+        let norm = |v: [f64; 2]| {
+            Vector3::new(
+                (v[0] - self.centre[0]) / NORMALISATION_PX,
+                (v[1] - self.centre[1]) / NORMALISATION_PX,
+                1.0,
+            )
+        };
+        let l = self.f * norm(p);
+        let n2 = l[0] * l[0] + l[1] * l[1];
+        if !(n2 > MIN_ABS_DET) {
+            return None;
+        }
+        let qn = norm(q);
+        let along = l.dot(&qn) / n2;
+        let foot = [
+            (qn[0] - along * l[0]) * NORMALISATION_PX + self.centre[0],
+            (qn[1] - along * l[1]) * NORMALISATION_PX + self.centre[1],
+        ];
+        let len = n2.sqrt();
+        Some((foot, [l[1] / len, -l[0] / len]))
+    }
 }
 
 /// Dense flow at pyramid `level` (pixels of that level) from the models.

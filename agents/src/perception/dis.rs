@@ -107,7 +107,8 @@ pub struct DisConfig {
     pub densify_distance_floor_px: f32,
     /// Level at which a feature-seeded cold call starts the pyramid. Default 3.
     pub feature_start_level: usize,
-    /// Run the dense candidate search on cold calls. Default true.
+    /// Run the dense candidate search on cold calls. Default false: on
+    /// training pairs it gained nothing over the epipolar line search.
     pub search: bool,
     /// Finest level of the candidate search (it runs from the start level
     /// down to this one, before the patch alignment). Default 2.
@@ -122,6 +123,22 @@ pub struct DisConfig {
     pub search_min_variance: f32,
     /// Nearest feature matches whose displacement each patch tries. Default 8.
     pub search_match_candidates: usize,
+    /// Run the epipolar line search on cold calls. Default true.
+    pub epipolar_search: bool,
+    /// Finest level of the line search (it runs from the start level down
+    /// to this one, before the candidate search). Default 1.
+    pub finest_epipolar_level: usize,
+    /// Offsets tried on each side of the seed along the line (px of the
+    /// level, one per px). Default 16.
+    pub epipolar_range_px: f32,
+    /// Cost (1 - ZNCC) per px of the level of moving along the line. Default 0.005.
+    pub epipolar_prior_weight: f32,
+    /// Weight of each grid neighbour's costs in the aggregation. Default 0.5.
+    pub epipolar_neighbour_weight: f32,
+    /// The line search runs only when the median inlier match moved at
+    /// least this far (full-resolution px): small motions give a poorly
+    /// conditioned fundamental matrix and need no search. Default 24.
+    pub epipolar_min_motion_px: f32,
     /// Compare patches under the seed field's local affine deformation
     /// (rotation, scale change) rather than as translations. Default true.
     pub search_affine: bool,
@@ -167,13 +184,19 @@ impl Default for DisConfig {
             densify_neighbours: 6,
             densify_distance_floor_px: 16.0,
             feature_start_level: 3,
-            search: true,
+            search: false,
             finest_search_level: 2,
             search_iterations: 8,
             search_radius_px: 4.0,
             search_prior_weight: 0.05,
             search_min_variance: 1.0,
             search_match_candidates: 8,
+            epipolar_search: true,
+            finest_epipolar_level: 1,
+            epipolar_range_px: 16.0,
+            epipolar_prior_weight: 0.005,
+            epipolar_neighbour_weight: 0.5,
+            epipolar_min_motion_px: 24.0,
             search_affine: true,
             search_all_matches: false,
             warm_start_level: 1,
@@ -217,6 +240,10 @@ impl DisConfig {
             ("search_radius_px", self.search_radius_px),
             ("search_prior_weight", self.search_prior_weight),
             ("search_min_variance", self.search_min_variance),
+            ("epipolar_range_px", self.epipolar_range_px),
+            ("epipolar_prior_weight", self.epipolar_prior_weight),
+            ("epipolar_neighbour_weight", self.epipolar_neighbour_weight),
+            ("epipolar_min_motion_px", self.epipolar_min_motion_px),
             ("feature_contrast_grey", self.feature_contrast_grey),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -755,6 +782,10 @@ fn feature_params(cfg: &DisConfig) -> FeatureParams {
 struct FeatureSeed {
     /// The densified seed at the start level.
     flow: FlowImage,
+    /// The epipolar geometry of the inlier matches, when it was estimated.
+    epipolar: Option<densify::Epipolar>,
+    /// Median displacement of the inlier matches (full-resolution px).
+    median_motion_px: f32,
     /// Candidate sources: every putative match, or only the epipolar inliers.
     matches: Vec<features::Match>,
     models: densify::MatchModels,
@@ -790,7 +821,7 @@ fn feature_init(
         distance_floor_px: cfg.densify_distance_floor_px,
     };
     let base = &pa.levels[0].image;
-    let keep = densify::epipolar_inliers(&putative, base.width, base.height, &dp);
+    let (keep, epipolar) = densify::epipolar_inliers(&putative, base.width, base.height, &dp);
     let inliers: Vec<_> = keep
         .iter()
         .filter_map(|&i| putative.get(i).copied())
@@ -800,8 +831,16 @@ fn feature_init(
     stats.inlier_matches = models.labelled.len();
     let lvl = &pa.levels[level].image;
     let flow = densify::densify(&models, level, lvl.width, lvl.height, &dp)?;
+    let mut motion: Vec<f32> = inliers
+        .iter()
+        .map(|m| ((m.b[0] - m.a[0]).powi(2) + (m.b[1] - m.a[1]).powi(2)).sqrt())
+        .collect();
+    motion.sort_by(f32::total_cmp);
+    let median_motion_px = motion.get(motion.len() / 2).copied().unwrap_or(0.0);
     Some(FeatureSeed {
         flow,
+        epipolar,
+        median_motion_px,
         matches: if cfg.search_all_matches {
             putative
         } else {
@@ -811,13 +850,97 @@ fn feature_init(
     })
 }
 
+/// Local Jacobian `[du/dx, du/dy, dv/dx, dv/dy]` of `flow` at `(cx, cy)`, by
+/// central differences over `half` px.
+fn seed_jacobian(flow: &FlowImage, cx: f32, cy: f32, half: f32) -> [f32; 4] {
+    let (w, h) = (flow.width(), flow.height());
+    let at = |x: f32, y: f32| {
+        let t = Tap::new(w, h, x, y);
+        [t.apply(&flow.u), t.apply(&flow.v)]
+    };
+    let (l, r) = (at(cx - half, cy), at(cx + half, cy));
+    let (u, d) = (at(cx, cy - half), at(cx, cy + half));
+    let s = 0.5 / half.max(0.5);
+    [
+        s * (r[0] - l[0]),
+        s * (d[0] - u[0]),
+        s * (r[1] - l[1]),
+        s * (d[1] - u[1]),
+    ]
+}
+
+/// Epipolar line search on one level (cold calls): see [`search::line_search`].
+fn line_stage(
+    a: &Level,
+    b: &Level,
+    level: usize,
+    init: &FlowImage,
+    epipolar: &densify::Epipolar,
+    cfg: &DisConfig,
+) -> FlowImage {
+    let (w, h) = (a.image.width, a.image.height);
+    let grid = PatchGrid::of(w, h, cfg);
+    let half = 0.5 * (grid.size as f32 - 1.0);
+    let scale = (1u32 << level) as f32;
+    let offset = 0.5 * (scale - 1.0);
+    let mut patches = Vec::with_capacity(grid.xs.len() * grid.ys.len());
+    for &oy in &grid.ys {
+        for &ox in &grid.xs {
+            let (cx, cy) = (ox as f32 + half, oy as f32 + half);
+            let tap = Tap::new(w, h, cx, cy);
+            let seed = [tap.apply(&init.u), tap.apply(&init.v)];
+            let p = [
+                f64::from(scale * cx + offset),
+                f64::from(scale * cy + offset),
+            ];
+            let q = [
+                p[0] + f64::from(scale * seed[0]),
+                p[1] + f64::from(scale * seed[1]),
+            ];
+            let (start, dir) = match epipolar.line(p, q) {
+                Some((foot, dir)) => (
+                    [
+                        ((foot[0] - p[0]) / f64::from(scale)) as f32,
+                        ((foot[1] - p[1]) / f64::from(scale)) as f32,
+                    ],
+                    Some([dir[0] as f32, dir[1] as f32]),
+                ),
+                None => (seed, None),
+            };
+            patches.push(search::LinePatch {
+                ox,
+                oy,
+                start,
+                dir,
+                jacobian: cfg.search_affine.then(|| seed_jacobian(init, cx, cy, half)),
+            });
+        }
+    }
+    let params = search::LineParams {
+        range_px: cfg.epipolar_range_px,
+        prior_weight: cfg.epipolar_prior_weight,
+        min_variance: cfg.search_min_variance,
+        neighbour_weight: cfg.epipolar_neighbour_weight,
+    };
+    let flows = search::line_search(
+        &a.image,
+        &b.image,
+        &patches,
+        grid.xs.len(),
+        grid.size,
+        &params,
+    );
+    blend_patches(&a.image, &b.image, init, &grid, &flows)
+}
+
 /// Candidate search on one level (cold calls): see [`search`].
 fn search_stage(
     a: &Level,
     b: &Level,
     level: usize,
     init: &FlowImage,
-    seed: &FeatureSeed,
+    matches: &[features::Match],
+    models: &densify::MatchModels,
     cfg: &DisConfig,
 ) -> FlowImage {
     let (w, h) = (a.image.width, a.image.height);
@@ -826,7 +949,7 @@ fn search_stage(
     let scale = (1u32 << level) as f32;
     let offset = 0.5 * (scale - 1.0);
     let k = cfg.search_match_candidates;
-    let mut nearest: Vec<(f32, usize)> = Vec::with_capacity(seed.matches.len());
+    let mut nearest: Vec<(f32, usize)> = Vec::with_capacity(matches.len());
     let mut patches = Vec::with_capacity(grid.xs.len() * grid.ys.len());
     for &oy in &grid.ys {
         for &ox in &grid.xs {
@@ -837,7 +960,7 @@ fn search_stage(
             let p = [scale * cx + offset, scale * cy + offset];
             nearest.clear();
             nearest.extend(
-                seed.matches
+                matches
                     .iter()
                     .enumerate()
                     .map(|(i, m)| ((m.a[0] - p[0]).powi(2) + (m.a[1] - p[1]).powi(2), i)),
@@ -850,35 +973,20 @@ fn search_stage(
             let mut candidates: Vec<[f32; 2]> = nearest[..kk]
                 .iter()
                 .map(|&(_, i)| {
-                    let m = &seed.matches[i];
+                    let m = &matches[i];
                     [(m.b[0] - m.a[0]) / scale, (m.b[1] - m.a[1]) / scale]
                 })
                 .collect();
             let pf = [f64::from(p[0]), f64::from(p[1])];
-            candidates.extend((0..seed.models.models.len()).filter_map(|m| {
-                let q = seed.models.predict(m, pf)?;
+            candidates.extend((0..models.models.len()).filter_map(|m| {
+                let q = models.predict(m, pf)?;
                 Some([
                     ((q[0] - pf[0]) / f64::from(scale)) as f32,
                     ((q[1] - pf[1]) / f64::from(scale)) as f32,
                 ])
             }));
             candidates.push([0.0, 0.0]);
-            let jacobian = cfg.search_affine.then(|| {
-                // Central differences over the patch extent.
-                let at = |x: f32, y: f32| {
-                    let t = Tap::new(w, h, x, y);
-                    [t.apply(&init.u), t.apply(&init.v)]
-                };
-                let (l, r) = (at(cx - half, cy), at(cx + half, cy));
-                let (u, d) = (at(cx, cy - half), at(cx, cy + half));
-                let s = 0.5 / half.max(0.5);
-                [
-                    s * (r[0] - l[0]),
-                    s * (d[0] - u[0]),
-                    s * (r[1] - l[1]),
-                    s * (d[1] - u[1]),
-                ]
-            });
+            let jacobian = cfg.search_affine.then(|| seed_jacobian(init, cx, cy, half));
             patches.push(search::SearchPatch {
                 ox,
                 oy,
@@ -1039,12 +1147,23 @@ impl FlowEstimator for DisFlow {
             if l < start {
                 flow = upsample_flow(&flow, la.image.width, la.image.height);
             }
+            let line = seed.as_ref().and_then(|sd| {
+                let wanted = cfg.epipolar_search
+                    && l >= cfg.finest_epipolar_level
+                    && sd.median_motion_px >= cfg.epipolar_min_motion_px;
+                sd.epipolar.as_ref().filter(|_| wanted)
+            });
+            if let Some(ep) = line {
+                let t = Instant::now();
+                flow = line_stage(la, lb, l, &flow, ep, cfg);
+                stats.search_ms += ms_since(t);
+            }
             if let Some(sd) = seed
                 .as_ref()
                 .filter(|_| cfg.search && l >= cfg.finest_search_level)
             {
                 let t = Instant::now();
-                flow = search_stage(la, lb, l, &flow, sd, cfg);
+                flow = search_stage(la, lb, l, &flow, &sd.matches, &sd.models, cfg);
                 stats.search_ms += ms_since(t);
             }
             if l >= cfg.finest_patch_level {

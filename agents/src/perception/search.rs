@@ -211,6 +211,130 @@ pub(crate) fn search(
     best.into_iter().map(|(d, _)| d).collect()
 }
 
+/// Parameters of the epipolar line search.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct LineParams {
+    /// Offsets tried on each side of the start (px of the level).
+    pub range_px: f32,
+    /// Cost (1 - ZNCC) per px of the level of moving along the line.
+    pub prior_weight: f32,
+    /// Templates with a grey variance below this keep their seed (grey^2).
+    pub min_variance: f32,
+    /// Weight of each of the 8 grid neighbours' costs in the aggregation
+    /// (the patch's own cost has weight 1).
+    pub neighbour_weight: f32,
+}
+
+/// One patch of the epipolar search: its candidates are `start + s * dir`.
+pub(crate) struct LinePatch {
+    pub ox: usize,
+    pub oy: usize,
+    /// Displacement at `s = 0`: the seed moved onto the epipolar line (px of the level).
+    pub start: [f32; 2],
+    /// Unit direction of the epipolar line; `None` keeps `start`.
+    pub dir: Option<[f32; 2]>,
+    /// Affine deformation of the patch (see [`SearchPatch::jacobian`]).
+    pub jacobian: Option<[f32; 4]>,
+}
+
+/// One-dimensional search along each patch's epipolar line (a rigid scene:
+/// the true match lies on it). The costs of the grid neighbours at the same
+/// offset are added in, so a surface whose seed is off by the same amount
+/// votes together, and weakly textured patches follow their neighbours.
+pub(crate) fn line_search(
+    a: &GreyImage,
+    b: &GreyImage,
+    patches: &[LinePatch],
+    nx: usize,
+    size: usize,
+    params: &LineParams,
+) -> Vec<[f32; 2]> {
+    let n = size * size;
+    let half = 0.5 * (size as f32 - 1.0);
+    let steps = params.range_px.max(0.0).floor() as usize;
+    let count = 2 * steps + 1;
+    let offset = |k: usize| k as f32 - steps as f32;
+    let at = |p: &LinePatch, k: usize| match p.dir {
+        Some(d) => [p.start[0] + offset(k) * d[0], p.start[1] + offset(k) * d[1]],
+        None => p.start,
+    };
+    // Costs of every offset; patches without a line or texture get a flat
+    // profile (no vote).
+    let costs: Vec<f32> = patches
+        .par_iter()
+        .flat_map_iter(|p| {
+            let t = template(a, p.ox, p.oy, size);
+            let mut buf = vec![0.0; n];
+            let usable = p.dir.is_some() && t.variance >= params.min_variance;
+            (0..count)
+                .map(|k| {
+                    let d = at(p, k);
+                    if !usable {
+                        0.0
+                    } else if inside(b, p.ox, p.oy, half, d) {
+                        cost(&t, b, p.ox, p.oy, d, p.jacobian, size, &mut buf)
+                    } else {
+                        // Leaving the image: no evidence either way.
+                        1.0
+                    }
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let ny = patches.len() / nx.max(1);
+    (0..patches.len())
+        .into_par_iter()
+        .map(|i| {
+            let p = &patches[i];
+            if p.dir.is_none() {
+                return p.start;
+            }
+            let (px, py) = ((i % nx) as isize, (i / nx) as isize);
+            let mut agg = vec![0.0f32; count];
+            for dy in -1..=1isize {
+                for dx in -1..=1isize {
+                    let (qx, qy) = (px + dx, py + dy);
+                    if qx < 0 || qy < 0 || qx >= nx as isize || qy >= ny as isize {
+                        continue;
+                    }
+                    let j = qy as usize * nx + qx as usize;
+                    let wgt = if j == i { 1.0 } else { params.neighbour_weight };
+                    for (s, c) in agg.iter_mut().zip(&costs[j * count..(j + 1) * count]) {
+                        *s += wgt * c;
+                    }
+                }
+            }
+            let mut best = (f32::INFINITY, steps);
+            for (k, s) in agg.iter_mut().enumerate() {
+                *s += params.prior_weight * offset(k).abs();
+                if *s < best.0 {
+                    best = (*s, k);
+                }
+            }
+            let k = best.1;
+            // Parabola through the minimum and its two neighbours.
+            let sub = if k > 0 && k + 1 < count {
+                let (l, c, r) = (agg[k - 1], agg[k], agg[k + 1]);
+                let den = l - 2.0 * c + r;
+                if den > 0.0 {
+                    (0.5 * (l - r) / den).clamp(-0.5, 0.5)
+                } else {
+                    0.0
+                }
+            } else {
+                0.0
+            };
+            match p.dir {
+                Some(d) => {
+                    let s = offset(k) + sub;
+                    [p.start[0] + s * d[0], p.start[1] + s * d[1]]
+                }
+                None => p.start,
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
