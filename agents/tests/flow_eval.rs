@@ -148,14 +148,25 @@ fn warm_timing_report() {
 #[ignore]
 fn profile_loop() {
     let k = Intrinsics::default();
-    let mut dis = DisFlow::new(DisConfig::default()).unwrap();
-    let pair = synthetic::large_motion_pair(&k, 0);
+    let mut dis = DisFlow::new(config()).unwrap();
     let warm_mode = std::env::var("FLOW_PROFILE_WARM").is_ok();
+    // The pairs of the criterion benchmark (benches/flow.rs).
+    let pair = if warm_mode {
+        let scene = Scene::background(2.0, 7).with_square(Point3::new(0.1, 0.1, 1.3), 0.35, 8);
+        render_pair(
+            &scene,
+            &pose([0.0; 3], 0.0, 0.0, 0.0),
+            &pose([0.004, 0.002, 0.003], 0.002, -0.001, 0.001),
+            &k,
+        )
+    } else {
+        synthetic::room_pair(&k, 1)
+    };
     let cold = dis.estimate(&pair.a, &pair.b, None).unwrap();
     let c = process_cpu_ns();
     let reps = 10;
     for _ in 0..reps {
-        let warm = warm_mode.then_some(&cold.flow);
+        let warm = warm_mode.then_some(&pair.truth);
         dis.estimate(&pair.a, &pair.b, warm).unwrap();
     }
     println!(
@@ -256,9 +267,9 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
             match_check(dis, &pair);
         }
         let e = report(&label, dis, &pair);
-        if let (0, Ok(dir)) = (ci, std::env::var("FLOW_DUMP")) {
+        if let Ok(dir) = std::env::var("FLOW_DUMP") {
             // Every pixel, for error images (the CLI's .flo drops invalid ones).
-            let dir = std::path::Path::new(&dir).join(format!("{scene}-{index}"));
+            let dir = std::path::Path::new(&dir).join(format!("{scene}-{index}-{ci}"));
             std::fs::create_dir_all(&dir).unwrap();
             let mut est = dis.estimate(&pair.a, &pair.b, None).unwrap().flow;
             est.valid.iter_mut().for_each(|v| *v = true);

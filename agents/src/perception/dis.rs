@@ -131,13 +131,16 @@ pub struct DisConfig {
     /// Offsets tried on each side of the seed along the line (px of the
     /// level, one per px). Default 16.
     pub epipolar_range_px: f32,
+    /// Offsets on each side at the levels below the start, which only
+    /// correct the coarser level's choice (px of the level). Default 6.
+    pub epipolar_refine_range_px: f32,
     /// Cost (1 - ZNCC) per px of the level of moving along the line. Default 0.005.
     pub epipolar_prior_weight: f32,
     /// Weight of each grid neighbour's costs in the aggregation. Default 0.5.
     pub epipolar_neighbour_weight: f32,
     /// The line search runs only when the median inlier match moved at
     /// least this far (full-resolution px): small motions give a poorly
-    /// conditioned fundamental matrix and need no search. Default 24.
+    /// conditioned fundamental matrix and need no search. Default 8.
     pub epipolar_min_motion_px: f32,
     /// Compare patches under the seed field's local affine deformation
     /// (rotation, scale change) rather than as translations. Default true.
@@ -194,9 +197,10 @@ impl Default for DisConfig {
             epipolar_search: true,
             finest_epipolar_level: 1,
             epipolar_range_px: 16.0,
+            epipolar_refine_range_px: 6.0,
             epipolar_prior_weight: 0.005,
             epipolar_neighbour_weight: 0.5,
-            epipolar_min_motion_px: 24.0,
+            epipolar_min_motion_px: 8.0,
             search_affine: true,
             search_all_matches: false,
             warm_start_level: 1,
@@ -241,6 +245,7 @@ impl DisConfig {
             ("search_prior_weight", self.search_prior_weight),
             ("search_min_variance", self.search_min_variance),
             ("epipolar_range_px", self.epipolar_range_px),
+            ("epipolar_refine_range_px", self.epipolar_refine_range_px),
             ("epipolar_prior_weight", self.epipolar_prior_weight),
             ("epipolar_neighbour_weight", self.epipolar_neighbour_weight),
             ("epipolar_min_motion_px", self.epipolar_min_motion_px),
@@ -876,6 +881,7 @@ fn line_stage(
     level: usize,
     init: &FlowImage,
     epipolar: &densify::Epipolar,
+    range_px: f32,
     cfg: &DisConfig,
 ) -> FlowImage {
     let (w, h) = (a.image.width, a.image.height);
@@ -917,7 +923,7 @@ fn line_stage(
         }
     }
     let params = search::LineParams {
-        range_px: cfg.epipolar_range_px,
+        range_px,
         prior_weight: cfg.epipolar_prior_weight,
         min_variance: cfg.search_min_variance,
         neighbour_weight: cfg.epipolar_neighbour_weight,
@@ -1155,7 +1161,12 @@ impl FlowEstimator for DisFlow {
             });
             if let Some(ep) = line {
                 let t = Instant::now();
-                flow = line_stage(la, lb, l, &flow, ep, cfg);
+                let range = if l == start {
+                    cfg.epipolar_range_px
+                } else {
+                    cfg.epipolar_refine_range_px
+                };
+                flow = line_stage(la, lb, l, &flow, ep, range, cfg);
                 stats.search_ms += ms_since(t);
             }
             if let Some(sd) = seed

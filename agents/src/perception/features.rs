@@ -109,6 +109,29 @@ struct Polar {
     angle: Vec<f32>,
 }
 
+/// `atan2` by a minimax polynomial on `[0, 1]` and octant folding; error
+/// about 1e-4 rad, far below a histogram bin, at a fraction of libm's cost.
+fn fast_atan2(y: f32, x: f32) -> f32 {
+    const C1: f32 = -0.327_622_76;
+    const C2: f32 = 0.159_314_22;
+    const C3: f32 = -0.046_496_475;
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = (ax.min(ay), ax.max(ay));
+    if hi == 0.0 {
+        return 0.0;
+    }
+    let a = lo / hi;
+    let s = a * a;
+    let mut r = a + a * s * (C1 + s * (C2 + s * C3));
+    if ay > ax {
+        r = std::f32::consts::FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = std::f32::consts::PI - r;
+    }
+    if y < 0.0 { -r } else { r }
+}
+
 fn polar(img: &GreyImage) -> Polar {
     let (w, h) = (img.width, img.height);
     let mut mag = vec![0.0f32; w * h];
@@ -126,7 +149,7 @@ fn polar(img: &GreyImage) -> Polar {
                     let gx = img.data[y * w + x + 1] - img.data[y * w + x - 1];
                     let gy = img.data[(y + 1) * w + x] - img.data[(y - 1) * w + x];
                     mr[x] = (gx * gx + gy * gy).sqrt();
-                    ar[x] = gy.atan2(gx);
+                    ar[x] = fast_atan2(gy, gx);
                 }
             }
         });
@@ -280,6 +303,10 @@ fn orientations(p: &Polar, b: &Blob) -> Vec<f32> {
     let (cx, cy) = (b.x.round() as isize, b.y.round() as isize);
     let mut hist = [0.0f32; ORIENTATION_BINS];
     let bin_per_rad = ORIENTATION_BINS as f32 / std::f32::consts::TAU;
+    // The Gaussian window is separable: one exp per row and per column.
+    let g: Vec<f32> = (-r..=r)
+        .map(|d| (-((d * d) as f32) / (2.0 * sigma * sigma)).exp())
+        .collect();
     for dy in -r..=r {
         let y = cy + dy;
         if y < 1 || y >= p.height as isize - 1 {
@@ -290,9 +317,8 @@ fn orientations(p: &Polar, b: &Blob) -> Vec<f32> {
             if x < 1 || x >= p.width as isize - 1 {
                 continue;
             }
-            let d2 = (dx * dx + dy * dy) as f32;
             let i = y as usize * p.width + x as usize;
-            let wgt = (-d2 / (2.0 * sigma * sigma)).exp() * p.mag[i];
+            let wgt = g[(dy + r) as usize] * g[(dx + r) as usize] * p.mag[i];
             let bin = ((p.angle[i] * bin_per_rad).floor() as isize)
                 .rem_euclid(ORIENTATION_BINS as isize) as usize;
             hist[bin] += wgt;
@@ -346,6 +372,15 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
             hist[(iy as usize * CELLS + ix as usize) * CELL_BINS + io % CELL_BINS] += w;
         }
     };
+    // The window depends on the distance to the blob only, so it separates
+    // into a row factor and a column factor (in cells).
+    let window = |f: f32| (-(f / cell_px).powi(2) / window_sigma_sq).exp();
+    let wx: Vec<f32> = (-radius..=radius)
+        .map(|d| window((cx + d) as f32 - b.x))
+        .collect();
+    let wy: Vec<f32> = (-radius..=radius)
+        .map(|d| window((cy + d) as f32 - b.y))
+        .collect();
     for dy in -radius..=radius {
         let y = cy + dy;
         if y < 1 || y >= p.height as isize - 1 {
@@ -365,7 +400,7 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
                 continue;
             }
             let i = y as usize * p.width + x as usize;
-            let wgt = p.mag[i] * (-(rx * rx + ry * ry) / window_sigma_sq).exp();
+            let wgt = p.mag[i] * wy[(dy + radius) as usize] * wx[(dx + radius) as usize];
             let rel = (p.angle[i] - theta).rem_euclid(std::f32::consts::TAU) * bin_per_rad;
             let (x0, y0, o0) = (gx.floor(), gy.floor(), rel.floor());
             let (ax, ay, ao) = (gx - x0, gy - y0, rel - o0);
@@ -531,6 +566,19 @@ pub(crate) fn match_keypoints(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fast_atan2_matches_libm() {
+        for k in 0..720 {
+            let t = (k as f32 - 360.0).to_radians() * 0.999;
+            for r in [0.01f32, 1.0, 300.0] {
+                let (y, x) = (r * t.sin(), r * t.cos());
+                let d = (fast_atan2(y, x) - y.atan2(x)).abs();
+                assert!(d.min(std::f32::consts::TAU - d) < 2e-4, "{t} {r} {d}");
+            }
+        }
+        assert_eq!(fast_atan2(0.0, 0.0), 0.0);
+    }
 
     #[test]
     fn kernel_is_normalised_and_symmetric() {
