@@ -162,7 +162,8 @@ fn profile_loop() {
     } else {
         synthetic::room_pair(&k, 1)
     };
-    let cold = dis.estimate(&pair.a, &pair.b, None).unwrap();
+    // One call first so allocations and caches are warm.
+    dis.estimate(&pair.a, &pair.b, None).unwrap();
     let c = process_cpu_ns();
     let reps = 10;
     for _ in 0..reps {

@@ -365,7 +365,8 @@ impl Epipolar {
         };
         let l = self.f * norm(p);
         let n2 = l[0] * l[0] + l[1] * l[1];
-        if !(n2 > MIN_ABS_DET) {
+        // NaN fails the finiteness test too.
+        if !n2.is_finite() || n2 <= MIN_ABS_DET {
             return None;
         }
         let qn = norm(q);
