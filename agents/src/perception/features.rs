@@ -6,7 +6,7 @@
 
 use rayon::prelude::*;
 
-use super::pyramid::{GreyImage, ROWS_PER_CHUNK};
+use super::pyramid::{GreyImage, ROWS_PER_CHUNK, fast_floor};
 
 /// Scales sampled per octave (the DoG extrema are searched on these).
 const INTERVALS: usize = 3;
@@ -401,8 +401,17 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
             }
             let i = y as usize * p.width + x as usize;
             let wgt = p.mag[i] * wy[(dy + radius) as usize] * wx[(dx + radius) as usize];
-            let rel = (p.angle[i] - theta).rem_euclid(std::f32::consts::TAU) * bin_per_rad;
-            let (x0, y0, o0) = (gx.floor(), gy.floor(), rel.floor());
+            // Both angles are within (-pi, pi] (theta within [0, 2 pi)), so
+            // two conditional turns replace a costly rem_euclid.
+            let mut rel = p.angle[i] - theta;
+            if rel < 0.0 {
+                rel += std::f32::consts::TAU;
+            }
+            if rel < 0.0 {
+                rel += std::f32::consts::TAU;
+            }
+            let rel = (rel * bin_per_rad).min(CELL_BINS as f32 - f32::EPSILON);
+            let (x0, y0, o0) = (fast_floor(gx), fast_floor(gy), fast_floor(rel));
             let (ax, ay, ao) = (gx - x0, gy - y0, rel - o0);
             let (x0, y0, o0) = (x0 as isize, y0 as isize, o0 as usize);
             for (ix, wx) in [(x0, 1.0 - ax), (x0 + 1, ax)] {
