@@ -62,10 +62,15 @@ pub struct DisConfig {
     /// as DIS does: full resolution costs 4x for little accuracy).
     pub finest_patch_level: usize,
     /// Finest level that runs the variational refinement on cold calls.
-    /// Default 1: on training pairs full resolution changed the EPE by
-    /// under 0.02 px for a fifth of the cold call's time. Below the finer of
-    /// the finest patch and variational levels the flow is upsampled bilinearly.
+    /// Default 0 (full resolution). Below the finer of the finest patch and
+    /// variational levels the flow is upsampled bilinearly.
     pub finest_variational_level: usize,
+    /// Cold calls whose median inlier match moved further than this (full-
+    /// resolution px) stop the variational refinement at level 1: their
+    /// errors are pixels, not tenths, and full resolution costs a fifth of
+    /// the call (on training pairs it changed the initial-goal EPE by
+    /// 0.1 px). Near-goal pairs move ~15-25 px. Default 32.
+    pub full_resolution_max_motion_px: f32,
     /// Finest variational level of warm-started calls. Default 1: half
     /// resolution keeps servoing steps cheap.
     pub warm_finest_variational_level: usize,
@@ -167,7 +172,8 @@ impl Default for DisConfig {
             patch_iterations: 16,
             normalize_patch_mean: true,
             finest_patch_level: 1,
-            finest_variational_level: 1,
+            finest_variational_level: 0,
+            full_resolution_max_motion_px: 32.0,
             warm_finest_variational_level: 1,
             variational_alpha: 10.0,
             variational_gamma: 10.0,
@@ -250,6 +256,10 @@ impl DisConfig {
             ("epipolar_prior_weight", self.epipolar_prior_weight),
             ("epipolar_neighbour_weight", self.epipolar_neighbour_weight),
             ("epipolar_min_motion_px", self.epipolar_min_motion_px),
+            (
+                "full_resolution_max_motion_px",
+                self.full_resolution_max_motion_px,
+            ),
             ("feature_contrast_grey", self.feature_contrast_grey),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -1143,8 +1153,13 @@ impl FlowEstimator for DisFlow {
             inner_iterations: cfg.variational_inner_iterations,
             omega: cfg.sor_omega,
         };
+        let large_motion = seed
+            .as_ref()
+            .is_some_and(|s| s.median_motion_px > cfg.full_resolution_max_motion_px);
         let finest_variational = if stats.warm {
             cfg.warm_finest_variational_level
+        } else if large_motion {
+            cfg.finest_variational_level.max(1)
         } else {
             cfg.finest_variational_level
         };
