@@ -6,8 +6,18 @@
 //! from their photometric residual, and a variational step (brightness and
 //! gradient constancy, robust smoothness) refines the field. Cold calls seed
 //! the pyramid from feature matches and homographies so displacements of
-//! hundreds of pixels are in reach; warm calls start from the caller's prior at
-//! a fine level.
+//! hundreds of pixels are in reach, then correct the seed level by level
+//! (start level down to level 1) with a one-dimensional search along each
+//! patch's epipolar line, from the fundamental matrix of the matches; warm
+//! calls start from the caller's prior at a fine level.
+//!
+//! On the initial-goal pairs of the training scenes most of the remaining
+//! error sits on surfaces without usable matches (textureless walls and
+//! carpets, periodic stripes, floors close to the camera whose flow is
+//! strongly foreshortened), where the seed is extrapolated from elsewhere.
+//! More matches do not help there: a guided second matching round (window
+//! around the seed's prediction, epipolar band) doubled the inliers without
+//! lowering the training EPE.
 
 use std::time::Instant;
 
@@ -39,6 +49,8 @@ const CONVERGED_STEP_PX: f32 = 0.05;
 const DENSIFY_RESIDUAL_FLOOR: f32 = 1.0;
 /// Box filter of the photometric residual used for validity (taps).
 const RESIDUAL_BOX: [f32; 5] = [0.2; 5];
+/// The line search always tries at least this far on each side (px of the level).
+const MIN_LINE_RANGE_PX: f32 = 2.0;
 /// Holes in a warm start with less than this normalised-convolution weight are filled.
 const MIN_WARM_WEIGHT: f32 = 1e-3;
 
@@ -140,6 +152,9 @@ pub struct DisConfig {
     /// Offsets on each side at the levels below the start, which only
     /// correct the coarser level's choice (px of the level). Default 6.
     pub epipolar_refine_range_px: f32,
+    /// The line search range is also capped at this multiple of the median
+    /// inlier match motion. Default 1.
+    pub epipolar_range_motion_factor: f32,
     /// Cost (1 - ZNCC) per px of the level of moving along the line. Default 0.005.
     pub epipolar_prior_weight: f32,
     /// Weight of each grid neighbour's costs in the aggregation. Default 0.5.
@@ -205,6 +220,7 @@ impl Default for DisConfig {
             finest_epipolar_level: 1,
             epipolar_range_px: 16.0,
             epipolar_refine_range_px: 6.0,
+            epipolar_range_motion_factor: 1.0,
             epipolar_prior_weight: 0.005,
             epipolar_neighbour_weight: 0.5,
             epipolar_min_motion_px: 8.0,
@@ -253,6 +269,10 @@ impl DisConfig {
             ("search_min_variance", self.search_min_variance),
             ("epipolar_range_px", self.epipolar_range_px),
             ("epipolar_refine_range_px", self.epipolar_refine_range_px),
+            (
+                "epipolar_range_motion_factor",
+                self.epipolar_range_motion_factor,
+            ),
             ("epipolar_prior_weight", self.epipolar_prior_weight),
             ("epipolar_neighbour_weight", self.epipolar_neighbour_weight),
             ("epipolar_min_motion_px", self.epipolar_min_motion_px),
@@ -1177,10 +1197,16 @@ impl FlowEstimator for DisFlow {
             });
             if let Some(ep) = line {
                 let t = Instant::now();
+                let motion = seed.as_ref().map_or(0.0, |s| s.median_motion_px);
+                // A seed is rarely off by more than the motion itself; a
+                // wider range only invites the wrong period of a repeated
+                // texture.
+                let by_motion = (cfg.epipolar_range_motion_factor * motion / (1u32 << l) as f32)
+                    .max(MIN_LINE_RANGE_PX);
                 let range = if l == start {
-                    cfg.epipolar_range_px
+                    cfg.epipolar_range_px.min(by_motion)
                 } else {
-                    cfg.epipolar_refine_range_px
+                    cfg.epipolar_refine_range_px.min(by_motion)
                 };
                 flow = line_stage(la, lb, l, &flow, ep, range, cfg);
                 stats.search_ms += ms_since(t);
