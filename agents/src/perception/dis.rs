@@ -1130,9 +1130,30 @@ impl FlowEstimator for DisFlow {
             Some(_) => cfg.pyramid_levels.min(cfg.warm_start_level + 1),
             None => cfg.pyramid_levels,
         };
+        // Warm calls process no level finer than these two.
+        let gradient_level = match warm_start {
+            Some(_) => cfg
+                .finest_patch_level
+                .min(cfg.warm_finest_variational_level),
+            None => 0,
+        };
         let (pa, pb) = rayon::join(
-            || Pyramid::build(&ga, levels, cfg.min_level_side_px),
-            || Pyramid::build(&gb, levels, cfg.min_level_side_px),
+            || {
+                Pyramid::build_with_gradients_from(
+                    &ga,
+                    levels,
+                    cfg.min_level_side_px,
+                    gradient_level,
+                )
+            },
+            || {
+                Pyramid::build_with_gradients_from(
+                    &gb,
+                    levels,
+                    cfg.min_level_side_px,
+                    gradient_level,
+                )
+            },
         );
         let coarsest = pa.levels.len() - 1;
         let mut stats = DisStats {

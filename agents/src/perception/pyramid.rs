@@ -248,6 +248,18 @@ impl Pyramid {
     /// Build `levels` levels (at least one); stops early when a level would be
     /// smaller than `min_size_px` on a side.
     pub fn build(base: &GreyImage, levels: usize, min_size_px: usize) -> Pyramid {
+        Self::build_with_gradients_from(base, levels, min_size_px, 0)
+    }
+
+    /// Like [`Pyramid::build`], but levels finer than `first_gradient_level`
+    /// get empty (0x0) gradients: a caller that never processes them saves
+    /// the work (a warm-started flow call never touches full resolution).
+    pub fn build_with_gradients_from(
+        base: &GreyImage,
+        levels: usize,
+        min_size_px: usize,
+        first_gradient_level: usize,
+    ) -> Pyramid {
         let mut images = vec![base.blur(&PRESMOOTH_KERNEL)];
         while images.len() < levels.max(1) {
             let Some(last) = images.last() else { break };
@@ -259,8 +271,16 @@ impl Pyramid {
         }
         let levels = images
             .into_iter()
-            .map(|image| {
-                let grad = image.gradients();
+            .enumerate()
+            .map(|(l, image)| {
+                let grad = if l >= first_gradient_level {
+                    image.gradients()
+                } else {
+                    Gradients {
+                        x: GreyImage::zeros(0, 0),
+                        y: GreyImage::zeros(0, 0),
+                    }
+                };
                 Level { image, grad }
             })
             .collect();
