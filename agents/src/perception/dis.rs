@@ -92,8 +92,13 @@ pub struct DisConfig {
     pub variational_gamma: f32,
     /// Variational brightness-constancy weight. Default 5.
     pub variational_delta: f32,
-    /// Variational linearisations per level. Default 1.
+    /// Variational linearisations per level on cold calls. Default 2: on
+    /// training pairs the second one lowered every case (near-goal 0.82 ->
+    /// 0.75 px, consecutive 0.23 -> 0.18 px).
     pub variational_outer_iterations: usize,
+    /// Variational linearisations per level on warm-started calls (their
+    /// prior is already close). Default 1.
+    pub warm_variational_outer_iterations: usize,
     /// Red-black SOR sweeps per linearisation. Default 5.
     pub variational_inner_iterations: usize,
     /// SOR relaxation factor. Default 1.6.
@@ -193,7 +198,8 @@ impl Default for DisConfig {
             variational_alpha: 10.0,
             variational_gamma: 10.0,
             variational_delta: 5.0,
-            variational_outer_iterations: 1,
+            variational_outer_iterations: 2,
+            warm_variational_outer_iterations: 1,
             variational_inner_iterations: 5,
             sor_omega: 1.6,
             use_features: true,
@@ -1190,7 +1196,11 @@ impl FlowEstimator for DisFlow {
             alpha: cfg.variational_alpha,
             gamma: cfg.variational_gamma,
             delta: cfg.variational_delta,
-            outer_iterations: cfg.variational_outer_iterations,
+            outer_iterations: if stats.warm {
+                cfg.warm_variational_outer_iterations
+            } else {
+                cfg.variational_outer_iterations
+            },
             inner_iterations: cfg.variational_inner_iterations,
             omega: cfg.sor_omega,
         };
