@@ -6,8 +6,18 @@
 //! from their photometric residual, and a variational step (brightness and
 //! gradient constancy, robust smoothness) refines the field. Cold calls seed
 //! the pyramid from feature matches and homographies so displacements of
-//! hundreds of pixels are in reach; warm calls start from the caller's prior at
-//! a fine level.
+//! hundreds of pixels are in reach, then correct the seed level by level
+//! (start level down to level 1) with a one-dimensional search along each
+//! patch's epipolar line, from the fundamental matrix of the matches; warm
+//! calls start from the caller's prior at a fine level.
+//!
+//! On the initial-goal pairs of the training scenes most of the remaining
+//! error sits on surfaces without usable matches (textureless walls and
+//! carpets, periodic stripes, floors close to the camera whose flow is
+//! strongly foreshortened), where the seed is extrapolated from elsewhere.
+//! More matches do not help there: a guided second matching round (window
+//! around the seed's prediction, epipolar band) doubled the inliers without
+//! lowering the training EPE.
 
 use std::time::Instant;
 
@@ -20,6 +30,7 @@ use super::features::{self, FeatureParams};
 use super::pyramid::{
     FlowImage, GreyImage, Level, Pyramid, ROWS_PER_CHUNK, Tap, fast_floor, upsample_flow,
 };
+use super::search;
 use super::variational::{self, Hessians, VariationalParams};
 use super::{FlowEstimate, FlowEstimator, PerceptionError};
 
@@ -38,6 +49,8 @@ const CONVERGED_STEP_PX: f32 = 0.05;
 const DENSIFY_RESIDUAL_FLOOR: f32 = 1.0;
 /// Box filter of the photometric residual used for validity (taps).
 const RESIDUAL_BOX: [f32; 5] = [0.2; 5];
+/// The line search always tries at least this far on each side (px of the level).
+const MIN_LINE_RANGE_PX: f32 = 2.0;
 /// Holes in a warm start with less than this normalised-convolution weight are filled.
 const MIN_WARM_WEIGHT: f32 = 1e-3;
 
@@ -64,6 +77,12 @@ pub struct DisConfig {
     /// Default 0 (full resolution). Below the finer of the finest patch and
     /// variational levels the flow is upsampled bilinearly.
     pub finest_variational_level: usize,
+    /// Cold calls whose median inlier match moved further than this (full-
+    /// resolution px) stop the variational refinement at level 1: their
+    /// errors are pixels, not tenths, and full resolution costs a fifth of
+    /// the call (on training pairs it changed the initial-goal EPE by
+    /// 0.1 px). Near-goal pairs move ~15-25 px. Default 32.
+    pub full_resolution_max_motion_px: f32,
     /// Finest variational level of warm-started calls. Default 1: half
     /// resolution keeps servoing steps cheap.
     pub warm_finest_variational_level: usize,
@@ -73,8 +92,13 @@ pub struct DisConfig {
     pub variational_gamma: f32,
     /// Variational brightness-constancy weight. Default 5.
     pub variational_delta: f32,
-    /// Variational linearisations per level. Default 1.
+    /// Variational linearisations per level on cold calls. Default 2: on
+    /// training pairs the second one lowered every case (near-goal 0.82 ->
+    /// 0.75 px, consecutive 0.23 -> 0.18 px).
     pub variational_outer_iterations: usize,
+    /// Variational linearisations per level on warm-started calls (their
+    /// prior is already close). Default 1.
+    pub warm_variational_outer_iterations: usize,
     /// Red-black SOR sweeps per linearisation. Default 5.
     pub variational_inner_iterations: usize,
     /// SOR relaxation factor. Default 1.6.
@@ -106,6 +130,51 @@ pub struct DisConfig {
     pub densify_distance_floor_px: f32,
     /// Level at which a feature-seeded cold call starts the pyramid. Default 3.
     pub feature_start_level: usize,
+    /// Run the dense candidate search on cold calls. Default false: on
+    /// training pairs it gained nothing over the epipolar line search.
+    pub search: bool,
+    /// Finest level of the candidate search (it runs from the start level
+    /// down to this one, before the patch alignment). Default 2.
+    pub finest_search_level: usize,
+    /// Propagation and random-search rounds per level. Default 8.
+    pub search_iterations: usize,
+    /// First random-search radius (px of the level). Default 4.
+    pub search_radius_px: f32,
+    /// Cost (1 - ZNCC) per px of the level of leaving the seed. Default 0.05.
+    pub search_prior_weight: f32,
+    /// Templates with less grey variance keep their seed (grey^2). Default 1.
+    pub search_min_variance: f32,
+    /// Nearest feature matches whose displacement each patch tries. Default 8.
+    pub search_match_candidates: usize,
+    /// Run the epipolar line search on cold calls. Default true.
+    pub epipolar_search: bool,
+    /// Finest level of the line search (it runs from the start level down
+    /// to this one, before the candidate search). Default 1.
+    pub finest_epipolar_level: usize,
+    /// Offsets tried on each side of the seed along the line (px of the
+    /// level, one per px). Default 16.
+    pub epipolar_range_px: f32,
+    /// Offsets on each side at the levels below the start, which only
+    /// correct the coarser level's choice (px of the level). Default 6.
+    pub epipolar_refine_range_px: f32,
+    /// The line search range is also capped at this multiple of the median
+    /// inlier match motion. Default 1.
+    pub epipolar_range_motion_factor: f32,
+    /// Cost (1 - ZNCC) per px of the level of moving along the line. Default 0.005.
+    pub epipolar_prior_weight: f32,
+    /// Weight of each grid neighbour's costs in the aggregation. Default 0.5.
+    pub epipolar_neighbour_weight: f32,
+    /// The line search runs only when the median inlier match moved at
+    /// least this far (full-resolution px): small motions give a poorly
+    /// conditioned fundamental matrix and need no search. Default 8.
+    pub epipolar_min_motion_px: f32,
+    /// Compare patches under the seed field's local affine deformation
+    /// (rotation, scale change) rather than as translations. Default true.
+    pub search_affine: bool,
+    /// Draw candidates from every putative match (outliers lose on cost),
+    /// not only from the epipolar inliers. Default false: on training pairs
+    /// the outliers won too often.
+    pub search_all_matches: bool,
     /// Level at which a warm-started call starts the pyramid. Default 1.
     pub warm_start_level: usize,
     /// Photometric residual (grey levels 0..255, 5x5 box-averaged) at which
@@ -124,11 +193,13 @@ impl Default for DisConfig {
             normalize_patch_mean: true,
             finest_patch_level: 1,
             finest_variational_level: 0,
+            full_resolution_max_motion_px: 32.0,
             warm_finest_variational_level: 1,
             variational_alpha: 10.0,
             variational_gamma: 10.0,
             variational_delta: 5.0,
-            variational_outer_iterations: 1,
+            variational_outer_iterations: 2,
+            warm_variational_outer_iterations: 1,
             variational_inner_iterations: 5,
             sor_omega: 1.6,
             use_features: true,
@@ -144,6 +215,23 @@ impl Default for DisConfig {
             densify_neighbours: 6,
             densify_distance_floor_px: 16.0,
             feature_start_level: 3,
+            search: false,
+            finest_search_level: 2,
+            search_iterations: 8,
+            search_radius_px: 4.0,
+            search_prior_weight: 0.05,
+            search_min_variance: 1.0,
+            search_match_candidates: 8,
+            epipolar_search: true,
+            finest_epipolar_level: 1,
+            epipolar_range_px: 16.0,
+            epipolar_refine_range_px: 6.0,
+            epipolar_range_motion_factor: 1.0,
+            epipolar_prior_weight: 0.005,
+            epipolar_neighbour_weight: 0.5,
+            epipolar_min_motion_px: 8.0,
+            search_affine: true,
+            search_all_matches: false,
             warm_start_level: 1,
             residual_threshold_grey: 20.0,
         }
@@ -182,6 +270,22 @@ impl DisConfig {
             ("fundamental_threshold_px", self.fundamental_threshold_px),
             ("densify_distance_floor_px", self.densify_distance_floor_px),
             ("residual_threshold_grey", self.residual_threshold_grey),
+            ("search_radius_px", self.search_radius_px),
+            ("search_prior_weight", self.search_prior_weight),
+            ("search_min_variance", self.search_min_variance),
+            ("epipolar_range_px", self.epipolar_range_px),
+            ("epipolar_refine_range_px", self.epipolar_refine_range_px),
+            (
+                "epipolar_range_motion_factor",
+                self.epipolar_range_motion_factor,
+            ),
+            ("epipolar_prior_weight", self.epipolar_prior_weight),
+            ("epipolar_neighbour_weight", self.epipolar_neighbour_weight),
+            ("epipolar_min_motion_px", self.epipolar_min_motion_px),
+            (
+                "full_resolution_max_motion_px",
+                self.full_resolution_max_motion_px,
+            ),
             ("feature_contrast_grey", self.feature_contrast_grey),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -221,6 +325,8 @@ pub struct DisStats {
     pub detect_ms: f64,
     /// Of which descriptor matching (ms).
     pub match_ms: f64,
+    /// Wall time of the dense candidate searches (ms).
+    pub search_ms: f64,
     /// Wall time of the patch searches and their densification (ms).
     pub patch_ms: f64,
     /// Wall time of the variational refinements (ms).
@@ -378,7 +484,14 @@ struct PatchResult {
 /// Sample a `size x size` patch of `img` at integer origin plus a displacement.
 /// The fractional part is the same for every pixel, so the bilinear weights are
 /// computed once.
-fn sample_patch(img: &GreyImage, ox: usize, oy: usize, d: [f32; 2], size: usize, out: &mut [f32]) {
+pub(crate) fn sample_patch(
+    img: &GreyImage,
+    ox: usize,
+    oy: usize,
+    d: [f32; 2],
+    size: usize,
+    out: &mut [f32],
+) {
     let sx = ox as f32 + d[0];
     let sy = oy as f32 + d[1];
     let fx0 = fast_floor(sx);
@@ -534,44 +647,88 @@ impl PatchBuffers {
 /// and the summed iteration count.
 fn patch_stage(a: &Level, b: &Level, init: &FlowImage, cfg: &DisConfig) -> (FlowImage, u64) {
     let (w, h) = (a.image.width, a.image.height);
-    let size = cfg.patch_size_px.min(w).min(h);
-    let xs = patch_origins(w, size, cfg.patch_stride_px);
-    let ys = patch_origins(h, size, cfg.patch_stride_px);
+    let grid = PatchGrid::of(w, h, cfg);
+    let size = grid.size;
     let half = 0.5 * (size as f32 - 1.0);
     let local_cfg = DisConfig {
         patch_size_px: size,
         ..cfg.clone()
     };
     let n = size * size;
-    let nx = xs.len();
-    let mut patches = vec![PatchResult::default(); nx * ys.len()];
-    // Raw residual of every patch pixel at the patch's final displacement,
-    // for the densification weights (constant-fraction sampling is cheap).
-    let mut residuals = vec![0.0f32; nx * ys.len() * n];
+    let nx = grid.xs.len();
+    let mut patches = vec![PatchResult::default(); nx * grid.ys.len()];
     patches
         .par_chunks_mut(nx)
-        .zip(residuals.par_chunks_mut(nx * n))
-        .zip(ys.par_iter())
-        .for_each(|((row, res_row), &oy)| {
+        .zip(grid.ys.par_iter())
+        .for_each(|(row, &oy)| {
             let mut buf = PatchBuffers::new(n);
-            for ((p, res), &ox) in row.iter_mut().zip(res_row.chunks_mut(n)).zip(xs.iter()) {
-                let cx = ox as f32 + half;
-                let cy = oy as f32 + half;
-                let tap = Tap::new(w, h, cx, cy);
+            for (p, &ox) in row.iter_mut().zip(grid.xs.iter()) {
+                let tap = Tap::new(w, h, ox as f32 + half, oy as f32 + half);
                 let start = [tap.apply(&init.u), tap.apply(&init.v)];
                 *p = align_patch(a, &b.image, ox, oy, start, &local_cfg, &mut buf);
-                sample_patch(&b.image, ox, oy, p.flow, size, res);
+            }
+        });
+    let iterations: u64 = patches.iter().map(|p| u64::from(p.iterations)).sum();
+    let flows: Vec<[f32; 2]> = patches.iter().map(|p| p.flow).collect();
+    (
+        blend_patches(&a.image, &b.image, init, &grid, &flows),
+        iterations,
+    )
+}
+
+/// Patch origins of one level.
+struct PatchGrid {
+    xs: Vec<usize>,
+    ys: Vec<usize>,
+    size: usize,
+}
+
+impl PatchGrid {
+    fn of(w: usize, h: usize, cfg: &DisConfig) -> PatchGrid {
+        let size = cfg.patch_size_px.min(w).min(h);
+        PatchGrid {
+            xs: patch_origins(w, size, cfg.patch_stride_px),
+            ys: patch_origins(h, size, cfg.patch_stride_px),
+            size,
+        }
+    }
+}
+
+/// Blend per-patch displacements into a dense field: every pixel averages the
+/// patches covering it, weighted by `1 / max(1, |residual|)` of that pixel
+/// under each patch's displacement (a patch straddling a depth edge is
+/// trusted only on the side it fits).
+fn blend_patches(
+    a: &GreyImage,
+    b: &GreyImage,
+    init: &FlowImage,
+    grid: &PatchGrid,
+    flows: &[[f32; 2]],
+) -> FlowImage {
+    let (w, h) = (a.width, a.height);
+    let (xs, ys, size) = (&grid.xs, &grid.ys, grid.size);
+    let n = size * size;
+    let nx = xs.len();
+    // Raw residual of every patch pixel at the patch's final displacement
+    // (constant-fraction sampling is cheap).
+    let mut residuals = vec![0.0f32; nx * ys.len() * n];
+    residuals
+        .par_chunks_mut(nx * n)
+        .zip(ys.par_iter())
+        .zip(flows.par_chunks(nx))
+        .for_each(|((res_row, &oy), frow)| {
+            for ((res, &ox), f) in res_row.chunks_mut(n).zip(xs.iter()).zip(frow) {
+                sample_patch(b, ox, oy, *f, size, res);
                 for ky in 0..size {
-                    let src = &a.image.data[(oy + ky) * w + ox..(oy + ky) * w + ox + size];
+                    let src = &a.data[(oy + ky) * w + ox..(oy + ky) * w + ox + size];
                     for (r, t) in res[ky * size..(ky + 1) * size].iter_mut().zip(src) {
                         *r -= t;
                     }
                 }
             }
         });
-    let iterations: u64 = patches.iter().map(|p| u64::from(p.iterations)).sum();
-    let cover_x = coverage(&xs, size, w);
-    let cover_y = coverage(&ys, size, h);
+    let cover_x = coverage(xs, size, w);
+    let cover_y = coverage(ys, size, h);
     let mut out = FlowImage::zeros(w, h);
     out.u
         .data
@@ -588,7 +745,7 @@ fn patch_stage(a: &Level, b: &Level, init: &FlowImage, cfg: &DisConfig) -> (Flow
                     for (py, &oy) in ys.iter().enumerate().take(yhi).skip(ylo) {
                         for (px, &ox) in xs.iter().enumerate().take(xhi).skip(xlo) {
                             let pi = py * nx + px;
-                            let f = patches[pi].flow;
+                            let f = flows[pi];
                             let k = (y - oy) * size + (x - ox);
                             let r = residuals[pi * n + k];
                             let wgt = 1.0 / r.abs().max(DENSIFY_RESIDUAL_FLOOR);
@@ -608,7 +765,7 @@ fn patch_stage(a: &Level, b: &Level, init: &FlowImage, cfg: &DisConfig) -> (Flow
                 }
             }
         });
-    (out, iterations)
+    out
 }
 
 /// Bring a full-resolution warm start down to `level` by normalised
@@ -662,6 +819,20 @@ fn feature_params(cfg: &DisConfig) -> FeatureParams {
     }
 }
 
+/// What the feature stage found: the densified seed and the matches and plane
+/// models the candidate search draws from.
+struct FeatureSeed {
+    /// The densified seed at the start level.
+    flow: FlowImage,
+    /// The epipolar geometry of the inlier matches, when it was estimated.
+    epipolar: Option<densify::Epipolar>,
+    /// Median displacement of the inlier matches (full-resolution px).
+    median_motion_px: f32,
+    /// Candidate sources: every putative match, or only the epipolar inliers.
+    matches: Vec<features::Match>,
+    models: densify::MatchModels,
+}
+
 /// The feature-seeded initial field at `level`, or `None` when matching failed.
 fn feature_init(
     pa: &Pyramid,
@@ -669,7 +840,7 @@ fn feature_init(
     level: usize,
     cfg: &DisConfig,
     stats: &mut DisStats,
-) -> Option<FlowImage> {
+) -> Option<FeatureSeed> {
     let fp = feature_params(cfg);
     let t = Instant::now();
     let (ka, kb) = rayon::join(
@@ -679,9 +850,9 @@ fn feature_init(
     stats.detect_ms = ms_since(t);
     stats.keypoints = [ka.len(), kb.len()];
     let t = Instant::now();
-    let matches = features::match_keypoints(&ka, &kb, &fp);
+    let putative = features::match_keypoints(&ka, &kb, &fp);
     stats.match_ms = ms_since(t);
-    stats.matches = matches.len();
+    stats.matches = putative.len();
     let dp = DensifyParams {
         ransac_iterations: cfg.ransac_iterations,
         ransac_threshold_px: cfg.ransac_threshold_px,
@@ -692,16 +863,197 @@ fn feature_init(
         distance_floor_px: cfg.densify_distance_floor_px,
     };
     let base = &pa.levels[0].image;
-    let keep = densify::epipolar_inliers(&matches, base.width, base.height, &dp);
-    let matches: Vec<_> = keep
+    let (keep, epipolar) = densify::epipolar_inliers(&putative, base.width, base.height, &dp);
+    let inliers: Vec<_> = keep
         .iter()
-        .filter_map(|&i| matches.get(i).copied())
+        .filter_map(|&i| putative.get(i).copied())
         .collect();
-    let mm = densify::fit_models(&matches, base.width, base.height, &dp);
-    stats.models = mm.models.len();
-    stats.inlier_matches = mm.labelled.len();
+    let models = densify::fit_models(&inliers, base.width, base.height, &dp);
+    stats.models = models.models.len();
+    stats.inlier_matches = models.labelled.len();
     let lvl = &pa.levels[level].image;
-    densify::densify(&mm, level, lvl.width, lvl.height, &dp)
+    let flow = densify::densify(&models, level, lvl.width, lvl.height, &dp)?;
+    let mut motion: Vec<f32> = inliers
+        .iter()
+        .map(|m| ((m.b[0] - m.a[0]).powi(2) + (m.b[1] - m.a[1]).powi(2)).sqrt())
+        .collect();
+    motion.sort_by(f32::total_cmp);
+    let median_motion_px = motion.get(motion.len() / 2).copied().unwrap_or(0.0);
+    Some(FeatureSeed {
+        flow,
+        epipolar,
+        median_motion_px,
+        matches: if cfg.search_all_matches {
+            putative
+        } else {
+            inliers
+        },
+        models,
+    })
+}
+
+/// Local Jacobian `[du/dx, du/dy, dv/dx, dv/dy]` of `flow` at `(cx, cy)`, by
+/// central differences over `half` px.
+fn seed_jacobian(flow: &FlowImage, cx: f32, cy: f32, half: f32) -> [f32; 4] {
+    let (w, h) = (flow.width(), flow.height());
+    let at = |x: f32, y: f32| {
+        let t = Tap::new(w, h, x, y);
+        [t.apply(&flow.u), t.apply(&flow.v)]
+    };
+    let (l, r) = (at(cx - half, cy), at(cx + half, cy));
+    let (u, d) = (at(cx, cy - half), at(cx, cy + half));
+    let s = 0.5 / half.max(0.5);
+    [
+        s * (r[0] - l[0]),
+        s * (d[0] - u[0]),
+        s * (r[1] - l[1]),
+        s * (d[1] - u[1]),
+    ]
+}
+
+/// Epipolar line search on one level (cold calls): see [`search::line_search`].
+fn line_stage(
+    a: &Level,
+    b: &Level,
+    level: usize,
+    init: &FlowImage,
+    epipolar: &densify::Epipolar,
+    range_px: f32,
+    cfg: &DisConfig,
+) -> FlowImage {
+    let (w, h) = (a.image.width, a.image.height);
+    let grid = PatchGrid::of(w, h, cfg);
+    let half = 0.5 * (grid.size as f32 - 1.0);
+    let scale = (1u32 << level) as f32;
+    let offset = 0.5 * (scale - 1.0);
+    let mut patches = Vec::with_capacity(grid.xs.len() * grid.ys.len());
+    for &oy in &grid.ys {
+        for &ox in &grid.xs {
+            let (cx, cy) = (ox as f32 + half, oy as f32 + half);
+            let tap = Tap::new(w, h, cx, cy);
+            let seed = [tap.apply(&init.u), tap.apply(&init.v)];
+            let p = [
+                f64::from(scale * cx + offset),
+                f64::from(scale * cy + offset),
+            ];
+            let q = [
+                p[0] + f64::from(scale * seed[0]),
+                p[1] + f64::from(scale * seed[1]),
+            ];
+            let (start, dir) = match epipolar.line(p, q) {
+                Some((foot, dir)) => (
+                    [
+                        ((foot[0] - p[0]) / f64::from(scale)) as f32,
+                        ((foot[1] - p[1]) / f64::from(scale)) as f32,
+                    ],
+                    Some([dir[0] as f32, dir[1] as f32]),
+                ),
+                None => (seed, None),
+            };
+            patches.push(search::LinePatch {
+                ox,
+                oy,
+                start,
+                dir,
+                jacobian: cfg.search_affine.then(|| seed_jacobian(init, cx, cy, half)),
+            });
+        }
+    }
+    let params = search::LineParams {
+        range_px,
+        prior_weight: cfg.epipolar_prior_weight,
+        min_variance: cfg.search_min_variance,
+        neighbour_weight: cfg.epipolar_neighbour_weight,
+    };
+    let flows = search::line_search(
+        &a.image,
+        &b.image,
+        &patches,
+        grid.xs.len(),
+        grid.size,
+        &params,
+    );
+    blend_patches(&a.image, &b.image, init, &grid, &flows)
+}
+
+/// Candidate search on one level (cold calls): see [`search`].
+fn search_stage(
+    a: &Level,
+    b: &Level,
+    level: usize,
+    init: &FlowImage,
+    matches: &[features::Match],
+    models: &densify::MatchModels,
+    cfg: &DisConfig,
+) -> FlowImage {
+    let (w, h) = (a.image.width, a.image.height);
+    let grid = PatchGrid::of(w, h, cfg);
+    let half = 0.5 * (grid.size as f32 - 1.0);
+    let scale = (1u32 << level) as f32;
+    let offset = 0.5 * (scale - 1.0);
+    let k = cfg.search_match_candidates;
+    let mut nearest: Vec<(f32, usize)> = Vec::with_capacity(matches.len());
+    let mut patches = Vec::with_capacity(grid.xs.len() * grid.ys.len());
+    for &oy in &grid.ys {
+        for &ox in &grid.xs {
+            let (cx, cy) = (ox as f32 + half, oy as f32 + half);
+            let tap = Tap::new(w, h, cx, cy);
+            let start = [tap.apply(&init.u), tap.apply(&init.v)];
+            // Full-resolution position of the patch centre.
+            let p = [scale * cx + offset, scale * cy + offset];
+            nearest.clear();
+            nearest.extend(
+                matches
+                    .iter()
+                    .enumerate()
+                    .map(|(i, m)| ((m.a[0] - p[0]).powi(2) + (m.a[1] - p[1]).powi(2), i)),
+            );
+            let kk = k.min(nearest.len());
+            if kk > 0 && kk < nearest.len() {
+                nearest
+                    .select_nth_unstable_by(kk - 1, |x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+            }
+            let mut candidates: Vec<[f32; 2]> = nearest[..kk]
+                .iter()
+                .map(|&(_, i)| {
+                    let m = &matches[i];
+                    [(m.b[0] - m.a[0]) / scale, (m.b[1] - m.a[1]) / scale]
+                })
+                .collect();
+            let pf = [f64::from(p[0]), f64::from(p[1])];
+            candidates.extend((0..models.models.len()).filter_map(|m| {
+                let q = models.predict(m, pf)?;
+                Some([
+                    ((q[0] - pf[0]) / f64::from(scale)) as f32,
+                    ((q[1] - pf[1]) / f64::from(scale)) as f32,
+                ])
+            }));
+            candidates.push([0.0, 0.0]);
+            let jacobian = cfg.search_affine.then(|| seed_jacobian(init, cx, cy, half));
+            patches.push(search::SearchPatch {
+                ox,
+                oy,
+                seed: start,
+                jacobian,
+                candidates,
+            });
+        }
+    }
+    let params = search::SearchParams {
+        iterations: cfg.search_iterations,
+        radius_px: cfg.search_radius_px,
+        prior_weight: cfg.search_prior_weight,
+        min_variance: cfg.search_min_variance,
+    };
+    let flows = search::search(
+        &a.image,
+        &b.image,
+        &patches,
+        grid.xs.len(),
+        grid.size,
+        &params,
+    );
+    blend_patches(&a.image, &b.image, init, &grid, &flows)
 }
 
 /// Photometric confidence at the processing level: `1 / (1 + (r / r0)^2)` of
@@ -784,9 +1136,30 @@ impl FlowEstimator for DisFlow {
             Some(_) => cfg.pyramid_levels.min(cfg.warm_start_level + 1),
             None => cfg.pyramid_levels,
         };
+        // Warm calls process no level finer than these two.
+        let gradient_level = match warm_start {
+            Some(_) => cfg
+                .finest_patch_level
+                .min(cfg.warm_finest_variational_level),
+            None => 0,
+        };
         let (pa, pb) = rayon::join(
-            || Pyramid::build(&ga, levels, cfg.min_level_side_px),
-            || Pyramid::build(&gb, levels, cfg.min_level_side_px),
+            || {
+                Pyramid::build_with_gradients_from(
+                    &ga,
+                    levels,
+                    cfg.min_level_side_px,
+                    gradient_level,
+                )
+            },
+            || {
+                Pyramid::build_with_gradients_from(
+                    &gb,
+                    levels,
+                    cfg.min_level_side_px,
+                    gradient_level,
+                )
+            },
         );
         let coarsest = pa.levels.len() - 1;
         let mut stats = DisStats {
@@ -794,6 +1167,7 @@ impl FlowEstimator for DisFlow {
             ..DisStats::default()
         };
         let t = Instant::now();
+        let mut seed = None;
         let (start, mut flow) = match warm_start {
             Some(warm) => {
                 let l = cfg.warm_start_level.min(coarsest);
@@ -801,16 +1175,19 @@ impl FlowEstimator for DisFlow {
                 (l, warm_to_level(warm, l))
             }
             None => {
-                let seeded = if cfg.use_features {
-                    let l = cfg.feature_start_level.min(coarsest);
-                    feature_init(&pa, &pb, l, cfg, &mut stats).map(|f| (l, f))
+                let l = cfg.feature_start_level.min(coarsest);
+                seed = if cfg.use_features {
+                    feature_init(&pa, &pb, l, cfg, &mut stats)
                 } else {
                     None
                 };
-                seeded.unwrap_or_else(|| {
-                    let lvl = &pa.levels[coarsest].image;
-                    (coarsest, FlowImage::zeros(lvl.width, lvl.height))
-                })
+                match &seed {
+                    Some(s) => (l, s.flow.clone()),
+                    None => {
+                        let lvl = &pa.levels[coarsest].image;
+                        (coarsest, FlowImage::zeros(lvl.width, lvl.height))
+                    }
+                }
             }
         };
         stats.start_level = start;
@@ -819,12 +1196,21 @@ impl FlowEstimator for DisFlow {
             alpha: cfg.variational_alpha,
             gamma: cfg.variational_gamma,
             delta: cfg.variational_delta,
-            outer_iterations: cfg.variational_outer_iterations,
+            outer_iterations: if stats.warm {
+                cfg.warm_variational_outer_iterations
+            } else {
+                cfg.variational_outer_iterations
+            },
             inner_iterations: cfg.variational_inner_iterations,
             omega: cfg.sor_omega,
         };
+        let large_motion = seed
+            .as_ref()
+            .is_some_and(|s| s.median_motion_px > cfg.full_resolution_max_motion_px);
         let finest_variational = if stats.warm {
             cfg.warm_finest_variational_level
+        } else if large_motion {
+            cfg.finest_variational_level.max(1)
         } else {
             cfg.finest_variational_level
         };
@@ -833,6 +1219,36 @@ impl FlowEstimator for DisFlow {
             let (la, lb) = (&pa.levels[l], &pb.levels[l]);
             if l < start {
                 flow = upsample_flow(&flow, la.image.width, la.image.height);
+            }
+            let line = seed.as_ref().and_then(|sd| {
+                let wanted = cfg.epipolar_search
+                    && l >= cfg.finest_epipolar_level
+                    && sd.median_motion_px >= cfg.epipolar_min_motion_px;
+                sd.epipolar.as_ref().filter(|_| wanted)
+            });
+            if let Some(ep) = line {
+                let t = Instant::now();
+                let motion = seed.as_ref().map_or(0.0, |s| s.median_motion_px);
+                // A seed is rarely off by more than the motion itself; a
+                // wider range only invites the wrong period of a repeated
+                // texture.
+                let by_motion = (cfg.epipolar_range_motion_factor * motion / (1u32 << l) as f32)
+                    .max(MIN_LINE_RANGE_PX);
+                let range = if l == start {
+                    cfg.epipolar_range_px.min(by_motion)
+                } else {
+                    cfg.epipolar_refine_range_px.min(by_motion)
+                };
+                flow = line_stage(la, lb, l, &flow, ep, range, cfg);
+                stats.search_ms += ms_since(t);
+            }
+            if let Some(sd) = seed
+                .as_ref()
+                .filter(|_| cfg.search && l >= cfg.finest_search_level)
+            {
+                let t = Instant::now();
+                flow = search_stage(la, lb, l, &flow, &sd.matches, &sd.models, cfg);
+                stats.search_ms += ms_since(t);
             }
             if l >= cfg.finest_patch_level {
                 let t = Instant::now();
