@@ -16,7 +16,10 @@
 //!    metric depth `z = 1 / (sum lambda_i / z)` and the perspective-correct
 //!    texture coordinates; the mip level comes from their analytic screen
 //!    derivatives, evaluated on the triangle's plane at fixed anchor columns
-//!    (every 8) and interpolated linearly in between.
+//!    (every 8) and interpolated linearly in between. The plane arithmetic
+//!    runs four pixels at a time (f64x4 with AVX2, or the identical scalar
+//!    code) into row buffers; the texture fetches then run pixel by pixel,
+//!    reading one mip level directly when the run's level of detail allows.
 //!
 //! # Guarantees
 //! - **Near plane**: points closer than [`NEAR_PLANE_M`] are not drawn (per
@@ -41,6 +44,7 @@
 //! - **Determinism**: the image does not depend on the thread count (rows are
 //!   split into bands; every pixel's computation is the same in any band).
 
+mod lanes;
 mod sampler;
 
 use mpcvs_scenes::Scene;
@@ -48,7 +52,10 @@ use nalgebra::{Isometry3, Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::{DepthImage, EnvError, Intrinsics, RgbImage};
-use sampler::{Sampler, log2_approx, to_rgb8, wrap_unit};
+#[cfg(target_arch = "x86_64")]
+use lanes::Avx2;
+use lanes::{Block, BlockOut, BlockTaps, LANES as SHADE_LANES, Lanes, LodRamp, RowPlanes, Scalar};
+use sampler::{Plan, Sampler, fetch, lerp, log2_approx, to_rgb8, wrap_unit};
 
 /// Distance of the near clipping plane, metres.
 pub const NEAR_PLANE_M: f64 = 0.02;
@@ -84,10 +91,53 @@ const BAND_ROWS_MIN: usize = 16;
 /// Colour of pixels that see nothing.
 const BACKGROUND_RGB: [u8; 3] = [0, 0, 0];
 
+/// Depth of a pixel in the resolve pass's row buffer that shows nothing (no
+/// triangle, or its plane behind the camera there); real depths are `>= 0`.
+const NO_PIXEL: f32 = -1.0;
+
+// Blocks start at multiples of their width, so each lies between two LOD
+// anchors (see `LANE_ALONG`).
+const _: () = assert!(LOD_ANCHOR_PX == 2 * SHADE_LANES);
+
+/// Per-thread buffers, reused across frames (fresh megabyte buffers cost page
+/// faults).
+struct Scratch {
+    /// Visibility buffers: `1/z` and triangle id per pixel of a band.
+    inv_depth: Vec<f32>,
+    ids: Vec<u32>,
+    /// The resolve pass's buffers for one row.
+    row: RowScratch,
+}
+
+/// One row of the resolve pass, by column (padded to whole blocks): depth
+/// (or [`NO_PIXEL`]), wrapped texture coordinates and level of detail.
+struct RowScratch {
+    z: Vec<f32>,
+    fu: Vec<f32>,
+    fv: Vec<f32>,
+    lod: Vec<f32>,
+    /// Level of detail at the anchors of the current run, by anchor.
+    anchor_lod: Vec<f32>,
+    /// Per block, the footprints in the (up to two) mip levels the current
+    /// run reads.
+    taps: [Vec<BlockTaps>; 2],
+}
+
 thread_local! {
-    /// Per-thread visibility buffers (`1/z` and triangle id), reused across frames.
-    static SCRATCH: std::cell::RefCell<(Vec<f32>, Vec<u32>)> =
-        const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+    static SCRATCH: std::cell::RefCell<Scratch> = const {
+        std::cell::RefCell::new(Scratch {
+            inv_depth: Vec::new(),
+            ids: Vec::new(),
+            row: RowScratch {
+                z: Vec::new(),
+                fu: Vec::new(),
+                fv: Vec::new(),
+                lod: Vec::new(),
+                anchor_lod: Vec::new(),
+                taps: [Vec::new(), Vec::new()],
+            },
+        })
+    };
 }
 
 /// One rendered view.
@@ -308,14 +358,23 @@ impl Renderer {
             .for_each(|(band, ((rgb_band, depth_band), valid_band))| {
                 let row_first = band * band_rows;
                 let rows = depth_band.len() / width;
-                SCRATCH.with_borrow_mut(|(inv_depth, ids)| {
-                    // Reused per thread: fresh megabyte buffers cost page faults.
+                SCRATCH.with_borrow_mut(|scratch| {
                     // Padded for the last block of the last row.
                     let padded = rows * width + RASTER_LANES - 1;
-                    inv_depth.clear();
-                    inv_depth.resize(padded, 0.0);
-                    ids.clear();
-                    ids.resize(padded, NO_TRIANGLE);
+                    scratch.inv_depth.clear();
+                    scratch.inv_depth.resize(padded, 0.0);
+                    scratch.ids.clear();
+                    scratch.ids.resize(padded, NO_TRIANGLE);
+                    // Every entry is written before it is read.
+                    let row = &mut scratch.row;
+                    let row_len = width.next_multiple_of(SHADE_LANES);
+                    for buf in [&mut row.z, &mut row.fu, &mut row.fv, &mut row.lod] {
+                        buf.resize(row_len, 0.0);
+                    }
+                    row.anchor_lod.resize(width / LOD_ANCHOR_PX + 2, 0.0);
+                    for taps in &mut row.taps {
+                        taps.resize(row_len / SHADE_LANES, BlockTaps::default());
+                    }
                     let job = BandJob {
                         renderer: self,
                         raster: &raster,
@@ -324,13 +383,7 @@ impl Renderer {
                         rows,
                         width,
                     };
-                    job.run(
-                        inv_depth,
-                        ids,
-                        depth_band,
-                        valid_band,
-                        colour.then_some(rgb_band),
-                    );
+                    job.run(scratch, depth_band, valid_band, colour.then_some(rgb_band));
                 });
             });
         (rgb, depth)
@@ -380,15 +433,19 @@ impl Renderer {
 
     /// Depth, validity and colour of one band from its visibility buffer.
     /// Each row is walked in runs of pixels won by the same triangle, so the
-    /// triangle's constants and sampler are fetched once per run.
+    /// triangle's constants and sampler are fetched once per run; a run's
+    /// depth and texture coordinates go into `row` (see [`Run::shade`]) and
+    /// the row's depth and validity are written from there at the end.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn resolve_band(
+    fn resolve_band<L: Lanes>(
         &self,
+        lanes: L,
         shade: &[ShadeTri],
         row_first: usize,
         width: usize,
         ids: &[u32],
+        scratch: &mut RowScratch,
         depth_m: &mut [f32],
         valid: &mut [bool],
         mut rgb: Option<&mut [u8]>,
@@ -402,33 +459,33 @@ impl Renderer {
             let mut rgb_row = rgb
                 .as_deref_mut()
                 .and_then(|c| c.get_mut(3 * row * width..3 * (row + 1) * width));
+            scratch.z.fill(NO_PIXEL);
             let mut c0 = 0;
             while let Some(rest) = ids_row.get(c0..) {
                 let Some(&id) = rest.first() else {
                     break;
                 };
                 let c1 = c0 + rest.iter().position(|&x| x != id).unwrap_or(rest.len());
-                let runs = (depth_row.get_mut(c0..c1), valid_row.get_mut(c0..c1));
-                if let (Some(t), (Some(depth_run), Some(valid_run))) =
-                    (shade.get(id as usize), runs)
-                {
+                if let Some(t) = shade.get(id as usize) {
                     let run = Run {
                         tri: t,
                         v,
-                        col_first: c0,
+                        cols: c0..c1,
                     };
                     let sampler = self.samplers.get(t.material as usize);
-                    let rgb_run = rgb_row
-                        .as_deref_mut()
-                        .and_then(|c| c.get_mut(3 * c0..3 * c1));
-                    match (rgb_run, sampler) {
-                        (Some(rgb_run), Some(sampler)) => {
-                            run.shade(sampler, depth_run, valid_run, rgb_run);
+                    match (rgb_row.as_deref_mut(), sampler) {
+                        (Some(rgb_row), Some(sampler)) => {
+                            run.shade(lanes, sampler, scratch, rgb_row)
                         }
-                        _ => run.depth(depth_run, valid_run),
+                        _ => run.depth(lanes, &mut scratch.z),
                     }
                 }
                 c0 = c1;
+            }
+            for ((d, ok), &z) in depth_row.iter_mut().zip(valid_row).zip(&scratch.z) {
+                let seen = z >= 0.0;
+                *d = if seen { z } else { 0.0 };
+                *ok = seen;
             }
         }
     }
@@ -447,11 +504,11 @@ struct BandJob<'a> {
 impl BandJob<'_> {
     /// Runs the passes compiled for AVX2 where the CPU has it: the same
     /// source and IEEE operations (Rust never fuses them), so the same
-    /// pixels, in fewer instructions (three-operand forms, wider blends).
+    /// pixels, in fewer instructions (three-operand forms, wider blends,
+    /// and the resolve pass's block arithmetic in f64x4).
     fn run(
         &self,
-        inv_depth: &mut [f32],
-        ids: &mut [u32],
+        scratch: &mut Scratch,
         depth_m: &mut [f32],
         valid: &mut [bool],
         rgb: Option<&mut [u8]>,
@@ -459,34 +516,42 @@ impl BandJob<'_> {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked just above.
-            unsafe { self.run_avx2(inv_depth, ids, depth_m, valid, rgb) };
+            unsafe { self.run_avx2(scratch, depth_m, valid, rgb) };
             return;
         }
-        self.run_any(inv_depth, ids, depth_m, valid, rgb);
+        self.run_any(Scalar, scratch, depth_m, valid, rgb);
     }
 
+    /// # Safety
+    /// The CPU must support AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn run_avx2(
         &self,
-        inv_depth: &mut [f32],
-        ids: &mut [u32],
+        scratch: &mut Scratch,
         depth_m: &mut [f32],
         valid: &mut [bool],
         rgb: Option<&mut [u8]>,
     ) {
-        self.run_any(inv_depth, ids, depth_m, valid, rgb);
+        // SAFETY: this function's contract.
+        let lanes = unsafe { Avx2::new_unchecked() };
+        self.run_any(lanes, scratch, depth_m, valid, rgb);
     }
 
     #[inline(always)]
-    fn run_any(
+    fn run_any<L: Lanes>(
         &self,
-        inv_depth: &mut [f32],
-        ids: &mut [u32],
+        lanes: L,
+        scratch: &mut Scratch,
         depth_m: &mut [f32],
         valid: &mut [bool],
         rgb: Option<&mut [u8]>,
     ) {
+        let Scratch {
+            inv_depth,
+            ids,
+            row,
+        } = scratch;
         rasterise_band(
             self.raster,
             self.row_first,
@@ -496,14 +561,57 @@ impl BandJob<'_> {
             ids,
         );
         self.renderer.resolve_band(
+            lanes,
             self.shade,
             self.row_first,
             self.width,
             ids.get(..self.rows * self.width).unwrap_or_default(),
+            row,
             depth_m,
             valid,
             rgb,
         );
+    }
+}
+
+/// One pixel's entries in the row buffers.
+struct PixelRef<'a> {
+    row: &'a RowScratch,
+    /// Its block's footprints.
+    taps: [&'a BlockTaps; 2],
+    block: usize,
+    lane: usize,
+}
+
+impl PixelRef<'_> {
+    #[inline(always)]
+    fn at(&self, buf: &[f32]) -> f32 {
+        buf.get(self.block * SHADE_LANES + self.lane)
+            .copied()
+            .unwrap_or(0.0)
+    }
+
+    #[inline(always)]
+    fn fu(&self) -> f32 {
+        self.at(&self.row.fu)
+    }
+
+    #[inline(always)]
+    fn fv(&self) -> f32 {
+        self.at(&self.row.fv)
+    }
+
+    #[inline(always)]
+    fn lod(&self) -> f32 {
+        self.at(&self.row.lod)
+    }
+
+    /// The footprint in the `level`-th level of the run's plan.
+    #[inline(always)]
+    fn taps(&self, level: usize) -> (&[u32; 4], &[u32; 4]) {
+        let t = self.taps[level % 2];
+        let lane = self.lane % SHADE_LANES;
+        (&t.index[lane], &t.weight[lane])
     }
 }
 
@@ -512,26 +620,61 @@ struct Run<'a> {
     tri: &'a ShadeTri,
     /// Row centre, pixels.
     v: f64,
-    /// Column of the first pixel.
-    col_first: usize,
+    /// Columns of the run's pixels.
+    cols: std::ops::Range<usize>,
 }
 
+/// Positions of a block's lanes between its LOD anchors, for blocks starting
+/// on an anchor and halfway between two (exact: multiples of 1/8).
+const LANE_ALONG: [[f32; SHADE_LANES]; 2] = [[0.0, 0.125, 0.25, 0.375], [0.5, 0.625, 0.75, 0.875]];
+
 impl Run<'_> {
-    /// Exact metric depth of the run's pixels: `z = 1 / (1/z plane)` in f64.
-    /// The plane's row part is hoisted but the sum keeps its
-    /// `(a u + b v) + c` order, so depth is the same with or without colour.
     #[inline(always)]
-    fn depth(&self, depth_m: &mut [f32], valid: &mut [bool]) {
-        let w = &self.tri.inv_depth;
-        let bv = w[1] * self.v;
-        let mut u = self.col_first as f64 - 0.5;
-        for (d, ok) in depth_m.iter_mut().zip(valid) {
-            u += 1.0;
-            let inv_z = w[0] * u + bv + w[2];
-            // NaN fails the test too.
-            if inv_z > 0.0 {
-                *d = (1.0 / inv_z) as f32;
-                *ok = true;
+    fn planes(&self) -> RowPlanes {
+        let t = self.tri;
+        let (w, uz, vz) = (&t.inv_depth, &t.u_over_z, &t.v_over_z);
+        let v = self.v;
+        RowPlanes {
+            w_u: w[0],
+            w_v: w[1] * v,
+            w_c: w[2],
+            uz_u: uz[0],
+            uz_row: uz[1] * v + uz[2],
+            vz_u: vz[0],
+            vz_row: vz[1] * v + vz[2],
+            w_dv: w[1],
+            uz_dv: uz[1],
+            vz_dv: vz[1],
+        }
+    }
+
+    /// The blocks covering the run: their indices and which lanes are in it.
+    #[inline(always)]
+    fn blocks(&self) -> impl Iterator<Item = (usize, Block)> + use<> {
+        let cols = self.cols.clone();
+        let first = cols.start / SHADE_LANES;
+        let last = cols.end.div_ceil(SHADE_LANES);
+        (first..last).map(move |b| {
+            let c = b * SHADE_LANES;
+            let block = Block {
+                col: c as u32,
+                lo: cols.start.saturating_sub(c).min(SHADE_LANES) as i32,
+                hi: cols.end.saturating_sub(c).min(SHADE_LANES) as i32,
+            };
+            (b, block)
+        })
+    }
+
+    /// Exact metric depth of the run's pixels, `z = 1 / (1/z plane)` in f64,
+    /// into the row's depths ([`NO_PIXEL`] where the plane is behind the
+    /// camera). Four pixels at a time: lanes outside the run keep their value.
+    #[inline(always)]
+    fn depth<L: Lanes>(&self, lanes: L, z: &mut [f32]) {
+        let p = self.planes();
+        let blocks = z.as_chunks_mut::<SHADE_LANES>().0;
+        for (b, block) in self.blocks() {
+            if let Some(z) = blocks.get_mut(b) {
+                lanes.depth(&p, block, z);
             }
         }
     }
@@ -546,72 +689,216 @@ impl Run<'_> {
     /// of some fifty, and it stays a continuous function of the camera pose,
     /// independent of where runs start (no popping). Where an anchor falls
     /// behind the camera on the plane, the pixel's own value is used.
-    #[inline]
-    fn shade(&self, sampler: &Sampler, depth_m: &mut [f32], valid: &mut [bool], rgb: &mut [u8]) {
-        let t = self.tri;
-        let (w, uz, vz) = (&t.inv_depth, &t.u_over_z, &t.v_over_z);
-        let v = self.v;
-        let (w_bv, uz_row, vz_row) = (w[1] * v, uz[1] * v + uz[2], vz[1] * v + vz[2]);
-        let (width0, height0) = (sampler.width0_texels, sampler.height0_texels);
-        // Level of detail at column centre u from the texture coordinates
-        // there: d(U/W)/du = (U_u - tu W_u) / W, in level-0 texels.
-        let lod_from = |z: f64, tu: f64, tv: f64| {
-            let sx = width0 * z;
-            let sy = height0 * z;
-            let dtu_du = (uz[0] - tu * w[0]) * sx;
-            let dtv_du = (vz[0] - tv * w[0]) * sy;
-            let dtu_dv = (uz[1] - tu * w[1]) * sx;
-            let dtv_dv = (vz[1] - tv * w[1]) * sy;
-            let footprint_sq =
-                (dtu_du * dtu_du + dtv_du * dtv_du).max(dtu_dv * dtu_dv + dtv_dv * dtv_dv) as f32;
-            0.5 * log2_approx(footprint_sq)
-        };
-        // NaN where the plane is behind the camera at u.
-        let lod_at = |u: f64| {
-            let inv_z = w[0] * u + w_bv + w[2];
-            if inv_z > 0.0 {
-                let z = 1.0 / inv_z;
-                lod_from(z, (uz[0] * u + uz_row) * z, (vz[0] * u + vz_row) * z)
-            } else {
-                f32::NAN
+    ///
+    /// Two stages: the plane arithmetic (depth, wrapped texture coordinates,
+    /// level of detail) four pixels at a time into the row buffers, in
+    /// straight-line lane code the compiler vectorises; then the texture
+    /// fetches pixel by pixel. When the level of detail stays within one mip
+    /// level's single-level range over the whole run (the anchors bound it),
+    /// that level is read directly.
+    #[inline(always)]
+    fn shade<L: Lanes>(&self, lanes: L, sampler: &Sampler, row: &mut RowScratch, rgb: &mut [u8]) {
+        let p = self.planes();
+        let lod_at = |u: f64| p.lod_at(sampler, u);
+        let anchor_u = |anchor: usize| f64::from((anchor * LOD_ANCHOR_PX) as u32) + 0.5;
+        let cols = self.cols.clone();
+        let anchors = cols.start / LOD_ANCHOR_PX..=(cols.end - 1) / LOD_ANCHOR_PX + 1;
+        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+        for a in anchors.clone() {
+            let lod = lod_at(anchor_u(a));
+            if lod.is_nan() {
+                self.shade_scalar(sampler, &mut row.z, rgb);
+                return;
+            }
+            if let Some(slot) = row.anchor_lod.get_mut(a) {
+                *slot = lod;
+            }
+            lo = lo.min(lod);
+            hi = hi.max(lod);
+        }
+        let plan = sampler.plan(lo, hi);
+        let dims = match plan {
+            Plan::One(level) => [level.dims(); 2],
+            Plan::Two(_, first, second) => [first.dims(), second.dims()],
+            Plan::Any => {
+                [sampler::LevelDims {
+                    width_sub: 0.0,
+                    height_sub: 0.0,
+                    width: 1,
+                    height: 1,
+                }; 2]
             }
         };
+        let levels = match plan {
+            Plan::One(_) => &dims[..1],
+            Plan::Two(..) => &dims[..],
+            Plan::Any => &dims[..0],
+        };
+        {
+            let z = row.z.as_chunks_mut::<SHADE_LANES>().0;
+            let fu = row.fu.as_chunks_mut::<SHADE_LANES>().0;
+            let fv = row.fv.as_chunks_mut::<SHADE_LANES>().0;
+            let lod = row.lod.as_chunks_mut::<SHADE_LANES>().0;
+            let [taps0, taps1] = &mut row.taps;
+            for (b, block) in self.blocks() {
+                let (Some(z), Some(fu), Some(fv), Some(lod), Some(t0), Some(t1)) = (
+                    z.get_mut(b),
+                    fu.get_mut(b),
+                    fv.get_mut(b),
+                    lod.get_mut(b),
+                    taps0.get_mut(b),
+                    taps1.get_mut(b),
+                ) else {
+                    continue;
+                };
+                let a = b * SHADE_LANES / LOD_ANCHOR_PX;
+                let ramp = LodRamp {
+                    left: row.anchor_lod.get(a).copied().unwrap_or(0.0),
+                    right: row.anchor_lod.get(a + 1).copied().unwrap_or(0.0),
+                    along: &LANE_ALONG[b % 2],
+                };
+                // Lanes outside the run write neighbours' coordinates: the
+                // left ones are used up, the right ones not yet written.
+                let out = BlockOut {
+                    z,
+                    fu,
+                    fv,
+                    lod,
+                    levels,
+                    taps: [t0, t1],
+                };
+                lanes.coords(&p, block, ramp, out);
+            }
+        }
+        let sample = move |px: &PixelRef| sampler.sample(px.fu(), px.fv(), px.lod());
+        match plan {
+            Plan::One(level) => {
+                let texels = level.texels();
+                self.fill(row, rgb, move |px| {
+                    let (index, weight) = px.taps(0);
+                    fetch(texels, index, weight)
+                });
+            }
+            Plan::Two(l, first, second) => {
+                let (texels0, texels1) = (first.texels(), second.texels());
+                self.fill(row, rgb, move |px| {
+                    let level = |k: usize, texels| {
+                        let (index, weight) = px.taps(k);
+                        fetch(texels, index, weight)
+                    };
+                    match sampler.levels_at(px.lod()) {
+                        (m, 0) if m == l => level(0, texels0),
+                        (m, 0) if m == l + 1 => level(1, texels1),
+                        (m, t) if m == l => lerp(level(0, texels0), level(1, texels1), t),
+                        _ => sample(px),
+                    }
+                });
+            }
+            Plan::Any => self.fill(row, rgb, sample),
+        }
+    }
+
+    /// Colour the run's drawn pixels from the row buffers.
+    #[inline(always)]
+    fn fill(&self, row: &RowScratch, rgb: &mut [u8], colour: impl Fn(&PixelRef) -> u64) {
+        let rgb = rgb.as_chunks_mut::<3>().0;
+        let z = row.z.as_chunks::<SHADE_LANES>().0;
+        for (b, block) in self.blocks() {
+            let (Some(z), Some(taps0), Some(taps1)) =
+                (z.get(b), row.taps[0].get(b), row.taps[1].get(b))
+            else {
+                continue;
+            };
+            for lane in block.lo as usize..block.hi as usize {
+                let lane = lane % SHADE_LANES;
+                let (Some(o), true) = (rgb.get_mut(b * SHADE_LANES + lane), z[lane] >= 0.0) else {
+                    continue;
+                };
+                let px = PixelRef {
+                    row,
+                    taps: [taps0, taps1],
+                    block: b,
+                    lane,
+                };
+                *o = to_rgb8(colour(&px));
+            }
+        }
+    }
+
+    /// [`Run::shade`] pixel by pixel, for runs where an anchor's level of
+    /// detail is undefined (behind the camera): such pixels use their own.
+    #[inline(never)]
+    fn shade_scalar(&self, sampler: &Sampler, z: &mut [f32], rgb: &mut [u8]) {
+        let p = self.planes();
         let anchor_u = |anchor: usize| f64::from((anchor * LOD_ANCHOR_PX) as u32) + 0.5;
-        let pixels = depth_m.iter_mut().zip(valid).zip(rgb.chunks_exact_mut(3));
-        // Stepped rather than converted from the column (exact: small integers).
-        let mut u = self.col_first as f64 - 0.5;
+        let cols = self.cols.clone();
+        let rgb = rgb
+            .get_mut(3 * cols.start..3 * cols.end)
+            .unwrap_or_default();
+        let z = z.get_mut(cols.clone()).unwrap_or_default();
+        let pixels = z.iter_mut().zip(rgb.chunks_exact_mut(3));
         let mut anchor = usize::MAX;
         let (mut lod_left, mut lod_right) = (f32::NAN, f32::NAN);
-        for (c, ((d, ok), o)) in (self.col_first..).zip(pixels) {
-            u += 1.0;
+        for (c, (d, o)) in cols.zip(pixels) {
+            let u = f64::from(c as u32) + 0.5;
             let a = c / LOD_ANCHOR_PX;
             if a != anchor {
                 // The right anchor of the previous interval is this one's left.
                 lod_left = if a == anchor.wrapping_add(1) {
                     lod_right
                 } else {
-                    lod_at(anchor_u(a))
+                    p.lod_at(sampler, anchor_u(a))
                 };
-                lod_right = lod_at(anchor_u(a + 1));
+                lod_right = p.lod_at(sampler, anchor_u(a + 1));
                 anchor = a;
             }
-            let inv_z = w[0] * u + w_bv + w[2];
+            let inv_z = p.inv_depth(u);
             if inv_z.is_nan() || inv_z <= 0.0 {
                 continue;
             }
-            let z = 1.0 / inv_z;
-            *d = z as f32;
-            *ok = true;
-            let tu = (uz[0] * u + uz_row) * z;
-            let tv = (vz[0] * u + vz_row) * z;
-            // Via i32: a usize to f32 conversion costs several instructions.
-            let along = (c - a * LOD_ANCHOR_PX) as i32 as f32 * (1.0 / LOD_ANCHOR_PX as f32);
+            let depth = 1.0 / inv_z;
+            *d = depth as f32;
+            let tu = (p.uz_u * u + p.uz_row) * depth;
+            let tv = (p.vz_u * u + p.vz_row) * depth;
+            let along = LANE_ALONG[(c / SHADE_LANES) % 2][c % SHADE_LANES];
             let mut lod = lod_left + (lod_right - lod_left) * along;
             if lod.is_nan() {
-                lod = lod_from(z, tu, tv);
+                lod = p.lod_from(sampler, depth, tu, tv);
             }
-            let c = sampler.sample(wrap_unit(tu), wrap_unit(tv), lod);
-            o.copy_from_slice(&to_rgb8(c));
+            let colour = sampler.sample(wrap_unit(tu), wrap_unit(tv), lod);
+            o.copy_from_slice(&to_rgb8(colour));
+        }
+    }
+}
+
+impl RowPlanes {
+    /// Level of detail at a pixel with depth `z` and texture coordinates
+    /// `tu, tv`: d(U/W)/du = (U_u - tu W_u) / W, in level-0 texels.
+    #[inline(always)]
+    fn lod_from(&self, sampler: &Sampler, z: f64, tu: f64, tv: f64) -> f32 {
+        let sx = sampler.width0_texels * z;
+        let sy = sampler.height0_texels * z;
+        let dtu_du = (self.uz_u - tu * self.w_u) * sx;
+        let dtv_du = (self.vz_u - tv * self.w_u) * sy;
+        let dtu_dv = (self.uz_dv - tu * self.w_dv) * sx;
+        let dtv_dv = (self.vz_dv - tv * self.w_dv) * sy;
+        let footprint_sq =
+            (dtu_du * dtu_du + dtv_du * dtv_du).max(dtu_dv * dtu_dv + dtv_dv * dtv_dv) as f32;
+        0.5 * log2_approx(footprint_sq)
+    }
+
+    /// Level of detail on the plane at column centre `u`; NaN where the
+    /// plane is behind the camera there.
+    #[inline(always)]
+    fn lod_at(&self, sampler: &Sampler, u: f64) -> f32 {
+        let inv_z = self.inv_depth(u);
+        if inv_z > 0.0 {
+            let z = 1.0 / inv_z;
+            let tu = (self.uz_u * u + self.uz_row) * z;
+            let tv = (self.vz_u * u + self.vz_row) * z;
+            self.lod_from(sampler, z, tu, tv)
+        } else {
+            f32::NAN
         }
     }
 }

@@ -10,7 +10,7 @@
 use mpcvs_scenes::Texture;
 
 /// One mip level.
-struct Level {
+pub(crate) struct Level {
     width: u32,
     height: u32,
     /// `width` and `height` in 1/256 texels, as f32 (the fixed-point scale).
@@ -85,7 +85,7 @@ fn blend(texels: [u64; 4], weights: [u32; 4]) -> u64 {
 
 /// `a + (b - a) t / 256` per channel, rounded, for `t` in `0..=256`.
 #[inline(always)]
-fn lerp(a: u64, b: u64, t: u32) -> u64 {
+pub(crate) fn lerp(a: u64, b: u64, t: u32) -> u64 {
     blend([a, b, 0, 0], [WEIGHT_ONE - t, t, 0, 0])
 }
 
@@ -139,11 +139,10 @@ impl Sampler {
         }
     }
 
-    /// Filtered sample at wrapped texture coordinates `(fu, fv)` in `[0, 1]`
-    /// with level of detail `lod` (log2 of the footprint in level-0 texels).
-    /// Returns an unpacked texel (see [`to_rgb8`]).
-    #[inline]
-    pub(crate) fn sample(&self, fu: f32, fv: f32, lod: f32) -> u64 {
+    /// The levels a sample at level of detail `lod` reads: one, or two with
+    /// the second's weight in `1..256`.
+    #[inline(always)]
+    pub(crate) fn levels_at(&self, lod: f32) -> (usize, u32) {
         // `max` then `min` maps NaN to 0.
         let lod = lod.max(0.0).min(self.max_lod);
         // Nearest integer to lod - 1/2: the floor, except that an exact
@@ -157,42 +156,138 @@ impl Sampler {
         let l0 = base as usize;
         let t8 = round_to_i32(t * WEIGHT_ONE as f32) as u32;
         if t8 == 0 || l0 + 1 >= self.levels.len() {
-            self.bilinear(l0, fu, fv)
+            (l0, 0)
         } else if t8 >= WEIGHT_ONE {
-            self.bilinear(l0 + 1, fu, fv)
+            (l0 + 1, 0)
         } else {
-            lerp(self.bilinear(l0, fu, fv), self.bilinear(l0 + 1, fu, fv), t8)
+            (l0, t8)
         }
     }
 
-    /// Bilinear sample of one level at wrapped coordinates `fu, fv` in `[0, 1]`.
+    /// Filtered sample at wrapped texture coordinates `(fu, fv)` in `[0, 1]`
+    /// with level of detail `lod` (log2 of the footprint in level-0 texels).
+    /// Returns an unpacked texel (see [`to_rgb8`]).
     #[inline]
-    fn bilinear(&self, level: usize, fu: f32, fv: f32) -> u64 {
-        let Some(l) = self.levels.get(level) else {
-            return 0;
-        };
-        let (x0, x1, tx) = wrap_pair(fu, l.width_sub, l.width);
-        let (y0, y1, ty) = wrap_pair(fv, l.height_sub, l.height);
-        let w = l.width as usize;
-        let (row0, row1) = (y0 * w, y1 * w);
-        // Indices are in range by construction; the fallback is never taken.
-        let fetch = |i: usize| l.texels.get(i).copied().unwrap_or(0);
-        let texels = [
-            fetch(row0 + x0),
-            fetch(row0 + x1),
-            fetch(row1 + x0),
-            fetch(row1 + x1),
-        ];
-        // Products of the 1D weights rounded back to 8 bits; the last takes the
-        // remainder so the four always sum to one (a flat texture stays flat).
-        let (sx, sy) = (WEIGHT_ONE - tx, WEIGHT_ONE - ty);
-        let round = |a: u32, b: u32| (a * b + WEIGHT_ONE / 2) >> SUBTEXEL_BITS;
-        let w00 = round(sx, sy);
-        let w10 = round(tx, sy);
-        let w01 = round(sx, ty);
-        let w11 = WEIGHT_ONE - w00 - w10 - w01;
-        blend(texels, [w00, w10, w01, w11])
+    pub(crate) fn sample(&self, fu: f32, fv: f32, lod: f32) -> u64 {
+        let (l0, t8) = self.levels_at(lod);
+        let bilinear = |l: usize| self.levels.get(l).map_or(0, |l| l.bilinear(fu, fv));
+        if t8 == 0 {
+            bilinear(l0)
+        } else {
+            lerp(bilinear(l0), bilinear(l0 + 1), t8)
+        }
     }
+
+    /// Which levels [`Sampler::sample`] reads for the levels of detail in
+    /// `lo..=hi`. The levels read are a monotone function of the level of
+    /// detail (every step of [`Sampler::levels_at`] is, and at integers the
+    /// two sides agree), so the two ends decide for the whole interval.
+    #[inline]
+    pub(crate) fn plan(&self, lo: f32, hi: f32) -> Plan<'_> {
+        let ((a, ta), (b, tb)) = (self.levels_at(lo), self.levels_at(hi));
+        let level = |l: usize| self.levels.get(l);
+        match (level(a), level(a + 1)) {
+            _ if lo.partial_cmp(&hi).is_none_or(|o| o.is_gt()) => Plan::Any,
+            (Some(one), _) if (a, ta, tb) == (b, 0, 0) => Plan::One(one),
+            (Some(first), Some(second)) if b == a || (b == a + 1 && tb == 0) => {
+                Plan::Two(a, first, second)
+            }
+            _ => Plan::Any,
+        }
+    }
+}
+
+/// The levels that samples over a range of levels of detail read.
+pub(crate) enum Plan<'a> {
+    /// Every sample reads this level alone.
+    One(&'a Level),
+    /// Every sample reads level `l` (the first), level `l + 1` (the second)
+    /// or a blend of the two ([`Sampler::levels_at`] gives `l` and the
+    /// blend weight, or `l + 1` and 0).
+    Two(usize, &'a Level, &'a Level),
+    /// Anything.
+    Any,
+}
+
+/// What addressing one mip level needs: its size in texels and in 1/256
+/// texels (as f32, the fixed-point scale).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct LevelDims {
+    pub(crate) width_sub: f32,
+    pub(crate) height_sub: f32,
+    pub(crate) width: u32,
+    pub(crate) height: u32,
+}
+
+/// A bilinear footprint: four texel indices (top-left, top-right,
+/// bottom-left, bottom-right) and their weights, which sum to
+/// [`WEIGHT_ONE`].
+pub(crate) type Taps = ([u32; 4], [u32; 4]);
+
+impl Level {
+    pub(crate) fn dims(&self) -> LevelDims {
+        LevelDims {
+            width_sub: self.width_sub,
+            height_sub: self.height_sub,
+            width: self.width,
+            height: self.height,
+        }
+    }
+
+    /// Bilinear sample at wrapped coordinates `fu, fv` in `[0, 1]`.
+    #[inline]
+    pub(crate) fn bilinear(&self, fu: f32, fv: f32) -> u64 {
+        self.fetch(taps(&self.dims(), fu, fv))
+    }
+
+    /// The weighted sum of a footprint's texels. Indices past the level
+    /// (only from non-finite coordinates) read black.
+    #[inline(always)]
+    pub(crate) fn fetch(&self, (index, weights): Taps) -> u64 {
+        fetch(&self.texels, &index, &weights)
+    }
+
+    /// The level's texels, for [`fetch`].
+    pub(crate) fn texels(&self) -> &[u64] {
+        &self.texels
+    }
+}
+
+/// The weighted sum of the texels of a footprint given by `index` and
+/// `weights` (see [`Taps`]); indices past `texels` read black.
+#[inline(always)]
+pub(crate) fn fetch(texels: &[u64], index: &[u32; 4], weights: &[u32; 4]) -> u64 {
+    let fetch = |i: u32| texels.get(i as usize).copied().unwrap_or(0);
+    blend(index.map(fetch), *weights)
+}
+
+impl Level {}
+
+/// The bilinear footprint at wrapped coordinates `fu, fv` in `[0, 1]` of a
+/// level. Integer arithmetic wraps (in u32 and i32, as the four-lane version
+/// in `lanes.rs` does), so that non-finite coordinates give some index
+/// rather than a panic; finite ones never overflow (sides are at most
+/// [`MAX_SIDE_TEXELS`]).
+#[inline(always)]
+pub(crate) fn taps(d: &LevelDims, fu: f32, fv: f32) -> Taps {
+    let (x0, x1, tx) = wrap_pair(fu, d.width_sub, d.width);
+    let (y0, y1, ty) = wrap_pair(fv, d.height_sub, d.height);
+    let (row0, row1) = (y0.wrapping_mul(d.width), y1.wrapping_mul(d.width));
+    let index = [
+        row0.wrapping_add(x0),
+        row0.wrapping_add(x1),
+        row1.wrapping_add(x0),
+        row1.wrapping_add(x1),
+    ];
+    // Products of the 1D weights rounded back to 8 bits; the last takes the
+    // remainder so the four always sum to one (a flat texture stays flat).
+    let (sx, sy) = (WEIGHT_ONE - tx, WEIGHT_ONE - ty);
+    let round = |a: u32, b: u32| (a * b + WEIGHT_ONE / 2) >> SUBTEXEL_BITS;
+    let w00 = round(sx, sy);
+    let w10 = round(tx, sy);
+    let w01 = round(sx, ty);
+    let w11 = WEIGHT_ONE.wrapping_sub(w00 + w10 + w01);
+    (index, [w00, w10, w01, w11])
 }
 
 /// The two wrapped texel indices around wrapped coordinate `f` in `[0, 1]` on
@@ -200,17 +295,19 @@ impl Sampler {
 /// weight of the second in `0..256`. Fixed point: one float-to-int
 /// conversion, and an arithmetic shift floors.
 #[inline(always)]
-fn wrap_pair(f: f32, size_sub: f32, size: u32) -> (usize, usize, u32) {
+fn wrap_pair(f: f32, size_sub: f32, size: u32) -> (u32, u32, u32) {
     // Texel centres sit at half-integers, as pixel centres do.
-    let x = round_to_i32(f * size_sub) - SUBTEXEL_ONE / 2;
+    let x = round_to_i32(f * size_sub).wrapping_sub(SUBTEXEL_ONE / 2);
     let t = (x & (SUBTEXEL_ONE - 1)) as u32;
     let size_i = size as i32;
     // x lies in [-1/2, size - 1/2] texels, so i lies in [-1, size - 1]
-    // (anything else, from a NaN coordinate, fails the fetch's bounds check).
+    // (anything else, from a non-finite coordinate, fails the fetch's
+    // bounds check or reads some texel).
     let i = x >> SUBTEXEL_BITS;
-    let i0 = if i < 0 { i + size_i } else { i };
-    let i1 = if i + 1 >= size_i { 0 } else { i + 1 };
-    (i0 as u32 as usize, i1 as u32 as usize, t)
+    let i0 = i.wrapping_add(size_i & (i >> 31));
+    let i1 = i.wrapping_add(1);
+    let i1 = if i1 > size_i - 1 { 0 } else { i1 };
+    (i0 as u32, i1 as u32, t)
 }
 
 /// The fractional part `x - floor(x)` of a texture coordinate, in `[0, 1]`:
@@ -288,6 +385,35 @@ mod tests {
         let s = Sampler::new(&t);
         for (u, v, lod) in [(0.1, 0.2, 0.0), (0.3, 0.25, 1.5), (0.999, 0.0, 9.0)] {
             assert_eq!(to_rgb8(s.sample(u, v, lod)), [10, 20, 30]);
+        }
+    }
+
+    /// The plan for a range of levels of detail holds for every level of
+    /// detail in it (dense sweeps around the blend bands and the ends).
+    #[test]
+    fn plan_holds_across_its_range() {
+        let t = Texture::from_rgb8("t", 64, 32, vec![0; 64 * 32 * 3]).unwrap();
+        let s = Sampler::new(&t);
+        let lods: Vec<f32> = (-200..=1000).map(|k| k as f32 * 0.00731 - 0.3).collect();
+        for (i, &lo) in lods.iter().enumerate().step_by(7) {
+            for &hi in lods[i..].iter().step_by(5).take(60) {
+                let plan = s.plan(lo, hi);
+                for k in 0..=64 {
+                    let lod = lo + (hi - lo) * (k as f32 / 64.0);
+                    let lod = lod.clamp(lo, hi);
+                    let (l, t8) = s.levels_at(lod);
+                    match plan {
+                        Plan::One(level) => {
+                            assert_eq!(t8, 0);
+                            assert!(std::ptr::eq(level, &s.levels[l]));
+                        }
+                        Plan::Two(first, ..) => {
+                            assert!(l == first || (l == first + 1 && t8 == 0), "{lo} {hi} {lod}");
+                        }
+                        Plan::Any => {}
+                    }
+                }
+            }
         }
     }
 

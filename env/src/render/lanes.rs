@@ -1,0 +1,453 @@
+//! The per-pixel plane arithmetic of the resolve pass, four pixels (one
+//! block) at a time: depth, wrapped texture coordinates and level of detail.
+//!
+//! There are two implementations of [`Lanes`]: plain scalar code, and AVX2
+//! (f64x4) where the CPU has it. They do the same IEEE operations in the same
+//! order (the compiler never fuses or reorders them, and the vector
+//! conversions round to nearest like `as`), so they give identical bits; a
+//! test checks that they agree.
+
+use super::NO_PIXEL;
+use super::sampler::{LevelDims, taps, wrap_unit};
+
+/// Pixels per block. Blocks start at multiples of this column.
+pub(super) const LANES: usize = 4;
+
+/// Pixel centres of a block's lanes relative to its first column.
+const LANE_CENTRES: [f64; LANES] = [0.5, 1.5, 2.5, 3.5];
+
+/// A triangle's planes along one row, in the order the per-pixel sums use.
+pub(super) struct RowPlanes {
+    /// `1/z = (w_u u + w_v) + w_c`: the row part is not folded into the
+    /// constant, so depth is the same bits in every code path.
+    pub(super) w_u: f64,
+    pub(super) w_v: f64,
+    pub(super) w_c: f64,
+    /// `tu/z = uz_u u + uz_row`, `tv/z = vz_u u + vz_row`.
+    pub(super) uz_u: f64,
+    pub(super) uz_row: f64,
+    pub(super) vz_u: f64,
+    pub(super) vz_row: f64,
+    /// The planes' `v` coefficients, for the level of detail.
+    pub(super) w_dv: f64,
+    pub(super) uz_dv: f64,
+    pub(super) vz_dv: f64,
+}
+
+impl RowPlanes {
+    /// `1/z` at column centre `u`.
+    #[inline(always)]
+    pub(super) fn inv_depth(&self, u: f64) -> f64 {
+        self.w_u * u + self.w_v + self.w_c
+    }
+}
+
+/// One block of a run: its first column and which lanes belong to the run
+/// (`lo <= lane < hi`; the others keep their depth).
+#[derive(Clone, Copy)]
+pub(super) struct Block {
+    pub(super) col: u32,
+    pub(super) lo: i32,
+    pub(super) hi: i32,
+}
+
+impl Block {
+    #[inline(always)]
+    fn inside(&self, lane: usize) -> bool {
+        (lane as i32 >= self.lo) & ((lane as i32) < self.hi)
+    }
+}
+
+/// Level of detail across a block: `left + (right - left) * along[lane]`.
+#[derive(Clone, Copy)]
+pub(super) struct LodRamp<'a> {
+    pub(super) left: f32,
+    pub(super) right: f32,
+    pub(super) along: &'a [f32; LANES],
+}
+
+/// A block's bilinear footprints in one mip level, by lane (see
+/// [`super::sampler::Taps`]).
+#[derive(Clone, Copy, Default)]
+pub(super) struct BlockTaps {
+    pub(super) index: [[u32; 4]; LANES],
+    pub(super) weight: [[u32; 4]; LANES],
+}
+
+/// A block's slices of the row buffers, and the mip levels whose footprints
+/// to compute (into `taps`, in order).
+pub(super) struct BlockOut<'a> {
+    pub(super) z: &'a mut [f32; LANES],
+    pub(super) fu: &'a mut [f32; LANES],
+    pub(super) fv: &'a mut [f32; LANES],
+    pub(super) lod: &'a mut [f32; LANES],
+    pub(super) levels: &'a [LevelDims],
+    pub(super) taps: [&'a mut BlockTaps; 2],
+}
+
+/// The block arithmetic.
+pub(super) trait Lanes: Copy {
+    /// Depth of the block's pixels in the run ([`NO_PIXEL`] where the plane
+    /// is behind the camera); the other lanes keep theirs.
+    fn depth(self, p: &RowPlanes, b: Block, z: &mut [f32; LANES]);
+
+    /// Depth as [`Lanes::depth`], plus wrapped texture coordinates, level
+    /// of detail and footprints for every lane (garbage for pixels outside
+    /// the run or behind the camera).
+    fn coords(self, p: &RowPlanes, b: Block, lod: LodRamp, out: BlockOut);
+}
+
+/// Plain scalar code.
+#[derive(Clone, Copy)]
+pub(super) struct Scalar;
+
+impl Lanes for Scalar {
+    #[inline(always)]
+    fn depth(self, p: &RowPlanes, b: Block, z: &mut [f32; LANES]) {
+        let base = f64::from(b.col);
+        for (i, z) in z.iter_mut().enumerate() {
+            let inv_z = p.inv_depth(base + LANE_CENTRES[i]);
+            // NaN fails the test too.
+            let d = if inv_z > 0.0 {
+                (1.0 / inv_z) as f32
+            } else {
+                NO_PIXEL
+            };
+            if b.inside(i) {
+                *z = d;
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn coords(self, p: &RowPlanes, b: Block, lod: LodRamp, mut out: BlockOut) {
+        let base = f64::from(b.col);
+        for i in 0..LANES {
+            let u = base + LANE_CENTRES[i];
+            let inv_z = p.inv_depth(u);
+            let depth = 1.0 / inv_z;
+            let d = if inv_z > 0.0 { depth as f32 } else { NO_PIXEL };
+            if b.inside(i) {
+                out.z[i] = d;
+            }
+            let fu = wrap_unit((p.uz_u * u + p.uz_row) * depth);
+            let fv = wrap_unit((p.vz_u * u + p.vz_row) * depth);
+            out.fu[i] = fu;
+            out.fv[i] = fv;
+            out.lod[i] = lod.left + (lod.right - lod.left) * lod.along[i];
+            for (d, t) in out.levels.iter().zip(&mut out.taps) {
+                (t.index[i], t.weight[i]) = taps(d, fu, fv);
+            }
+        }
+    }
+}
+
+/// AVX2 code; a value proves that the CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+pub(super) struct Avx2(());
+
+#[cfg(target_arch = "x86_64")]
+impl Avx2 {
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[inline(always)]
+    pub(super) unsafe fn new_unchecked() -> Self {
+        Avx2(())
+    }
+
+    /// `Some` when the CPU supports AVX2.
+    #[cfg(test)]
+    pub(super) fn detect() -> Option<Self> {
+        // SAFETY: checked just before.
+        std::arch::is_x86_feature_detected!("avx2").then(|| unsafe { Self::new_unchecked() })
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Lanes for Avx2 {
+    #[inline(always)]
+    fn depth(self, p: &RowPlanes, b: Block, z: &mut [f32; LANES]) {
+        // SAFETY: an `Avx2` value exists only when the CPU supports AVX2.
+        unsafe { avx2::depth(p, b, z) }
+    }
+
+    #[inline(always)]
+    fn coords(self, p: &RowPlanes, b: Block, lod: LodRamp, out: BlockOut) {
+        // SAFETY: an `Avx2` value exists only when the CPU supports AVX2.
+        unsafe { avx2::coords(p, b, lod, out) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{Block, BlockOut, BlockTaps, LANES, LevelDims, LodRamp, NO_PIXEL, RowPlanes};
+    use std::arch::x86_64::*;
+
+    /// `1/z` and the column centres of a block.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn inv_depth(p: &RowPlanes, b: Block) -> (__m256d, __m256d) {
+        let u = _mm256_add_pd(
+            _mm256_set1_pd(f64::from(b.col)),
+            _mm256_setr_pd(0.5, 1.5, 2.5, 3.5),
+        );
+        let inv_z = _mm256_add_pd(
+            _mm256_add_pd(
+                _mm256_mul_pd(_mm256_set1_pd(p.w_u), u),
+                _mm256_set1_pd(p.w_v),
+            ),
+            _mm256_set1_pd(p.w_c),
+        );
+        (u, inv_z)
+    }
+
+    /// The block's depths in f32, [`NO_PIXEL`] where `1/z > 0` fails (NaN
+    /// too: an ordered comparison), merged into `z` for the lanes inside.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn merge_depth(b: Block, inv_z: __m256d, depth: __m256d, z: &mut [f32; LANES]) {
+        let seen = _mm256_cmp_pd::<_CMP_GT_OQ>(inv_z, _mm256_setzero_pd());
+        let d = _mm256_cvtpd_ps(_mm256_blendv_pd(
+            _mm256_set1_pd(f64::from(NO_PIXEL)),
+            depth,
+            seen,
+        ));
+        let lane = _mm_setr_epi32(0, 1, 2, 3);
+        let inside = _mm_andnot_si128(
+            _mm_cmpgt_epi32(_mm_set1_epi32(b.lo), lane),
+            _mm_cmpgt_epi32(_mm_set1_epi32(b.hi), lane),
+        );
+        let old = load_f32x4(z);
+        store_f32x4(z, _mm_blendv_ps(old, d, _mm_castsi128_ps(inside)));
+    }
+
+    /// [`super::wrap_unit`] on four lanes.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn wrap_unit(x: __m256d) -> __m128 {
+        const ROUND_F64: f64 = 6_755_399_441_055_744.0;
+        let r = _mm256_set1_pd(ROUND_F64);
+        let nearest = _mm256_sub_pd(_mm256_add_pd(x, r), r);
+        let above = _mm256_cmp_pd::<_CMP_GT_OQ>(nearest, x);
+        let floor = _mm256_blendv_pd(nearest, _mm256_sub_pd(nearest, _mm256_set1_pd(1.0)), above);
+        _mm256_cvtpd_ps(_mm256_sub_pd(x, floor))
+    }
+
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn depth(p: &RowPlanes, b: Block, z: &mut [f32; LANES]) {
+        let (_, inv_z) = inv_depth(p, b);
+        let depth = _mm256_div_pd(_mm256_set1_pd(1.0), inv_z);
+        merge_depth(b, inv_z, depth, z);
+    }
+
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn coords(p: &RowPlanes, b: Block, lod: LodRamp, out: BlockOut) {
+        let (u, inv_z) = inv_depth(p, b);
+        let depth = _mm256_div_pd(_mm256_set1_pd(1.0), inv_z);
+        merge_depth(b, inv_z, depth, out.z);
+        let plane = |a: f64, row: f64| {
+            _mm256_mul_pd(
+                _mm256_add_pd(_mm256_mul_pd(_mm256_set1_pd(a), u), _mm256_set1_pd(row)),
+                depth,
+            )
+        };
+        store_f32x4(out.fu, wrap_unit(plane(p.uz_u, p.uz_row)));
+        store_f32x4(out.fv, wrap_unit(plane(p.vz_u, p.vz_row)));
+        let fu = wrap_unit(plane(p.uz_u, p.uz_row));
+        let fv = wrap_unit(plane(p.vz_u, p.vz_row));
+        store_f32x4(out.fu, fu);
+        store_f32x4(out.fv, fv);
+        let ramp = _mm_mul_ps(_mm_set1_ps(lod.right - lod.left), load_f32x4(lod.along));
+        store_f32x4(out.lod, _mm_add_ps(_mm_set1_ps(lod.left), ramp));
+        for (d, t) in out.levels.iter().zip(out.taps) {
+            taps(d, fu, fv, t);
+        }
+    }
+
+    /// The scalar `wrap_pair` of `sampler.rs` on four lanes: the two texel
+    /// indices and the weight of the second.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn wrap_pair(f: __m128, size_sub: f32, size: u32) -> (__m128i, __m128i, __m128i) {
+        const ROUND_F32: f32 = 12_582_912.0;
+        let x = _mm_sub_epi32(
+            _mm_sub_epi32(
+                _mm_castps_si128(_mm_add_ps(
+                    _mm_mul_ps(f, _mm_set1_ps(size_sub)),
+                    _mm_set1_ps(ROUND_F32),
+                )),
+                _mm_set1_epi32(ROUND_F32.to_bits() as i32),
+            ),
+            _mm_set1_epi32(128),
+        );
+        let t = _mm_and_si128(x, _mm_set1_epi32(255));
+        let i = _mm_srai_epi32::<8>(x);
+        let size = size as i32;
+        let i0 = _mm_add_epi32(
+            i,
+            _mm_and_si128(_mm_set1_epi32(size), _mm_srai_epi32::<31>(i)),
+        );
+        let i1 = _mm_add_epi32(i, _mm_set1_epi32(1));
+        let i1 = _mm_andnot_si128(_mm_cmpgt_epi32(i1, _mm_set1_epi32(size - 1)), i1);
+        (i0, i1, t)
+    }
+
+    /// [`super::taps`] on four lanes, into `out`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn taps(d: &LevelDims, fu: __m128, fv: __m128, out: &mut BlockTaps) {
+        let (x0, x1, tx) = wrap_pair(fu, d.width_sub, d.width);
+        let (y0, y1, ty) = wrap_pair(fv, d.height_sub, d.height);
+        let width = _mm_set1_epi32(d.width as i32);
+        let (row0, row1) = (_mm_mullo_epi32(y0, width), _mm_mullo_epi32(y1, width));
+        let index = [
+            _mm_add_epi32(row0, x0),
+            _mm_add_epi32(row0, x1),
+            _mm_add_epi32(row1, x0),
+            _mm_add_epi32(row1, x1),
+        ];
+        let one = _mm_set1_epi32(256);
+        let (sx, sy) = (_mm_sub_epi32(one, tx), _mm_sub_epi32(one, ty));
+        let round =
+            |a, b| _mm_srli_epi32::<8>(_mm_add_epi32(_mm_mullo_epi32(a, b), _mm_set1_epi32(128)));
+        let w00 = round(sx, sy);
+        let w10 = round(tx, sy);
+        let w01 = round(sx, ty);
+        let w11 = _mm_sub_epi32(one, _mm_add_epi32(_mm_add_epi32(w00, w10), w01));
+        store_transposed(&mut out.index, index);
+        store_transposed(&mut out.weight, [w00, w10, w01, w11]);
+    }
+
+    /// Store four vectors (by tap, over lanes) as four arrays by lane.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn store_transposed(out: &mut [[u32; 4]; LANES], [a, b, c, d]: [__m128i; 4]) {
+        let ab_lo = _mm_unpacklo_epi32(a, b);
+        let ab_hi = _mm_unpackhi_epi32(a, b);
+        let cd_lo = _mm_unpacklo_epi32(c, d);
+        let cd_hi = _mm_unpackhi_epi32(c, d);
+        let [o0, o1, o2, o3] = out;
+        store_u32x4(o0, _mm_unpacklo_epi64(ab_lo, cd_lo));
+        store_u32x4(o1, _mm_unpackhi_epi64(ab_lo, cd_lo));
+        store_u32x4(o2, _mm_unpacklo_epi64(ab_hi, cd_hi));
+        store_u32x4(o3, _mm_unpackhi_epi64(ab_hi, cd_hi));
+    }
+
+    // SAFETY (all three): the reference covers exactly the 16 bytes accessed,
+    // and the unaligned forms need no alignment.
+    #[inline(always)]
+    fn load_f32x4(a: &[f32; LANES]) -> __m128 {
+        unsafe { _mm_loadu_ps(a.as_ptr()) }
+    }
+
+    #[inline(always)]
+    fn store_f32x4(a: &mut [f32; LANES], v: __m128) {
+        unsafe { _mm_storeu_ps(a.as_mut_ptr(), v) }
+    }
+
+    #[inline(always)]
+    fn store_u32x4(a: &mut [u32; LANES], v: __m128i) {
+        unsafe { _mm_storeu_si128(a.as_mut_ptr().cast(), v) }
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+
+    /// Rows of planes with awkward values: behind the camera, NaN, large
+    /// texture coordinates, exact integers.
+    fn planes() -> Vec<RowPlanes> {
+        let mut out = Vec::new();
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for k in 0..400 {
+            let scale = [1e-4, 1e-2, 1.0, 1e3][k % 4];
+            out.push(RowPlanes {
+                w_u: next() * 1e-3,
+                w_v: next() * 0.1,
+                w_c: next() + 0.2,
+                uz_u: next() * scale,
+                uz_row: next() * scale * 100.0,
+                vz_u: next() * scale,
+                vz_row: if k % 7 == 0 { f64::NAN } else { next() * 3.0 },
+                w_dv: 0.0,
+                uz_dv: 0.0,
+                vz_dv: 0.0,
+            });
+        }
+        out
+    }
+
+    #[test]
+    fn avx2_matches_scalar() {
+        let Some(avx2) = Avx2::detect() else {
+            return;
+        };
+        let along = [0.5, 0.625, 0.75, 0.875];
+        for p in planes() {
+            for col in [0u32, 4, 96, 508] {
+                for (lo, hi) in [(0, 4), (1, 3), (3, 4), (0, 1)] {
+                    let b = Block { col, lo, hi };
+                    let lod = LodRamp {
+                        left: 1.25,
+                        right: -0.5,
+                        along: &along,
+                    };
+                    let levels = [
+                        LevelDims {
+                            width_sub: 512.0 * 256.0,
+                            height_sub: 256.0 * 256.0,
+                            width: 512,
+                            height: 256,
+                        },
+                        LevelDims {
+                            width_sub: 3.0 * 256.0,
+                            height_sub: 256.0,
+                            width: 3,
+                            height: 1,
+                        },
+                    ];
+                    let run = |lanes: &dyn Fn(BlockOut)| {
+                        let mut f = [[7.0f32; LANES]; 4];
+                        let mut t = [BlockTaps::default(); 2];
+                        let [z, fu, fv, lod] = &mut f;
+                        let [t0, t1] = &mut t;
+                        lanes(BlockOut {
+                            z,
+                            fu,
+                            fv,
+                            lod,
+                            levels: &levels,
+                            taps: [t0, t1],
+                        });
+                        // Any NaN is as good as another (such pixels are not drawn).
+                        let canon = |x: f32| if x.is_nan() { u32::MAX } else { x.to_bits() };
+                        let taps = t.map(|t| (t.index, t.weight));
+                        (f.map(|x| x.map(canon)), taps)
+                    };
+                    let s = run(&|out| Scalar.coords(&p, b, lod, out));
+                    let v = run(&|out| avx2.coords(&p, b, lod, out));
+                    assert_eq!(s, v);
+                    let canon = |x: f32| if x.is_nan() { u32::MAX } else { x.to_bits() };
+                    let (mut zs, mut zv) = ([3.0f32; LANES], [3.0f32; LANES]);
+                    Scalar.depth(&p, b, &mut zs);
+                    avx2.depth(&p, b, &mut zv);
+                    assert_eq!(zs.map(canon), zv.map(canon));
+                }
+            }
+        }
+    }
+}
