@@ -54,7 +54,9 @@ use rayon::prelude::*;
 use crate::{DepthImage, EnvError, Intrinsics, RgbImage};
 #[cfg(target_arch = "x86_64")]
 use lanes::Avx2;
-use lanes::{Block, BlockOut, BlockTaps, LANES as SHADE_LANES, Lanes, LodRamp, RowPlanes, Scalar};
+use lanes::{
+    Block, BlockOut, BlockTaps, LANES as SHADE_LANES, Lanes, LodRamp, RowPlanes, Scalar, SpanTest,
+};
 use sampler::{Plan, Sampler, fetch, lerp, log2_approx, to_rgb8, wrap_unit};
 
 /// Distance of the near clipping plane, metres.
@@ -82,8 +84,9 @@ const LOD_ANCHOR_PX: usize = 8;
 /// Triangles at most this many columns wide skip the per-row span search.
 const NARROW_TRIANGLE_PX: u32 = 16;
 
-/// Pixels the visibility pass tests at once (one SIMD register of f32).
-const RASTER_LANES: usize = 4;
+/// Padding of the visibility buffers past a band's last pixel, so that a
+/// span's last block (up to eight pixels) stays in bounds.
+const RASTER_PAD: usize = 7;
 
 /// Rows per band when the frame is split over several threads.
 const BAND_ROWS_MIN: usize = 16;
@@ -360,7 +363,7 @@ impl Renderer {
                 let rows = depth_band.len() / width;
                 SCRATCH.with_borrow_mut(|scratch| {
                     // Padded for the last block of the last row.
-                    let padded = rows * width + RASTER_LANES - 1;
+                    let padded = rows * width + RASTER_PAD;
                     scratch.inv_depth.clear();
                     scratch.inv_depth.resize(padded, 0.0);
                     scratch.ids.clear();
@@ -553,6 +556,7 @@ impl BandJob<'_> {
             row,
         } = scratch;
         rasterise_band(
+            lanes,
             self.raster,
             self.row_first,
             self.rows,
@@ -1048,7 +1052,8 @@ fn pixel_range(lo: f64, hi: f64, size: u32) -> Option<(u32, u32)> {
 /// centre keep the nearest covering triangle (`1/z` and id). Triangles are
 /// visited in a fixed order and ties keep the earlier one.
 #[inline(always)]
-fn rasterise_band(
+fn rasterise_band<L: Lanes>(
+    lanes: L,
     tris: &[RasterTri],
     row_first: usize,
     rows: usize,
@@ -1061,7 +1066,16 @@ fn rasterise_band(
     for (id, t) in tris.iter().enumerate() {
         let r0 = t.row_first.max(row_first as u32);
         let r1 = (t.row_last + 1).min(band_last);
-        let id = id as u32;
+        let test = SpanTest {
+            edge_a: t.edge.map(|e| e[0]),
+            threshold: t.threshold,
+            inv_depth_a: t.inv_depth[0],
+            inv_near,
+            id: id as u32,
+        };
+        // A narrow triangle's rows are tested whole: cheaper than
+        // intersecting its edges with every row.
+        let narrow = t.col_last - t.col_first < NARROW_TRIANGLE_PX;
         for row in r0..r1 {
             let v = row as f32 + 0.5;
             let r = [
@@ -1069,9 +1083,7 @@ fn rasterise_band(
                 t.edge[1][1] * v + t.edge[1][2],
                 t.edge[2][1] * v + t.edge[2][2],
             ];
-            // A narrow triangle's rows are tested whole: cheaper than
-            // intersecting its edges with every row.
-            let span = if t.col_last - t.col_first < NARROW_TRIANGLE_PX {
+            let span = if narrow {
                 Some((t.col_first, t.col_last))
             } else {
                 row_span(t, &r)
@@ -1080,160 +1092,17 @@ fn rasterise_band(
                 continue;
             };
             let rw = t.inv_depth[1] * v + t.inv_depth[2];
-            let len = (c1 - c0 + 1) as usize;
-            // Whole blocks of `RASTER_LANES`: the buffers are padded so that
-            // the last block of a row stays in bounds; lanes past the span are
-            // masked and keep their values.
+            let len = c1 - c0 + 1;
+            // The buffers are padded so that the last block of a row stays
+            // in bounds; lanes past the span are masked and keep their values.
             let start = (row as usize - row_first) * width + c0 as usize;
-            let span = start..start + len.next_multiple_of(RASTER_LANES);
+            let span = start..start + len as usize + RASTER_PAD;
             let (Some(wd), Some(idd)) = (inv_depth.get_mut(span.clone()), ids.get_mut(span)) else {
                 continue;
             };
-            let blocks = wd
-                .as_chunks_mut::<RASTER_LANES>()
-                .0
-                .iter_mut()
-                .zip(idd.as_chunks_mut::<RASTER_LANES>().0);
-            let span = SpanTest::new(t, &r, rw, inv_near, id);
-            for ((w_block, id_block), b) in blocks.zip((0..).step_by(RASTER_LANES)) {
-                span.block(c0 as i32 + b, len as i32 - b, w_block, id_block);
-            }
+            lanes.span(&test, &r, rw, (c0, len), wd, idd);
         }
     }
-}
-
-/// One row of one triangle in the visibility pass, tested [`RASTER_LANES`]
-/// pixels at a time. The SSE2 and scalar versions do the same f32 operations
-/// in the same order, so they give identical buffers.
-struct SpanTest {
-    edge_a: [f32; 3],
-    edge_row: [f32; 3],
-    threshold: [f32; 3],
-    inv_depth_a: f32,
-    inv_depth_row: f32,
-    inv_near: f32,
-    id: u32,
-}
-
-impl SpanTest {
-    fn new(t: &RasterTri, r: &[f32; 3], rw: f32, inv_near: f32, id: u32) -> Self {
-        SpanTest {
-            edge_a: t.edge.map(|e| e[0]),
-            edge_row: *r,
-            threshold: t.threshold,
-            inv_depth_a: t.inv_depth[0],
-            inv_depth_row: rw,
-            inv_near,
-            id,
-        }
-    }
-
-    /// Test columns `col0..col0 + RASTER_LANES`, of which the first `left`
-    /// belong to the span, against the buffers' block.
-    #[cfg(not(target_arch = "x86_64"))]
-    #[inline(always)]
-    fn block(
-        &self,
-        col0: i32,
-        left: i32,
-        w_block: &mut [f32; RASTER_LANES],
-        id_block: &mut [u32; RASTER_LANES],
-    ) {
-        for i in 0..RASTER_LANES {
-            let u = (col0 + i as i32) as f32 + 0.5;
-            let inside = (0..3).fold(i < left as usize, |acc, e| {
-                acc & (self.edge_a[e] * u + self.edge_row[e] >= self.threshold[e])
-            });
-            let w = self.inv_depth_a * u + self.inv_depth_row;
-            let pass = inside & (w > w_block[i]) & (w < self.inv_near);
-            w_block[i] = if pass { w } else { w_block[i] };
-            id_block[i] = if pass { self.id } else { id_block[i] };
-        }
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[inline(always)]
-    fn block(
-        &self,
-        col0: i32,
-        left: i32,
-        w_block: &mut [f32; RASTER_LANES],
-        id_block: &mut [u32; RASTER_LANES],
-    ) {
-        use std::arch::x86_64::*;
-        // SAFETY: SSE2 is part of the x86_64 baseline, so the intrinsics are
-        // always available; memory is accessed only through the array helpers.
-        unsafe {
-            // Exact: columns are small integers.
-            let u = _mm_add_ps(
-                _mm_cvtepi32_ps(_mm_add_epi32(
-                    _mm_set1_epi32(col0),
-                    _mm_setr_epi32(0, 1, 2, 3),
-                )),
-                _mm_set1_ps(0.5),
-            );
-            let mut inside = _mm_castsi128_ps(_mm_cmplt_epi32(
-                _mm_setr_epi32(0, 1, 2, 3),
-                _mm_set1_epi32(left),
-            ));
-            for e in 0..3 {
-                let value = _mm_add_ps(
-                    _mm_mul_ps(_mm_set1_ps(self.edge_a[e]), u),
-                    _mm_set1_ps(self.edge_row[e]),
-                );
-                inside = _mm_and_ps(inside, _mm_cmpge_ps(value, _mm_set1_ps(self.threshold[e])));
-            }
-            let w = _mm_add_ps(
-                _mm_mul_ps(_mm_set1_ps(self.inv_depth_a), u),
-                _mm_set1_ps(self.inv_depth_row),
-            );
-            let slot = load_f32x4(w_block);
-            let pass = _mm_and_ps(
-                inside,
-                _mm_and_ps(
-                    _mm_cmpgt_ps(w, slot),
-                    _mm_cmplt_ps(w, _mm_set1_ps(self.inv_near)),
-                ),
-            );
-            store_f32x4(
-                w_block,
-                _mm_or_ps(_mm_and_ps(pass, w), _mm_andnot_ps(pass, slot)),
-            );
-            let pass = _mm_castps_si128(pass);
-            let ids = load_u32x4(id_block);
-            let new = _mm_set1_epi32(self.id as i32);
-            store_u32x4(
-                id_block,
-                _mm_or_si128(_mm_and_si128(pass, new), _mm_andnot_si128(pass, ids)),
-            );
-        }
-    }
-}
-
-// Loads and stores of whole arrays. SAFETY (all four): the reference covers
-// exactly the 16 bytes accessed, and the unaligned forms need no alignment.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn load_f32x4(a: &[f32; 4]) -> std::arch::x86_64::__m128 {
-    unsafe { std::arch::x86_64::_mm_loadu_ps(a.as_ptr()) }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn store_f32x4(a: &mut [f32; 4], v: std::arch::x86_64::__m128) {
-    unsafe { std::arch::x86_64::_mm_storeu_ps(a.as_mut_ptr(), v) }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn load_u32x4(a: &[u32; 4]) -> std::arch::x86_64::__m128i {
-    unsafe { std::arch::x86_64::_mm_loadu_si128(a.as_ptr().cast()) }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn store_u32x4(a: &mut [u32; 4], v: std::arch::x86_64::__m128i) {
-    unsafe { std::arch::x86_64::_mm_storeu_si128(a.as_mut_ptr().cast(), v) }
 }
 
 /// `floor` without a libm call (the baseline x86-64 target has no rounding
@@ -1251,7 +1120,7 @@ fn ceil_f32(x: f32) -> f32 {
 }
 
 /// The exact coverage test of pixel column centre `u` in a row whose edge
-/// function row parts are `r` (the visibility pass inlines it as [`SpanTest`]).
+/// function row parts are `r` (the visibility pass inlines it in [`SpanTest`]).
 #[cfg(test)]
 fn covers(t: &RasterTri, u: f32, r: &[f32; 3]) -> bool {
     (t.edge[0][0] * u + r[0] >= t.threshold[0])

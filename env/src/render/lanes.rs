@@ -1,11 +1,14 @@
-//! The per-pixel plane arithmetic of the resolve pass, four pixels (one
-//! block) at a time: depth, wrapped texture coordinates and level of detail.
+//! The per-pixel arithmetic of both passes, several pixels at a time: the
+//! visibility test of a row span (four or eight pixels per block), and the
+//! resolve pass's depth, wrapped texture coordinates, level of detail and
+//! bilinear footprints (four pixels per block).
 //!
-//! There are two implementations of [`Lanes`]: plain scalar code, and AVX2
-//! (f64x4) where the CPU has it. They do the same IEEE operations in the same
-//! order (the compiler never fuses or reorders them, and the vector
-//! conversions round to nearest like `as`), so they give identical bits; a
-//! test checks that they agree.
+//! There are two implementations of [`Lanes`]: baseline code (scalar, and
+//! SSE2 for the visibility test on x86_64), and AVX2 where the CPU has it.
+//! They do the same IEEE operations in the same order on every pixel (the
+//! compiler never fuses or reorders them, and the vector conversions round
+//! to nearest like `as`), so they give identical bits; tests check that they
+//! agree.
 
 use super::NO_PIXEL;
 use super::sampler::{LevelDims, taps, wrap_unit};
@@ -85,8 +88,35 @@ pub(super) struct BlockOut<'a> {
     pub(super) taps: [&'a mut BlockTaps; 2],
 }
 
+/// Per-triangle constants of the visibility test: a pixel centre `u` of a
+/// row with edge row parts `r` and `1/z` row part `rw` passes when every
+/// `edge_a[e] * u + r[e] >= threshold[e]` and `w = inv_depth_a * u + rw` is
+/// nearer than the buffer's (`w > slot`) and farther than the near plane
+/// (`w < inv_near`). Then the buffers take `w` and `id`.
+pub(super) struct SpanTest {
+    pub(super) edge_a: [f32; 3],
+    pub(super) threshold: [f32; 3],
+    pub(super) inv_depth_a: f32,
+    pub(super) inv_near: f32,
+    pub(super) id: u32,
+}
+
 /// The block arithmetic.
 pub(super) trait Lanes: Copy {
+    /// The visibility test of columns `c0..c0 + len` of a row (see
+    /// [`SpanTest`]) against the buffers `w` and `ids`, which start at column
+    /// `c0` and hold at least `len + 7` entries (whole blocks; the lanes past
+    /// the span keep their values).
+    fn span(
+        self,
+        t: &SpanTest,
+        r: &[f32; 3],
+        rw: f32,
+        cols: (u32, u32),
+        w: &mut [f32],
+        ids: &mut [u32],
+    );
+
     /// Depth of the block's pixels in the run ([`NO_PIXEL`] where the plane
     /// is behind the camera); the other lanes keep theirs.
     fn depth(self, p: &RowPlanes, b: Block, z: &mut [f32; LANES]);
@@ -97,11 +127,111 @@ pub(super) trait Lanes: Copy {
     fn coords(self, p: &RowPlanes, b: Block, lod: LodRamp, out: BlockOut);
 }
 
-/// Plain scalar code.
+/// Baseline code.
 #[derive(Clone, Copy)]
 pub(super) struct Scalar;
 
+/// [`Lanes::span`] pixel by pixel.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[inline(always)]
+fn span_scalar(
+    t: &SpanTest,
+    r: &[f32; 3],
+    rw: f32,
+    (c0, len): (u32, u32),
+    w: &mut [f32],
+    ids: &mut [u32],
+) {
+    for ((slot, id), c) in w.iter_mut().zip(ids).zip(c0..c0 + len) {
+        let u = c as i32 as f32 + 0.5;
+        let inside = (0..3).fold(true, |acc, e| {
+            acc & (t.edge_a[e] * u + r[e] >= t.threshold[e])
+        });
+        let wu = t.inv_depth_a * u + rw;
+        if inside & (wu > *slot) & (wu < t.inv_near) {
+            *slot = wu;
+            *id = t.id;
+        }
+    }
+}
+
 impl Lanes for Scalar {
+    #[cfg(not(target_arch = "x86_64"))]
+    #[inline(always)]
+    fn span(
+        self,
+        t: &SpanTest,
+        r: &[f32; 3],
+        rw: f32,
+        cols: (u32, u32),
+        w: &mut [f32],
+        ids: &mut [u32],
+    ) {
+        span_scalar(t, r, rw, cols, w, ids);
+    }
+
+    /// SSE2 (part of the x86_64 baseline), four pixels at a time.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn span(
+        self,
+        t: &SpanTest,
+        r: &[f32; 3],
+        rw: f32,
+        (c0, len): (u32, u32),
+        w: &mut [f32],
+        ids: &mut [u32],
+    ) {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE2 is part of the x86_64 baseline, so the intrinsics are
+        // always available; memory is accessed only through the array helpers.
+        unsafe {
+            let blocks = w
+                .as_chunks_mut::<4>()
+                .0
+                .iter_mut()
+                .zip(ids.as_chunks_mut::<4>().0)
+                .take(len.div_ceil(4) as usize);
+            let lane = _mm_setr_epi32(0, 1, 2, 3);
+            // Exact: columns are small integers.
+            let mut u = _mm_add_ps(
+                _mm_cvtepi32_ps(_mm_add_epi32(_mm_set1_epi32(c0 as i32), lane)),
+                _mm_set1_ps(0.5),
+            );
+            let mut left = _mm_set1_epi32(len as i32);
+            for (w_block, id_block) in blocks {
+                let mut inside = _mm_castsi128_ps(_mm_cmplt_epi32(lane, left));
+                for e in 0..3 {
+                    let value =
+                        _mm_add_ps(_mm_mul_ps(_mm_set1_ps(t.edge_a[e]), u), _mm_set1_ps(r[e]));
+                    inside = _mm_and_ps(inside, _mm_cmpge_ps(value, _mm_set1_ps(t.threshold[e])));
+                }
+                let wu = _mm_add_ps(_mm_mul_ps(_mm_set1_ps(t.inv_depth_a), u), _mm_set1_ps(rw));
+                let slot = sse::load_f32x4(w_block);
+                let pass = _mm_and_ps(
+                    inside,
+                    _mm_and_ps(
+                        _mm_cmpgt_ps(wu, slot),
+                        _mm_cmplt_ps(wu, _mm_set1_ps(t.inv_near)),
+                    ),
+                );
+                sse::store_f32x4(
+                    w_block,
+                    _mm_or_ps(_mm_and_ps(pass, wu), _mm_andnot_ps(pass, slot)),
+                );
+                let pass = _mm_castps_si128(pass);
+                let old = sse::load_u32x4(id_block);
+                let new = _mm_set1_epi32(t.id as i32);
+                sse::store_u32x4(
+                    id_block,
+                    _mm_or_si128(_mm_and_si128(pass, new), _mm_andnot_si128(pass, old)),
+                );
+                u = _mm_add_ps(u, _mm_set1_ps(4.0));
+                left = _mm_sub_epi32(left, _mm_set1_epi32(4));
+            }
+        }
+    }
+
     #[inline(always)]
     fn depth(self, p: &RowPlanes, b: Block, z: &mut [f32; LANES]) {
         let base = f64::from(b.col);
@@ -167,6 +297,20 @@ impl Avx2 {
 #[cfg(target_arch = "x86_64")]
 impl Lanes for Avx2 {
     #[inline(always)]
+    fn span(
+        self,
+        t: &SpanTest,
+        r: &[f32; 3],
+        rw: f32,
+        cols: (u32, u32),
+        w: &mut [f32],
+        ids: &mut [u32],
+    ) {
+        // SAFETY: an `Avx2` value exists only when the CPU supports AVX2.
+        unsafe { avx2::span(t, r, rw, cols, w, ids) }
+    }
+
+    #[inline(always)]
     fn depth(self, p: &RowPlanes, b: Block, z: &mut [f32; LANES]) {
         // SAFETY: an `Avx2` value exists only when the CPU supports AVX2.
         unsafe { avx2::depth(p, b, z) }
@@ -181,8 +325,67 @@ impl Lanes for Avx2 {
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Block, BlockOut, BlockTaps, LANES, LevelDims, LodRamp, NO_PIXEL, RowPlanes};
+    use super::{
+        Block, BlockOut, BlockTaps, LANES, LevelDims, LodRamp, NO_PIXEL, RowPlanes, SpanTest,
+    };
     use std::arch::x86_64::*;
+
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn span(
+        t: &SpanTest,
+        r: &[f32; 3],
+        rw: f32,
+        (c0, len): (u32, u32),
+        w: &mut [f32],
+        ids: &mut [u32],
+    ) {
+        let blocks = w
+            .as_chunks_mut::<8>()
+            .0
+            .iter_mut()
+            .zip(ids.as_chunks_mut::<8>().0)
+            .take(len.div_ceil(8) as usize);
+        let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        // Exact: columns are small integers.
+        let mut u = _mm256_add_ps(
+            _mm256_cvtepi32_ps(_mm256_add_epi32(_mm256_set1_epi32(c0 as i32), lane)),
+            _mm256_set1_ps(0.5),
+        );
+        let mut left = _mm256_set1_epi32(len as i32);
+        let edge_a = t.edge_a.map(|x| _mm256_set1_ps(x));
+        let edge_row = r.map(|x| _mm256_set1_ps(x));
+        let threshold = t.threshold.map(|x| _mm256_set1_ps(x));
+        let (w_a, w_row) = (_mm256_set1_ps(t.inv_depth_a), _mm256_set1_ps(rw));
+        let inv_near = _mm256_set1_ps(t.inv_near);
+        let id = _mm256_set1_epi32(t.id as i32);
+        for (w_block, id_block) in blocks {
+            let mut inside = _mm256_castsi256_ps(_mm256_cmpgt_epi32(left, lane));
+            for e in 0..3 {
+                let value = _mm256_add_ps(_mm256_mul_ps(edge_a[e], u), edge_row[e]);
+                inside = _mm256_and_ps(inside, _mm256_cmp_ps::<_CMP_GE_OQ>(value, threshold[e]));
+            }
+            let wu = _mm256_add_ps(_mm256_mul_ps(w_a, u), w_row);
+            let slot = load_f32x8(w_block);
+            let pass = _mm256_and_ps(
+                inside,
+                _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_GT_OQ>(wu, slot),
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(wu, inv_near),
+                ),
+            );
+            store_f32x8(w_block, _mm256_blendv_ps(slot, wu, pass));
+            let old = load_u32x8(id_block);
+            store_u32x8(
+                id_block,
+                _mm256_blendv_epi8(old, id, _mm256_castps_si256(pass)),
+            );
+            u = _mm256_add_ps(u, _mm256_set1_ps(8.0));
+            left = _mm256_sub_epi32(left, _mm256_set1_epi32(8));
+        }
+    }
 
     /// `1/z` and the column centres of a block.
     #[inline]
@@ -356,6 +559,60 @@ mod avx2 {
     fn store_u32x4(a: &mut [u32; LANES], v: __m128i) {
         unsafe { _mm_storeu_si128(a.as_mut_ptr().cast(), v) }
     }
+
+    // SAFETY (all four): the reference covers exactly the 32 bytes accessed,
+    // and the unaligned forms need no alignment; the callers have AVX.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn load_f32x8(a: &[f32; 8]) -> __m256 {
+        unsafe { _mm256_loadu_ps(a.as_ptr()) }
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn store_f32x8(a: &mut [f32; 8], v: __m256) {
+        unsafe { _mm256_storeu_ps(a.as_mut_ptr(), v) }
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn load_u32x8(a: &[u32; 8]) -> __m256i {
+        unsafe { _mm256_loadu_si256(a.as_ptr().cast()) }
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn store_u32x8(a: &mut [u32; 8], v: __m256i) {
+        unsafe { _mm256_storeu_si256(a.as_mut_ptr().cast(), v) }
+    }
+}
+
+/// Unaligned whole-array loads and stores for the baseline SSE2 code.
+// SAFETY (all four): the reference covers exactly the 16 bytes accessed, and
+// the unaligned forms need no alignment.
+#[cfg(target_arch = "x86_64")]
+mod sse {
+    use std::arch::x86_64::*;
+
+    #[inline(always)]
+    pub(super) fn load_f32x4(a: &[f32; 4]) -> __m128 {
+        unsafe { _mm_loadu_ps(a.as_ptr()) }
+    }
+
+    #[inline(always)]
+    pub(super) fn store_f32x4(a: &mut [f32; 4], v: __m128) {
+        unsafe { _mm_storeu_ps(a.as_mut_ptr(), v) }
+    }
+
+    #[inline(always)]
+    pub(super) fn load_u32x4(a: &[u32; 4]) -> __m128i {
+        unsafe { _mm_loadu_si128(a.as_ptr().cast()) }
+    }
+
+    #[inline(always)]
+    pub(super) fn store_u32x4(a: &mut [u32; 4], v: __m128i) {
+        unsafe { _mm_storeu_si128(a.as_mut_ptr().cast(), v) }
+    }
 }
 
 #[cfg(all(test, target_arch = "x86_64"))]
@@ -389,6 +646,44 @@ mod tests {
             });
         }
         out
+    }
+
+    #[test]
+    fn span_tests_agree() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 40) as f32 / (1u32 << 24) as f32 * 2.0 - 1.0
+        };
+        for k in 0..3000 {
+            let t = SpanTest {
+                edge_a: [next(), next() * 1e-3, -next()],
+                threshold: [0.0, f32::from_bits(1), 0.0],
+                inv_depth_a: next() * 1e-3,
+                inv_near: 50.0,
+                id: k,
+            };
+            let r = [next() * 300.0, next() + 0.5, next() * 100.0];
+            let rw = next() + 0.5;
+            let c0 = (k * 37) % 500;
+            let len = 1 + (k * 13) % 40;
+            let n = len as usize + 7;
+            let slots: Vec<f32> = (0..n).map(|_| next() + 0.5).collect();
+            let run = |f: &dyn Fn(&mut [f32], &mut [u32])| {
+                let (mut w, mut ids) = (slots.clone(), vec![u32::MAX; n]);
+                f(&mut w, &mut ids);
+                (w.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), ids)
+            };
+            let scalar = run(&|w, ids| span_scalar(&t, &r, rw, (c0, len), w, ids));
+            let sse2 = run(&|w, ids| Scalar.span(&t, &r, rw, (c0, len), w, ids));
+            assert_eq!(scalar, sse2);
+            if let Some(avx2) = Avx2::detect() {
+                let v = run(&|w, ids| avx2.span(&t, &r, rw, (c0, len), w, ids));
+                assert_eq!(scalar, v);
+            }
+        }
     }
 
     #[test]
