@@ -55,9 +55,10 @@ use crate::{DepthImage, EnvError, Intrinsics, RgbImage};
 #[cfg(target_arch = "x86_64")]
 use lanes::Avx2;
 use lanes::{
-    Block, BlockOut, BlockTaps, LANES as SHADE_LANES, Lanes, LodRamp, RowPlanes, Scalar, SpanTest,
+    Block, BlockOut, LANES as SHADE_LANES, Lanes, LodRamp, MIX_OTHER, Mix, PixelTaps, RowPlanes,
+    Scalar, SpanTest,
 };
-use sampler::{Plan, Sampler, fetch, lerp, log2_approx, to_rgb8, wrap_unit};
+use sampler::{Plan, Sampler, WEIGHT_ONE, fetch, lerp, log2_approx, to_rgb8, wrap_unit};
 
 /// Distance of the near clipping plane, metres.
 pub const NEAR_PLANE_M: f64 = 0.02;
@@ -121,9 +122,10 @@ struct RowScratch {
     lod: Vec<f32>,
     /// Level of detail at the anchors of the current run, by anchor.
     anchor_lod: Vec<f32>,
-    /// Per block, the footprints in the (up to two) mip levels the current
-    /// run reads.
-    taps: [Vec<BlockTaps>; 2],
+    /// Per pixel, the footprints in the (up to two) mip levels the current
+    /// run reads, and the blend weight of the second (see [`Mix`]).
+    taps: [Vec<PixelTaps>; 2],
+    mix: Vec<u32>,
 }
 
 thread_local! {
@@ -138,6 +140,7 @@ thread_local! {
                 lod: Vec::new(),
                 anchor_lod: Vec::new(),
                 taps: [Vec::new(), Vec::new()],
+                mix: Vec::new(),
             },
         })
     };
@@ -376,8 +379,9 @@ impl Renderer {
                     }
                     row.anchor_lod.resize(width / LOD_ANCHOR_PX + 2, 0.0);
                     for taps in &mut row.taps {
-                        taps.resize(row_len / SHADE_LANES, BlockTaps::default());
+                        taps.resize(row_len, PixelTaps::default());
                     }
+                    row.mix.resize(row_len, 0);
                     let job = BandJob {
                         renderer: self,
                         raster: &raster,
@@ -578,45 +582,14 @@ impl BandJob<'_> {
     }
 }
 
-/// One pixel's entries in the row buffers.
-struct PixelRef<'a> {
-    row: &'a RowScratch,
-    /// Its block's footprints.
-    taps: [&'a BlockTaps; 2],
-    block: usize,
-    lane: usize,
-}
-
-impl PixelRef<'_> {
-    #[inline(always)]
-    fn at(&self, buf: &[f32]) -> f32 {
-        buf.get(self.block * SHADE_LANES + self.lane)
-            .copied()
-            .unwrap_or(0.0)
-    }
-
-    #[inline(always)]
-    fn fu(&self) -> f32 {
-        self.at(&self.row.fu)
-    }
-
-    #[inline(always)]
-    fn fv(&self) -> f32 {
-        self.at(&self.row.fv)
-    }
-
-    #[inline(always)]
-    fn lod(&self) -> f32 {
-        self.at(&self.row.lod)
-    }
-
-    /// The footprint in the `level`-th level of the run's plan.
-    #[inline(always)]
-    fn taps(&self, level: usize) -> (&[u32; 4], &[u32; 4]) {
-        let t = self.taps[level % 2];
-        let lane = self.lane % SHADE_LANES;
-        (&t.index[lane], &t.weight[lane])
-    }
+/// Blocks `blocks` of a row buffer.
+#[inline(always)]
+fn block_chunks<'a, T>(
+    v: &'a mut [T],
+    blocks: &std::ops::Range<usize>,
+) -> &'a mut [[T; SHADE_LANES]] {
+    let chunks = v.as_chunks_mut::<SHADE_LANES>().0;
+    chunks.get_mut(blocks.clone()).unwrap_or_default()
 }
 
 /// Consecutive pixels of one row won by the same triangle.
@@ -662,8 +635,8 @@ impl Run<'_> {
             let c = b * SHADE_LANES;
             let block = Block {
                 col: c as u32,
-                lo: cols.start.saturating_sub(c).min(SHADE_LANES) as i32,
-                hi: cols.end.saturating_sub(c).min(SHADE_LANES) as i32,
+                start: cols.start as u32,
+                end: cols.end as u32,
             };
             (b, block)
         })
@@ -738,28 +711,45 @@ impl Run<'_> {
             Plan::Two(..) => &dims[..],
             Plan::Any => &dims[..0],
         };
+        let (max_lod, count) = sampler.lod_range();
+        let mix = match plan {
+            Plan::Two(first, ..) => Some(Mix {
+                first: first as u32,
+                max_lod,
+                count: count as u32,
+            }),
+            _ => None,
+        };
         {
-            let z = row.z.as_chunks_mut::<SHADE_LANES>().0;
-            let fu = row.fu.as_chunks_mut::<SHADE_LANES>().0;
-            let fv = row.fv.as_chunks_mut::<SHADE_LANES>().0;
-            let lod = row.lod.as_chunks_mut::<SHADE_LANES>().0;
+            let blocks = cols.start / SHADE_LANES..cols.end.div_ceil(SHADE_LANES);
+            let (z, fu, fv, lod) = (
+                block_chunks(&mut row.z, &blocks),
+                block_chunks(&mut row.fu, &blocks),
+                block_chunks(&mut row.fv, &blocks),
+                block_chunks(&mut row.lod, &blocks),
+            );
             let [taps0, taps1] = &mut row.taps;
-            for (b, block) in self.blocks() {
-                let (Some(z), Some(fu), Some(fv), Some(lod), Some(t0), Some(t1)) = (
-                    z.get_mut(b),
-                    fu.get_mut(b),
-                    fv.get_mut(b),
-                    lod.get_mut(b),
-                    taps0.get_mut(b),
-                    taps1.get_mut(b),
-                ) else {
-                    continue;
-                };
+            let (taps0, taps1) = (block_chunks(taps0, &blocks), block_chunks(taps1, &blocks));
+            let weights = block_chunks(&mut row.mix, &blocks);
+            let outs = z
+                .iter_mut()
+                .zip(fu)
+                .zip(fv)
+                .zip(lod)
+                .zip(taps0)
+                .zip(taps1)
+                .zip(weights);
+            for (b, ((((((z, fu), fv), lod), t0), t1), w)) in blocks.clone().zip(outs) {
                 let a = b * SHADE_LANES / LOD_ANCHOR_PX;
                 let ramp = LodRamp {
                     left: row.anchor_lod.get(a).copied().unwrap_or(0.0),
                     right: row.anchor_lod.get(a + 1).copied().unwrap_or(0.0),
                     along: &LANE_ALONG[b % 2],
+                };
+                let block = Block {
+                    col: (b * SHADE_LANES) as u32,
+                    start: cols.start as u32,
+                    end: cols.end as u32,
                 };
                 // Lanes outside the run write neighbours' coordinates: the
                 // left ones are used up, the right ones not yet written.
@@ -770,61 +760,59 @@ impl Run<'_> {
                     lod,
                     levels,
                     taps: [t0, t1],
+                    mix: mix.map(|m| (m, w)),
                 };
                 lanes.coords(&p, block, ramp, out);
             }
         }
-        let sample = move |px: &PixelRef| sampler.sample(px.fu(), px.fv(), px.lod());
+        let rgb = rgb
+            .as_chunks_mut::<3>()
+            .0
+            .get_mut(cols.clone())
+            .unwrap_or_default();
+        let z = row.z.get(cols.clone()).unwrap_or_default();
+        let pixels = rgb.iter_mut().zip(z).zip(cols.clone());
+        let sample = |c: usize| {
+            let at = |buf: &[f32]| buf.get(c).copied().unwrap_or(0.0);
+            sampler.sample(at(&row.fu), at(&row.fv), at(&row.lod))
+        };
+        let taps0 = row.taps[0].get(cols.clone()).unwrap_or_default();
         match plan {
             Plan::One(level) => {
                 let texels = level.texels();
-                self.fill(row, rgb, move |px| {
-                    let (index, weight) = px.taps(0);
-                    fetch(texels, index, weight)
-                });
-            }
-            Plan::Two(l, first, second) => {
-                let (texels0, texels1) = (first.texels(), second.texels());
-                self.fill(row, rgb, move |px| {
-                    let level = |k: usize, texels| {
-                        let (index, weight) = px.taps(k);
-                        fetch(texels, index, weight)
-                    };
-                    match sampler.levels_at(px.lod()) {
-                        (m, 0) if m == l => level(0, texels0),
-                        (m, 0) if m == l + 1 => level(1, texels1),
-                        (m, t) if m == l => lerp(level(0, texels0), level(1, texels1), t),
-                        _ => sample(px),
+                for ((o, &z), t) in rgb.iter_mut().zip(z).zip(taps0) {
+                    if z >= 0.0 {
+                        *o = to_rgb8(fetch(texels, &t.index, &t.weight));
                     }
-                });
+                }
             }
-            Plan::Any => self.fill(row, rgb, sample),
-        }
-    }
-
-    /// Colour the run's drawn pixels from the row buffers.
-    #[inline(always)]
-    fn fill(&self, row: &RowScratch, rgb: &mut [u8], colour: impl Fn(&PixelRef) -> u64) {
-        let rgb = rgb.as_chunks_mut::<3>().0;
-        let z = row.z.as_chunks::<SHADE_LANES>().0;
-        for (b, block) in self.blocks() {
-            let (Some(z), Some(taps0), Some(taps1)) =
-                (z.get(b), row.taps[0].get(b), row.taps[1].get(b))
-            else {
-                continue;
-            };
-            for lane in block.lo as usize..block.hi as usize {
-                let lane = lane % SHADE_LANES;
-                let (Some(o), true) = (rgb.get_mut(b * SHADE_LANES + lane), z[lane] >= 0.0) else {
-                    continue;
-                };
-                let px = PixelRef {
-                    row,
-                    taps: [taps0, taps1],
-                    block: b,
-                    lane,
-                };
-                *o = to_rgb8(colour(&px));
+            Plan::Two(_, first, second) => {
+                let (texels0, texels1) = (first.texels(), second.texels());
+                let taps1 = row.taps[1].get(cols.clone()).unwrap_or_default();
+                let weights = row.mix.get(cols.clone()).unwrap_or_default();
+                let pixels = pixels.zip(taps0).zip(taps1).zip(weights);
+                for (((((o, &z), c), t0), t1), &w) in pixels {
+                    if z >= 0.0 {
+                        let colour = match w {
+                            0 => fetch(texels0, &t0.index, &t0.weight),
+                            WEIGHT_ONE => fetch(texels1, &t1.index, &t1.weight),
+                            MIX_OTHER => sample(c),
+                            _ => lerp(
+                                fetch(texels0, &t0.index, &t0.weight),
+                                fetch(texels1, &t1.index, &t1.weight),
+                                w,
+                            ),
+                        };
+                        *o = to_rgb8(colour);
+                    }
+                }
+            }
+            Plan::Any => {
+                for ((o, &z), c) in pixels {
+                    if z >= 0.0 {
+                        *o = to_rgb8(sample(c));
+                    }
+                }
             }
         }
     }

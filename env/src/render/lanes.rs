@@ -11,7 +11,7 @@
 //! agree.
 
 use super::NO_PIXEL;
-use super::sampler::{LevelDims, taps, wrap_unit};
+use super::sampler::{LevelDims, WEIGHT_ONE, levels_at, taps, wrap_unit};
 
 /// Pixels per block. Blocks start at multiples of this column.
 pub(super) const LANES: usize = 4;
@@ -45,19 +45,19 @@ impl RowPlanes {
     }
 }
 
-/// One block of a run: its first column and which lanes belong to the run
-/// (`lo <= lane < hi`; the others keep their depth).
+/// One block of a run: its first column, and the run's columns
+/// `start..end` (the lanes outside keep their depth).
 #[derive(Clone, Copy)]
 pub(super) struct Block {
     pub(super) col: u32,
-    pub(super) lo: i32,
-    pub(super) hi: i32,
+    pub(super) start: u32,
+    pub(super) end: u32,
 }
 
 impl Block {
     #[inline(always)]
     fn inside(&self, lane: usize) -> bool {
-        (lane as i32 >= self.lo) & ((lane as i32) < self.hi)
+        (self.start..self.end).contains(&(self.col + lane as u32))
     }
 }
 
@@ -69,23 +69,51 @@ pub(super) struct LodRamp<'a> {
     pub(super) along: &'a [f32; LANES],
 }
 
-/// A block's bilinear footprints in one mip level, by lane (see
+/// One pixel's bilinear footprint in one mip level (see
 /// [`super::sampler::Taps`]).
 #[derive(Clone, Copy, Default)]
-pub(super) struct BlockTaps {
-    pub(super) index: [[u32; 4]; LANES],
-    pub(super) weight: [[u32; 4]; LANES],
+pub(super) struct PixelTaps {
+    pub(super) index: [u32; 4],
+    pub(super) weight: [u32; 4],
+}
+
+/// The blend between two consecutive mip levels `first` and `first + 1`
+/// (of `count`, the coarsest at level of detail `max_lod`): per pixel the
+/// weight of the second in `0..=256`, or [`MIX_OTHER`] when a sample reads
+/// other levels.
+#[derive(Clone, Copy)]
+pub(super) struct Mix {
+    pub(super) first: u32,
+    pub(super) max_lod: f32,
+    pub(super) count: u32,
+}
+
+/// See [`Mix`].
+pub(super) const MIX_OTHER: u32 = u32::MAX;
+
+impl Mix {
+    /// The weight of the second level at level of detail `lod`.
+    #[inline(always)]
+    fn weight(&self, lod: f32) -> u32 {
+        let first = self.first as usize;
+        match levels_at(lod, self.max_lod, self.count as usize) {
+            (l, t) if l == first => t,
+            (l, 0) if l == first + 1 => WEIGHT_ONE,
+            _ => MIX_OTHER,
+        }
+    }
 }
 
 /// A block's slices of the row buffers, and the mip levels whose footprints
-/// to compute (into `taps`, in order).
+/// to compute (into `taps`, in order) and whose blend to weigh.
 pub(super) struct BlockOut<'a> {
     pub(super) z: &'a mut [f32; LANES],
     pub(super) fu: &'a mut [f32; LANES],
     pub(super) fv: &'a mut [f32; LANES],
     pub(super) lod: &'a mut [f32; LANES],
     pub(super) levels: &'a [LevelDims],
-    pub(super) taps: [&'a mut BlockTaps; 2],
+    pub(super) taps: [&'a mut [PixelTaps; LANES]; 2],
+    pub(super) mix: Option<(Mix, &'a mut [u32; LANES])>,
 }
 
 /// Per-triangle constants of the visibility test: a pixel centre `u` of a
@@ -264,9 +292,14 @@ impl Lanes for Scalar {
             let fv = wrap_unit((p.vz_u * u + p.vz_row) * depth);
             out.fu[i] = fu;
             out.fv[i] = fv;
-            out.lod[i] = lod.left + (lod.right - lod.left) * lod.along[i];
+            let l = lod.left + (lod.right - lod.left) * lod.along[i];
+            out.lod[i] = l;
             for (d, t) in out.levels.iter().zip(&mut out.taps) {
-                (t.index[i], t.weight[i]) = taps(d, fu, fv);
+                let (index, weight) = taps(d, fu, fv);
+                t[i] = PixelTaps { index, weight };
+            }
+            if let Some((m, w)) = &mut out.mix {
+                w[i] = m.weight(l);
             }
         }
     }
@@ -326,8 +359,10 @@ impl Lanes for Avx2 {
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{
-        Block, BlockOut, BlockTaps, LANES, LevelDims, LodRamp, NO_PIXEL, RowPlanes, SpanTest,
+        Block, BlockOut, LANES, LevelDims, LodRamp, MIX_OTHER, Mix, NO_PIXEL, PixelTaps, RowPlanes,
+        SpanTest,
     };
+    use crate::render::sampler::{LOD_BLEND_SCALE, ROUND_F32, ROUND_F64, WEIGHT_ONE};
     use std::arch::x86_64::*;
 
     /// # Safety
@@ -416,10 +451,11 @@ mod avx2 {
             depth,
             seen,
         ));
-        let lane = _mm_setr_epi32(0, 1, 2, 3);
+        // Columns are below 2^31 (they index an image).
+        let col = _mm_add_epi32(_mm_set1_epi32(b.col as i32), _mm_setr_epi32(0, 1, 2, 3));
         let inside = _mm_andnot_si128(
-            _mm_cmpgt_epi32(_mm_set1_epi32(b.lo), lane),
-            _mm_cmpgt_epi32(_mm_set1_epi32(b.hi), lane),
+            _mm_cmpgt_epi32(_mm_set1_epi32(b.start as i32), col),
+            _mm_cmpgt_epi32(_mm_set1_epi32(b.end as i32), col),
         );
         let old = load_f32x4(z);
         store_f32x4(z, _mm_blendv_ps(old, d, _mm_castsi128_ps(inside)));
@@ -429,7 +465,6 @@ mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2")]
     fn wrap_unit(x: __m256d) -> __m128 {
-        const ROUND_F64: f64 = 6_755_399_441_055_744.0;
         let r = _mm256_set1_pd(ROUND_F64);
         let nearest = _mm256_sub_pd(_mm256_add_pd(x, r), r);
         let above = _mm256_cmp_pd::<_CMP_GT_OQ>(nearest, x);
@@ -468,10 +503,74 @@ mod avx2 {
         store_f32x4(out.fu, fu);
         store_f32x4(out.fv, fv);
         let ramp = _mm_mul_ps(_mm_set1_ps(lod.right - lod.left), load_f32x4(lod.along));
-        store_f32x4(out.lod, _mm_add_ps(_mm_set1_ps(lod.left), ramp));
+        let l = _mm_add_ps(_mm_set1_ps(lod.left), ramp);
+        store_f32x4(out.lod, l);
         for (d, t) in out.levels.iter().zip(out.taps) {
             taps(d, fu, fv, t);
         }
+        if let Some((m, w)) = out.mix {
+            store_u32x4(w, mix_weight(&m, l));
+        }
+    }
+
+    /// `_mm_set1_epi32` of a non-negative `u32` below 2^31.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn splat_u32(x: u32) -> __m128i {
+        _mm_set1_epi32(x as i32)
+    }
+
+    /// `round_to_i32` of `sampler.rs` on four lanes.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn round_to_i32(x: __m128) -> __m128i {
+        _mm_sub_epi32(
+            _mm_castps_si128(_mm_add_ps(x, _mm_set1_ps(ROUND_F32))),
+            _mm_set1_epi32(ROUND_F32.to_bits() as i32),
+        )
+    }
+
+    /// [`Mix::weight`] on four lanes (the steps of `levels_at`; `max` and
+    /// `min` take their second operand for NaN, as `f32::max` does here,
+    /// and `clamp` on a non-NaN value is `max` then `min` up to the sign of
+    /// zero, which the rounding below erases).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn mix_weight(m: &Mix, lod: __m128) -> __m128i {
+        let lod = _mm_min_ps(_mm_max_ps(lod, _mm_setzero_ps()), _mm_set1_ps(m.max_lod));
+        let half = _mm_set1_ps(0.5);
+        let base = _mm_max_epi32(round_to_i32(_mm_sub_ps(lod, half)), _mm_setzero_si128());
+        let t = _mm_add_ps(
+            _mm_mul_ps(
+                _mm_sub_ps(_mm_sub_ps(lod, _mm_cvtepi32_ps(base)), half),
+                _mm_set1_ps(LOD_BLEND_SCALE),
+            ),
+            half,
+        );
+        let t = _mm_min_ps(_mm_max_ps(t, _mm_setzero_ps()), _mm_set1_ps(1.0));
+        let t8 = round_to_i32(_mm_mul_ps(t, _mm_set1_ps(WEIGHT_ONE as f32)));
+        // Level counts are small, so the signed comparisons are exact.
+        let low = _mm_or_si128(
+            _mm_cmpeq_epi32(t8, _mm_setzero_si128()),
+            _mm_cmpgt_epi32(base, _mm_set1_epi32(m.count as i32 - 2)),
+        );
+        let high = _mm_andnot_si128(low, _mm_cmpgt_epi32(t8, splat_u32(WEIGHT_ONE - 1)));
+        // `high` is all ones, i.e. -1: subtracting it steps up a level.
+        let level = _mm_sub_epi32(base, high);
+        let weight = _mm_andnot_si128(_mm_or_si128(low, high), t8);
+        let is_first = _mm_cmpeq_epi32(level, splat_u32(m.first));
+        let is_second = _mm_and_si128(
+            _mm_cmpeq_epi32(level, splat_u32(m.first + 1)),
+            _mm_cmpeq_epi32(weight, _mm_setzero_si128()),
+        );
+        let other = _mm_andnot_si128(_mm_or_si128(is_first, is_second), splat_u32(MIX_OTHER));
+        _mm_or_si128(
+            _mm_or_si128(
+                _mm_and_si128(is_first, weight),
+                _mm_and_si128(is_second, splat_u32(WEIGHT_ONE)),
+            ),
+            other,
+        )
     }
 
     /// The scalar `wrap_pair` of `sampler.rs` on four lanes: the two texel
@@ -479,7 +578,6 @@ mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2")]
     fn wrap_pair(f: __m128, size_sub: f32, size: u32) -> (__m128i, __m128i, __m128i) {
-        const ROUND_F32: f32 = 12_582_912.0;
         let x = _mm_sub_epi32(
             _mm_sub_epi32(
                 _mm_castps_si128(_mm_add_ps(
@@ -505,7 +603,7 @@ mod avx2 {
     /// [`super::taps`] on four lanes, into `out`.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn taps(d: &LevelDims, fu: __m128, fv: __m128, out: &mut BlockTaps) {
+    fn taps(d: &LevelDims, fu: __m128, fv: __m128, out: &mut [PixelTaps; LANES]) {
         let (x0, x1, tx) = wrap_pair(fu, d.width_sub, d.width);
         let (y0, y1, ty) = wrap_pair(fv, d.height_sub, d.height);
         let width = _mm_set1_epi32(d.width as i32);
@@ -524,23 +622,33 @@ mod avx2 {
         let w10 = round(tx, sy);
         let w01 = round(sx, ty);
         let w11 = _mm_sub_epi32(one, _mm_add_epi32(_mm_add_epi32(w00, w10), w01));
-        store_transposed(&mut out.index, index);
-        store_transposed(&mut out.weight, [w00, w10, w01, w11]);
+        let [t0, t1, t2, t3] = out;
+        let [i0, i1, i2, i3] = transpose(index);
+        let [w0, w1, w2, w3] = transpose([w00, w10, w01, w11]);
+        for (t, (i, w)) in
+            [t0, t1, t2, t3]
+                .into_iter()
+                .zip([(i0, w0), (i1, w1), (i2, w2), (i3, w3)])
+        {
+            store_u32x4(&mut t.index, i);
+            store_u32x4(&mut t.weight, w);
+        }
     }
 
-    /// Store four vectors (by tap, over lanes) as four arrays by lane.
+    /// Four vectors (by tap, over lanes) as four by lane.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn store_transposed(out: &mut [[u32; 4]; LANES], [a, b, c, d]: [__m128i; 4]) {
+    fn transpose([a, b, c, d]: [__m128i; 4]) -> [__m128i; 4] {
         let ab_lo = _mm_unpacklo_epi32(a, b);
         let ab_hi = _mm_unpackhi_epi32(a, b);
         let cd_lo = _mm_unpacklo_epi32(c, d);
         let cd_hi = _mm_unpackhi_epi32(c, d);
-        let [o0, o1, o2, o3] = out;
-        store_u32x4(o0, _mm_unpacklo_epi64(ab_lo, cd_lo));
-        store_u32x4(o1, _mm_unpackhi_epi64(ab_lo, cd_lo));
-        store_u32x4(o2, _mm_unpacklo_epi64(ab_hi, cd_hi));
-        store_u32x4(o3, _mm_unpackhi_epi64(ab_hi, cd_hi));
+        [
+            _mm_unpacklo_epi64(ab_lo, cd_lo),
+            _mm_unpackhi_epi64(ab_lo, cd_lo),
+            _mm_unpacklo_epi64(ab_hi, cd_hi),
+            _mm_unpackhi_epi64(ab_hi, cd_hi),
+        ]
     }
 
     // SAFETY (all three): the reference covers exactly the 16 bytes accessed,
@@ -692,32 +800,48 @@ mod tests {
             return;
         };
         let along = [0.5, 0.625, 0.75, 0.875];
-        for p in planes() {
+        let levels = [
+            LevelDims {
+                width_sub: 512.0 * 256.0,
+                height_sub: 256.0 * 256.0,
+                width: 512,
+                height: 256,
+            },
+            LevelDims {
+                width_sub: 3.0 * 256.0,
+                height_sub: 256.0,
+                width: 3,
+                height: 1,
+            },
+        ];
+        // Level-of-detail ramps across the blend bands, the ends and NaN.
+        let ramps: Vec<(f32, f32)> = (0..40)
+            .map(|k| (k as f32 * 0.137 - 1.0, k as f32 * 0.071 + 0.3))
+            .chain([(f32::NAN, 1.0), (9.5, 12.0), (0.55, 0.65)])
+            .collect();
+        for (k, p) in planes().iter().enumerate() {
+            let (left, right) = ramps[k % ramps.len()];
+            let mix = Mix {
+                first: (k % 3) as u32,
+                max_lod: [2.0, 5.0, 9.0][k % 3],
+                count: [3, 6, 10][k % 3],
+            };
             for col in [0u32, 4, 96, 508] {
-                for (lo, hi) in [(0, 4), (1, 3), (3, 4), (0, 1)] {
-                    let b = Block { col, lo, hi };
+                for (start, end) in [(0, 4), (1, 3), (3, 4), (0, 1)] {
+                    let b = Block {
+                        col,
+                        start: col + start,
+                        end: col + end,
+                    };
                     let lod = LodRamp {
-                        left: 1.25,
-                        right: -0.5,
+                        left,
+                        right,
                         along: &along,
                     };
-                    let levels = [
-                        LevelDims {
-                            width_sub: 512.0 * 256.0,
-                            height_sub: 256.0 * 256.0,
-                            width: 512,
-                            height: 256,
-                        },
-                        LevelDims {
-                            width_sub: 3.0 * 256.0,
-                            height_sub: 256.0,
-                            width: 3,
-                            height: 1,
-                        },
-                    ];
                     let run = |lanes: &dyn Fn(BlockOut)| {
                         let mut f = [[7.0f32; LANES]; 4];
-                        let mut t = [BlockTaps::default(); 2];
+                        let mut t = [[PixelTaps::default(); LANES]; 2];
+                        let mut w = [5u32; LANES];
                         let [z, fu, fv, lod] = &mut f;
                         let [t0, t1] = &mut t;
                         lanes(BlockOut {
@@ -727,22 +851,40 @@ mod tests {
                             lod,
                             levels: &levels,
                             taps: [t0, t1],
+                            mix: Some((mix, &mut w)),
                         });
                         // Any NaN is as good as another (such pixels are not drawn).
                         let canon = |x: f32| if x.is_nan() { u32::MAX } else { x.to_bits() };
-                        let taps = t.map(|t| (t.index, t.weight));
-                        (f.map(|x| x.map(canon)), taps)
+                        let taps = t.map(|t| t.map(|t| (t.index, t.weight)));
+                        (f.map(|x| x.map(canon)), taps, w)
                     };
-                    let s = run(&|out| Scalar.coords(&p, b, lod, out));
-                    let v = run(&|out| avx2.coords(&p, b, lod, out));
+                    let s = run(&|out| Scalar.coords(p, b, lod, out));
+                    let v = run(&|out| avx2.coords(p, b, lod, out));
                     assert_eq!(s, v);
                     let canon = |x: f32| if x.is_nan() { u32::MAX } else { x.to_bits() };
                     let (mut zs, mut zv) = ([3.0f32; LANES], [3.0f32; LANES]);
-                    Scalar.depth(&p, b, &mut zs);
-                    avx2.depth(&p, b, &mut zv);
+                    Scalar.depth(p, b, &mut zs);
+                    avx2.depth(p, b, &mut zv);
                     assert_eq!(zs.map(canon), zv.map(canon));
                 }
             }
         }
+    }
+
+    /// The mix weights cover every case: pure levels, blends, other levels.
+    #[test]
+    fn mix_weight_cases() {
+        let m = Mix {
+            first: 1,
+            max_lod: 4.0,
+            count: 5,
+        };
+        let w = |lod: f32| m.weight(lod);
+        assert_eq!(w(1.2), 0);
+        assert_eq!(w(2.0), WEIGHT_ONE);
+        assert_eq!(w(2.2), WEIGHT_ONE);
+        assert!((1..WEIGHT_ONE).contains(&w(1.5)));
+        assert_eq!(w(0.2), MIX_OTHER);
+        assert_eq!(w(2.5), MIX_OTHER);
     }
 }

@@ -35,12 +35,15 @@ pub(crate) struct Sampler {
 /// so a small camera motion never makes the image jump.
 const LOD_BLEND_BAND: f32 = 0.2;
 
+/// The slope of the blend weight in the band.
+pub(crate) const LOD_BLEND_SCALE: f32 = 1.0 / LOD_BLEND_BAND;
+
 /// Fractional bits of the fixed-point texel coordinates and weights.
-const SUBTEXEL_BITS: u32 = 8;
+pub(crate) const SUBTEXEL_BITS: u32 = 8;
 /// One texel (and a weight of one) in fixed point.
 const SUBTEXEL_ONE: i32 = 1 << SUBTEXEL_BITS;
 /// The same as an unsigned weight.
-const WEIGHT_ONE: u32 = 1 << SUBTEXEL_BITS;
+pub(crate) const WEIGHT_ONE: u32 = 1 << SUBTEXEL_BITS;
 /// The three 8-bit channel lanes of an unpacked texel.
 const LANES: u64 = 0x0000_00FF_00FF_00FF;
 /// Half a weight unit in every lane: rounds the weighted sum.
@@ -51,11 +54,11 @@ const MAX_SIDE_TEXELS: u32 = 1 << (ROUND_EXACT_BITS - SUBTEXEL_BITS);
 /// `1.5 * 2^23`: adding it to an f32 below 2^22 in magnitude leaves the
 /// nearest integer in the low mantissa bits (the classic magic-number
 /// conversion: no saturating `as` cast with its NaN and range branches).
-const ROUND_F32: f32 = 12_582_912.0;
+pub(crate) const ROUND_F32: f32 = 12_582_912.0;
 /// Magnitudes below `2^ROUND_EXACT_BITS` convert exactly with [`ROUND_F32`].
 const ROUND_EXACT_BITS: u32 = 22;
 /// `1.5 * 2^52`, the f64 counterpart of [`ROUND_F32`] (for `|x| < 2^51`).
-const ROUND_F64: f64 = 6_755_399_441_055_744.0;
+pub(crate) const ROUND_F64: f64 = 6_755_399_441_055_744.0;
 
 /// `x` rounded to the nearest integer (ties to even) for `|x| < 2^22`.
 /// Outside that range (or for NaN) the result is some integer, never a
@@ -140,28 +143,15 @@ impl Sampler {
     }
 
     /// The levels a sample at level of detail `lod` reads: one, or two with
-    /// the second's weight in `1..256`.
+    /// the second's weight in `1..256` (see [`levels_at`]).
     #[inline(always)]
     pub(crate) fn levels_at(&self, lod: f32) -> (usize, u32) {
-        // `max` then `min` maps NaN to 0.
-        let lod = lod.max(0.0).min(self.max_lod);
-        // Nearest integer to lod - 1/2: the floor, except that an exact
-        // integer may land one level lower with fraction 1, which selects
-        // the same level below.
-        let base = round_to_i32(lod - 0.5).max(0);
-        // Blend the two levels only in a band around the midpoint between them
-        // (continuous, so the image still changes smoothly with the camera),
-        // so that most pixels need one bilinear footprint instead of two.
-        let t = ((lod - base as f32 - 0.5) * (1.0 / LOD_BLEND_BAND) + 0.5).clamp(0.0, 1.0);
-        let l0 = base as usize;
-        let t8 = round_to_i32(t * WEIGHT_ONE as f32) as u32;
-        if t8 == 0 || l0 + 1 >= self.levels.len() {
-            (l0, 0)
-        } else if t8 >= WEIGHT_ONE {
-            (l0 + 1, 0)
-        } else {
-            (l0, t8)
-        }
+        levels_at(lod, self.max_lod, self.levels.len())
+    }
+
+    /// Coarsest level of detail and number of levels, for [`levels_at`].
+    pub(crate) fn lod_range(&self) -> (f32, usize) {
+        (self.max_lod, self.levels.len())
     }
 
     /// Filtered sample at wrapped texture coordinates `(fu, fv)` in `[0, 1]`
@@ -207,6 +197,32 @@ pub(crate) enum Plan<'a> {
     Two(usize, &'a Level, &'a Level),
     /// Anything.
     Any,
+}
+
+/// The levels a sample at level of detail `lod` reads from a pyramid of
+/// `count` levels whose coarsest level of detail is `max_lod`: one, or two
+/// with the second's weight in `1..256`.
+#[inline(always)]
+pub(crate) fn levels_at(lod: f32, max_lod: f32, count: usize) -> (usize, u32) {
+    // `max` then `min` maps NaN to 0.
+    let lod = lod.max(0.0).min(max_lod);
+    // Nearest integer to lod - 1/2: the floor, except that an exact
+    // integer may land one level lower with fraction 1, which selects
+    // the same level below.
+    let base = round_to_i32(lod - 0.5).max(0);
+    // Blend the two levels only in a band around the midpoint between them
+    // (continuous, so the image still changes smoothly with the camera),
+    // so that most pixels need one bilinear footprint instead of two.
+    let t = ((lod - base as f32 - 0.5) * LOD_BLEND_SCALE + 0.5).clamp(0.0, 1.0);
+    let l0 = base as usize;
+    let t8 = round_to_i32(t * WEIGHT_ONE as f32) as u32;
+    if t8 == 0 || l0 + 1 >= count {
+        (l0, 0)
+    } else if t8 >= WEIGHT_ONE {
+        (l0 + 1, 0)
+    } else {
+        (l0, t8)
+    }
 }
 
 /// What addressing one mip level needs: its size in texels and in 1/256
