@@ -55,10 +55,10 @@ use crate::{DepthImage, EnvError, Intrinsics, RgbImage};
 #[cfg(target_arch = "x86_64")]
 use lanes::Avx2;
 use lanes::{
-    Block, BlockOut, LANES as SHADE_LANES, Lanes, LodRamp, MIX_OTHER, Mix, PixelTaps, RowPlanes,
-    Scalar, SpanTest,
+    ANCHOR_LANES, Block, BlockOut, LANES as SHADE_LANES, Lanes, LodRamp, MIX_OTHER, Mix, PixelTaps,
+    RowPlanes, Scalar, SpanTest,
 };
-use sampler::{Plan, Sampler, WEIGHT_ONE, fetch, lerp, log2_approx, to_rgb8, wrap_unit};
+use sampler::{Plan, Sampler, WEIGHT_ONE, fetch, lerp, to_rgb8, wrap_unit};
 
 /// Distance of the near clipping plane, metres.
 pub const NEAR_PLANE_M: f64 = 0.02;
@@ -582,6 +582,12 @@ impl BandJob<'_> {
     }
 }
 
+/// Column centre of LOD anchor `anchor` (exact: a small integer plus 1/2).
+#[inline(always)]
+fn anchor_u(anchor: usize) -> f64 {
+    f64::from((anchor * LOD_ANCHOR_PX) as u32) + 0.5
+}
+
 /// Blocks `blocks` of a row buffer.
 #[inline(always)]
 fn block_chunks<'a, T>(
@@ -676,22 +682,26 @@ impl Run<'_> {
     #[inline(always)]
     fn shade<L: Lanes>(&self, lanes: L, sampler: &Sampler, row: &mut RowScratch, rgb: &mut [u8]) {
         let p = self.planes();
-        let lod_at = |u: f64| p.lod_at(sampler, u);
-        let anchor_u = |anchor: usize| f64::from((anchor * LOD_ANCHOR_PX) as u32) + 0.5;
+        let texels0 = sampler.texels0();
         let cols = self.cols.clone();
-        let anchors = cols.start / LOD_ANCHOR_PX..=(cols.end - 1) / LOD_ANCHOR_PX + 1;
+        let anchors = cols.start / LOD_ANCHOR_PX..(cols.end - 1) / LOD_ANCHOR_PX + 2;
         let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-        for a in anchors.clone() {
-            let lod = lod_at(anchor_u(a));
-            if lod.is_nan() {
-                self.shade_scalar(sampler, &mut row.z, rgb);
-                return;
-            }
-            if let Some(slot) = row.anchor_lod.get_mut(a) {
+        for first in anchors.clone().step_by(ANCHOR_LANES) {
+            let mut lods = [0.0; ANCHOR_LANES];
+            lanes.anchor_lods(&p, texels0, anchor_u(first), &mut lods);
+            let slots = row
+                .anchor_lod
+                .get_mut(first..anchors.end)
+                .unwrap_or_default();
+            for (slot, &lod) in slots.iter_mut().zip(&lods) {
+                if lod.is_nan() {
+                    self.shade_scalar(sampler, &mut row.z, rgb);
+                    return;
+                }
                 *slot = lod;
+                lo = lo.min(lod);
+                hi = hi.max(lod);
             }
-            lo = lo.min(lod);
-            hi = hi.max(lod);
         }
         let plan = sampler.plan(lo, hi);
         let dims = match plan {
@@ -822,7 +832,7 @@ impl Run<'_> {
     #[inline(never)]
     fn shade_scalar(&self, sampler: &Sampler, z: &mut [f32], rgb: &mut [u8]) {
         let p = self.planes();
-        let anchor_u = |anchor: usize| f64::from((anchor * LOD_ANCHOR_PX) as u32) + 0.5;
+        let texels0 = sampler.texels0();
         let cols = self.cols.clone();
         let rgb = rgb
             .get_mut(3 * cols.start..3 * cols.end)
@@ -839,9 +849,9 @@ impl Run<'_> {
                 lod_left = if a == anchor.wrapping_add(1) {
                     lod_right
                 } else {
-                    p.lod_at(sampler, anchor_u(a))
+                    p.lod_at(texels0, anchor_u(a))
                 };
-                lod_right = p.lod_at(sampler, anchor_u(a + 1));
+                lod_right = p.lod_at(texels0, anchor_u(a + 1));
                 anchor = a;
             }
             let inv_z = p.inv_depth(u);
@@ -855,42 +865,10 @@ impl Run<'_> {
             let along = LANE_ALONG[(c / SHADE_LANES) % 2][c % SHADE_LANES];
             let mut lod = lod_left + (lod_right - lod_left) * along;
             if lod.is_nan() {
-                lod = p.lod_from(sampler, depth, tu, tv);
+                lod = p.lod_from(texels0, depth, tu, tv);
             }
             let colour = sampler.sample(wrap_unit(tu), wrap_unit(tv), lod);
             o.copy_from_slice(&to_rgb8(colour));
-        }
-    }
-}
-
-impl RowPlanes {
-    /// Level of detail at a pixel with depth `z` and texture coordinates
-    /// `tu, tv`: d(U/W)/du = (U_u - tu W_u) / W, in level-0 texels.
-    #[inline(always)]
-    fn lod_from(&self, sampler: &Sampler, z: f64, tu: f64, tv: f64) -> f32 {
-        let sx = sampler.width0_texels * z;
-        let sy = sampler.height0_texels * z;
-        let dtu_du = (self.uz_u - tu * self.w_u) * sx;
-        let dtv_du = (self.vz_u - tv * self.w_u) * sy;
-        let dtu_dv = (self.uz_dv - tu * self.w_dv) * sx;
-        let dtv_dv = (self.vz_dv - tv * self.w_dv) * sy;
-        let footprint_sq =
-            (dtu_du * dtu_du + dtv_du * dtv_du).max(dtu_dv * dtu_dv + dtv_dv * dtv_dv) as f32;
-        0.5 * log2_approx(footprint_sq)
-    }
-
-    /// Level of detail on the plane at column centre `u`; NaN where the
-    /// plane is behind the camera there.
-    #[inline(always)]
-    fn lod_at(&self, sampler: &Sampler, u: f64) -> f32 {
-        let inv_z = self.inv_depth(u);
-        if inv_z > 0.0 {
-            let z = 1.0 / inv_z;
-            let tu = (self.uz_u * u + self.uz_row) * z;
-            let tv = (self.vz_u * u + self.vz_row) * z;
-            self.lod_from(sampler, z, tu, tv)
-        } else {
-            f32::NAN
         }
     }
 }

@@ -11,7 +11,7 @@
 //! agree.
 
 use super::NO_PIXEL;
-use super::sampler::{LevelDims, WEIGHT_ONE, levels_at, taps, wrap_unit};
+use super::sampler::{LevelDims, WEIGHT_ONE, levels_at, log2_approx, taps, wrap_unit};
 
 /// Pixels per block. Blocks start at multiples of this column.
 pub(super) const LANES: usize = 4;
@@ -37,11 +37,48 @@ pub(super) struct RowPlanes {
     pub(super) vz_dv: f64,
 }
 
+/// Level-of-detail anchors evaluated at once.
+pub(super) const ANCHOR_LANES: usize = 4;
+
+/// Spacing of the anchors, pixels.
+const ANCHOR_STEP_PX: f64 = super::LOD_ANCHOR_PX as f64;
+
 impl RowPlanes {
     /// `1/z` at column centre `u`.
     #[inline(always)]
     pub(super) fn inv_depth(&self, u: f64) -> f64 {
         self.w_u * u + self.w_v + self.w_c
+    }
+
+    /// Level of detail at a pixel with depth `z` and texture coordinates
+    /// `tu, tv`, for a texture whose level 0 has `texels0` (width, height)
+    /// texels: d(U/W)/du = (U_u - tu W_u) / W, in level-0 texels.
+    #[inline(always)]
+    pub(super) fn lod_from(&self, (width0, height0): (f64, f64), z: f64, tu: f64, tv: f64) -> f32 {
+        let sx = width0 * z;
+        let sy = height0 * z;
+        let dtu_du = (self.uz_u - tu * self.w_u) * sx;
+        let dtv_du = (self.vz_u - tv * self.w_u) * sy;
+        let dtu_dv = (self.uz_dv - tu * self.w_dv) * sx;
+        let dtv_dv = (self.vz_dv - tv * self.w_dv) * sy;
+        let footprint_sq =
+            (dtu_du * dtu_du + dtv_du * dtv_du).max(dtu_dv * dtu_dv + dtv_dv * dtv_dv) as f32;
+        0.5 * log2_approx(footprint_sq)
+    }
+
+    /// Level of detail on the plane at column centre `u`; NaN where the
+    /// plane is behind the camera there.
+    #[inline(always)]
+    pub(super) fn lod_at(&self, texels0: (f64, f64), u: f64) -> f32 {
+        let inv_z = self.inv_depth(u);
+        if inv_z > 0.0 {
+            let z = 1.0 / inv_z;
+            let tu = (self.uz_u * u + self.uz_row) * z;
+            let tv = (self.vz_u * u + self.vz_row) * z;
+            self.lod_from(texels0, z, tu, tv)
+        } else {
+            f32::NAN
+        }
     }
 }
 
@@ -144,6 +181,10 @@ pub(super) trait Lanes: Copy {
         w: &mut [f32],
         ids: &mut [u32],
     );
+
+    /// [`RowPlanes::lod_at`] at [`ANCHOR_LANES`] anchors from column centre
+    /// `u` on, for a texture with `texels0` level-0 texels.
+    fn anchor_lods(self, p: &RowPlanes, texels0: (f64, f64), u: f64, out: &mut [f32; ANCHOR_LANES]);
 
     /// Depth of the block's pixels in the run ([`NO_PIXEL`] where the plane
     /// is behind the camera); the other lanes keep theirs.
@@ -261,6 +302,19 @@ impl Lanes for Scalar {
     }
 
     #[inline(always)]
+    fn anchor_lods(
+        self,
+        p: &RowPlanes,
+        texels0: (f64, f64),
+        u: f64,
+        out: &mut [f32; ANCHOR_LANES],
+    ) {
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = p.lod_at(texels0, u + ANCHOR_STEP_PX * k as f64);
+        }
+    }
+
+    #[inline(always)]
     fn depth(self, p: &RowPlanes, b: Block, z: &mut [f32; LANES]) {
         let base = f64::from(b.col);
         for (i, z) in z.iter_mut().enumerate() {
@@ -344,6 +398,18 @@ impl Lanes for Avx2 {
     }
 
     #[inline(always)]
+    fn anchor_lods(
+        self,
+        p: &RowPlanes,
+        texels0: (f64, f64),
+        u: f64,
+        out: &mut [f32; ANCHOR_LANES],
+    ) {
+        // SAFETY: an `Avx2` value exists only when the CPU supports AVX2.
+        unsafe { avx2::anchor_lods(p, texels0, u, out) }
+    }
+
+    #[inline(always)]
     fn depth(self, p: &RowPlanes, b: Block, z: &mut [f32; LANES]) {
         // SAFETY: an `Avx2` value exists only when the CPU supports AVX2.
         unsafe { avx2::depth(p, b, z) }
@@ -359,8 +425,8 @@ impl Lanes for Avx2 {
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{
-        Block, BlockOut, LANES, LevelDims, LodRamp, MIX_OTHER, Mix, NO_PIXEL, PixelTaps, RowPlanes,
-        SpanTest,
+        ANCHOR_LANES, Block, BlockOut, LANES, LevelDims, LodRamp, MIX_OTHER, Mix, NO_PIXEL,
+        PixelTaps, RowPlanes, SpanTest,
     };
     use crate::render::sampler::{LOD_BLEND_SCALE, ROUND_F32, ROUND_F64, WEIGHT_ONE};
     use std::arch::x86_64::*;
@@ -420,6 +486,70 @@ mod avx2 {
             u = _mm256_add_ps(u, _mm256_set1_ps(8.0));
             left = _mm256_sub_epi32(left, _mm256_set1_epi32(8));
         }
+    }
+
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn anchor_lods(
+        p: &RowPlanes,
+        (width0, height0): (f64, f64),
+        u: f64,
+        out: &mut [f32; ANCHOR_LANES],
+    ) {
+        let set = |x: f64| _mm256_set1_pd(x);
+        // Exact: small integers plus 1/2.
+        let u = _mm256_add_pd(set(u), _mm256_setr_pd(0.0, 8.0, 16.0, 24.0));
+        let inv_z = _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(set(p.w_u), u), set(p.w_v)),
+            set(p.w_c),
+        );
+        let z = _mm256_div_pd(set(1.0), inv_z);
+        let plane =
+            |a: f64, row: f64| _mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(set(a), u), set(row)), z);
+        let (tu, tv) = (plane(p.uz_u, p.uz_row), plane(p.vz_u, p.vz_row));
+        let (sx, sy) = (
+            _mm256_mul_pd(set(width0), z),
+            _mm256_mul_pd(set(height0), z),
+        );
+        let slope = |a: f64, t: __m256d, w: f64, s: __m256d| {
+            _mm256_mul_pd(_mm256_sub_pd(set(a), _mm256_mul_pd(t, set(w))), s)
+        };
+        let dtu_du = slope(p.uz_u, tu, p.w_u, sx);
+        let dtv_du = slope(p.vz_u, tv, p.w_u, sy);
+        let dtu_dv = slope(p.uz_dv, tu, p.w_dv, sx);
+        let dtv_dv = slope(p.vz_dv, tv, p.w_dv, sy);
+        let norm = |a: __m256d, b: __m256d| _mm256_add_pd(_mm256_mul_pd(a, a), _mm256_mul_pd(b, b));
+        let (along_u, along_v) = (norm(dtu_du, dtv_du), norm(dtu_dv, dtv_dv));
+        // `f64::max` takes the other operand where one is NaN; `max_pd`
+        // returns its second then, so patch the case of a NaN second.
+        let max = _mm256_max_pd(along_u, along_v);
+        let nan_v = _mm256_cmp_pd::<_CMP_UNORD_Q>(along_v, along_v);
+        let x = _mm256_cvtpd_ps(_mm256_blendv_pd(max, along_u, nan_v));
+        // `log2_approx`.
+        let bits = _mm_castps_si128(x);
+        let tiny = _mm_or_ps(
+            _mm_cmpunord_ps(x, x),
+            _mm_cmple_ps(x, _mm_set1_ps(f32::MIN_POSITIVE)),
+        );
+        let exponent = _mm_sub_epi32(_mm_srli_epi32::<23>(bits), _mm_set1_epi32(127));
+        let mantissa = _mm_castsi128_ps(_mm_or_si128(
+            _mm_and_si128(bits, _mm_set1_epi32((1 << 23) - 1)),
+            _mm_set1_epi32(0x3f80_0000),
+        ));
+        let log2 = _mm_add_ps(
+            _mm_cvtepi32_ps(exponent),
+            _mm_sub_ps(mantissa, _mm_set1_ps(1.0)),
+        );
+        let log2 = _mm_blendv_ps(log2, _mm_set1_ps(-126.0), tiny);
+        let lod = _mm_mul_ps(_mm_set1_ps(0.5), log2);
+        // NaN where the plane is behind the camera: the f64 mask as f32
+        // lanes via 1.0 and 0.0 (exact in both widths).
+        let ahead = _mm256_cmp_pd::<_CMP_GT_OQ>(inv_z, _mm256_setzero_pd());
+        let ahead = _mm256_cvtpd_ps(_mm256_and_pd(ahead, set(1.0)));
+        let ahead = _mm_cmpeq_ps(ahead, _mm_set1_ps(1.0));
+        store_f32x4(out, _mm_blendv_ps(_mm_set1_ps(f32::NAN), lod, ahead));
     }
 
     /// `1/z` and the column centres of a block.
@@ -748,9 +878,13 @@ mod tests {
                 uz_row: next() * scale * 100.0,
                 vz_u: next() * scale,
                 vz_row: if k % 7 == 0 { f64::NAN } else { next() * 3.0 },
-                w_dv: 0.0,
-                uz_dv: 0.0,
-                vz_dv: 0.0,
+                w_dv: next() * 1e-3,
+                uz_dv: next() * scale,
+                vz_dv: if k % 11 == 0 {
+                    f64::INFINITY
+                } else {
+                    next() * scale
+                },
             });
         }
         out
@@ -867,6 +1001,24 @@ mod tests {
                     avx2.depth(p, b, &mut zv);
                     assert_eq!(zs.map(canon), zv.map(canon));
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn anchor_lods_agree() {
+        let Some(avx2) = Avx2::detect() else {
+            return;
+        };
+        for (k, p) in planes().iter().enumerate() {
+            let texels0 = [(512.0, 256.0), (1.0, 1.0), (4096.0, 64.0)][k % 3];
+            for u in [0.5, 8.5, 400.5, 1000.5] {
+                let (mut s, mut v) = ([0.0; ANCHOR_LANES], [0.0; ANCHOR_LANES]);
+                Scalar.anchor_lods(p, texels0, u, &mut s);
+                avx2.anchor_lods(p, texels0, u, &mut v);
+                // Any NaN is as good as another (it means "no anchor").
+                let canon = |x: f32| if x.is_nan() { u32::MAX } else { x.to_bits() };
+                assert_eq!(s.map(canon), v.map(canon), "{k} {u}");
             }
         }
     }

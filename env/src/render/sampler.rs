@@ -25,8 +25,8 @@ pub(crate) struct Sampler {
     /// Coarsest level of detail (the last level's index), as f32.
     max_lod: f32,
     /// Level-0 size in texels, to turn UV derivatives into texel footprints.
-    pub(crate) width0_texels: f64,
-    pub(crate) height0_texels: f64,
+    width0_texels: f64,
+    height0_texels: f64,
 }
 
 /// Width, in levels, of the blend between two mip levels ("brilinear"
@@ -147,6 +147,11 @@ impl Sampler {
     #[inline(always)]
     pub(crate) fn levels_at(&self, lod: f32) -> (usize, u32) {
         levels_at(lod, self.max_lod, self.levels.len())
+    }
+
+    /// Level-0 size in texels, for the level of detail.
+    pub(crate) fn texels0(&self) -> (f64, f64) {
+        (self.width0_texels, self.height0_texels)
     }
 
     /// Coarsest level of detail and number of levels, for [`levels_at`].
