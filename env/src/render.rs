@@ -82,6 +82,9 @@ const DEGENERATE_TRIPLE_PRODUCT_REL: f64 = 1e-12;
 /// evaluated exactly (it is interpolated in between).
 const LOD_ANCHOR_PX: usize = 8;
 
+/// Runs at most this long are shaded pixel by pixel.
+const SHORT_RUN_PX: usize = 5;
+
 /// Triangles at most this many columns wide skip the per-row span search.
 const NARROW_TRIANGLE_PX: u32 = 16;
 
@@ -685,6 +688,14 @@ impl Run<'_> {
         let texels0 = sampler.texels0();
         let cols = self.cols.clone();
         let anchors = cols.start / LOD_ANCHOR_PX..(cols.end - 1) / LOD_ANCHOR_PX + 2;
+        if cols.len() <= SHORT_RUN_PX && anchors.len() <= ANCHOR_LANES {
+            // Short runs: the blocks' set-up would cost more than it saves.
+            let mut lods = [0.0; ANCHOR_LANES];
+            lanes.anchor_lods(&p, texels0, anchor_u(anchors.start), &mut lods);
+            let lod = |a: usize| lods.get(a - anchors.start).copied().unwrap_or(f32::NAN);
+            self.shade_pixels(&p, sampler, &mut row.z, rgb, lod);
+            return;
+        }
         let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
         for first in anchors.clone().step_by(ANCHOR_LANES) {
             let mut lods = [0.0; ANCHOR_LANES];
@@ -833,26 +844,43 @@ impl Run<'_> {
     fn shade_scalar(&self, sampler: &Sampler, z: &mut [f32], rgb: &mut [u8]) {
         let p = self.planes();
         let texels0 = sampler.texels0();
+        self.shade_pixels(&p, sampler, z, rgb, |a| p.lod_at(texels0, anchor_u(a)));
+    }
+
+    /// [`Run::shade`] pixel by pixel, with the level of detail at anchor
+    /// `a` from `anchor_lod(a)`.
+    #[inline(always)]
+    fn shade_pixels(
+        &self,
+        p: &RowPlanes,
+        sampler: &Sampler,
+        z: &mut [f32],
+        rgb: &mut [u8],
+        anchor_lod: impl Fn(usize) -> f32,
+    ) {
+        let texels0 = sampler.texels0();
         let cols = self.cols.clone();
         let rgb = rgb
-            .get_mut(3 * cols.start..3 * cols.end)
+            .as_chunks_mut::<3>()
+            .0
+            .get_mut(cols.clone())
             .unwrap_or_default();
         let z = z.get_mut(cols.clone()).unwrap_or_default();
-        let pixels = z.iter_mut().zip(rgb.chunks_exact_mut(3));
-        let mut anchor = usize::MAX;
+        let pixels = z.iter_mut().zip(rgb);
+        let mut anchor = None;
         let (mut lod_left, mut lod_right) = (f32::NAN, f32::NAN);
         for (c, (d, o)) in cols.zip(pixels) {
             let u = f64::from(c as u32) + 0.5;
             let a = c / LOD_ANCHOR_PX;
-            if a != anchor {
+            if anchor != Some(a) {
                 // The right anchor of the previous interval is this one's left.
-                lod_left = if a == anchor.wrapping_add(1) {
+                lod_left = if anchor.is_some_and(|prev| prev + 1 == a) {
                     lod_right
                 } else {
-                    p.lod_at(texels0, anchor_u(a))
+                    anchor_lod(a)
                 };
-                lod_right = p.lod_at(texels0, anchor_u(a + 1));
-                anchor = a;
+                lod_right = anchor_lod(a + 1);
+                anchor = Some(a);
             }
             let inv_z = p.inv_depth(u);
             if inv_z.is_nan() || inv_z <= 0.0 {
@@ -867,8 +895,7 @@ impl Run<'_> {
             if lod.is_nan() {
                 lod = p.lod_from(texels0, depth, tu, tv);
             }
-            let colour = sampler.sample(wrap_unit(tu), wrap_unit(tv), lod);
-            o.copy_from_slice(&to_rgb8(colour));
+            *o = to_rgb8(sampler.sample(wrap_unit(tu), wrap_unit(tv), lod));
         }
     }
 }
