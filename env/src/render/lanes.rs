@@ -748,9 +748,10 @@ mod avx2 {
         let (sx, sy) = (_mm_sub_epi32(one, tx), _mm_sub_epi32(one, ty));
         let round =
             |a, b| _mm_srli_epi32::<8>(_mm_add_epi32(_mm_mullo_epi32(a, b), _mm_set1_epi32(128)));
-        let w00 = round(sx, sy);
-        let w10 = round(tx, sy);
-        let w01 = round(sx, ty);
+        let (w00, w10, w01) = (round(sx, sy), round(tx, sy), round(sx, ty));
+        // All ones (-1) where the three sum to 257: the first gives one back.
+        let over = _mm_cmpgt_epi32(_mm_add_epi32(_mm_add_epi32(w00, w10), w01), one);
+        let w00 = _mm_add_epi32(w00, over);
         let w11 = _mm_sub_epi32(one, _mm_add_epi32(_mm_add_epi32(w00, w10), w01));
         let [t0, t1, t2, t3] = out;
         let [i0, i1, i2, i3] = transpose(index);

@@ -302,11 +302,13 @@ pub(crate) fn taps(d: &LevelDims, fu: f32, fv: f32) -> Taps {
     ];
     // Products of the 1D weights rounded back to 8 bits; the last takes the
     // remainder so the four always sum to one (a flat texture stays flat).
+    // Where `tx * ty` is 128 all three round up and sum to 257: then the
+    // first gives the unit back (a remainder of -1 would wrap).
     let (sx, sy) = (WEIGHT_ONE - tx, WEIGHT_ONE - ty);
     let round = |a: u32, b: u32| (a * b + WEIGHT_ONE / 2) >> SUBTEXEL_BITS;
-    let w00 = round(sx, sy);
-    let w10 = round(tx, sy);
-    let w01 = round(sx, ty);
+    let (w00, w10, w01) = (round(sx, sy), round(tx, sy), round(sx, ty));
+    let over = u32::from(w00 + w10 + w01 > WEIGHT_ONE);
+    let w00 = w00 - over;
     let w11 = WEIGHT_ONE.wrapping_sub(w00 + w10 + w01);
     (index, [w00, w10, w01, w11])
 }
@@ -434,6 +436,25 @@ mod tests {
                         Plan::Any => {}
                     }
                 }
+            }
+        }
+    }
+
+    /// Every pair of fixed-point fractions gives four weights in `0..=256`
+    /// that sum to one.
+    #[test]
+    fn bilinear_weights_sum_to_one() {
+        let d = LevelDims {
+            width_sub: 4.0 * 256.0,
+            height_sub: 4.0 * 256.0,
+            width: 4,
+            height: 4,
+        };
+        for x in 0..1024 {
+            for y in (0..1024).step_by(3) {
+                let (_, w) = taps(&d, x as f32 / 1024.0, y as f32 / 1024.0);
+                assert!(w.iter().all(|&w| w <= WEIGHT_ONE), "{x} {y} {w:?}");
+                assert_eq!(w.iter().sum::<u32>(), WEIGHT_ONE);
             }
         }
     }
