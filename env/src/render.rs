@@ -55,10 +55,10 @@ use crate::{DepthImage, EnvError, Intrinsics, RgbImage};
 #[cfg(target_arch = "x86_64")]
 use lanes::Avx2;
 use lanes::{
-    ANCHOR_LANES, Block, BlockOut, LANES as SHADE_LANES, Lanes, LodRamp, MIX_OTHER, Mix, PixelTaps,
-    RowPlanes, Scalar, SpanTest,
+    ANCHOR_LANES, Block, BlockOut, LANES as SHADE_LANES, Lanes, LodRamp, MIX_OTHER, Mix, RowPlanes,
+    Scalar, SpanTest,
 };
-use sampler::{Plan, Sampler, WEIGHT_ONE, fetch, lerp, to_rgb8, wrap_unit};
+use sampler::{Plan, Sampler, to_rgb8, wrap_unit};
 
 /// Distance of the near clipping plane, metres.
 pub const NEAR_PLANE_M: f64 = 0.02;
@@ -125,9 +125,9 @@ struct RowScratch {
     lod: Vec<f32>,
     /// Level of detail at the anchors of the current run, by anchor.
     anchor_lod: Vec<f32>,
-    /// Per pixel, the footprints in the (up to two) mip levels the current
-    /// run reads, and the blend weight of the second (see [`Mix`]).
-    taps: [Vec<PixelTaps>; 2],
+    /// Per pixel, the colour from the mip levels the current run reads, and
+    /// the blend weight of the second (see [`Mix`]).
+    colour: Vec<u64>,
     mix: Vec<u32>,
 }
 
@@ -142,7 +142,7 @@ thread_local! {
                 fv: Vec::new(),
                 lod: Vec::new(),
                 anchor_lod: Vec::new(),
-                taps: [Vec::new(), Vec::new()],
+                colour: Vec::new(),
                 mix: Vec::new(),
             },
         })
@@ -381,9 +381,7 @@ impl Renderer {
                         buf.resize(row_len, 0.0);
                     }
                     row.anchor_lod.resize(width / LOD_ANCHOR_PX + 2, 0.0);
-                    for taps in &mut row.taps {
-                        taps.resize(row_len, PixelTaps::default());
-                    }
+                    row.colour.resize(row_len, 0);
                     row.mix.resize(row_len, 0);
                     let job = BandJob {
                         renderer: self,
@@ -683,7 +681,13 @@ impl Run<'_> {
     /// level's single-level range over the whole run (the anchors bound it),
     /// that level is read directly.
     #[inline(always)]
-    fn shade<L: Lanes>(&self, lanes: L, sampler: &Sampler, row: &mut RowScratch, rgb: &mut [u8]) {
+    fn shade<'s, L: Lanes>(
+        &self,
+        lanes: L,
+        sampler: &'s Sampler,
+        row: &mut RowScratch,
+        rgb: &mut [u8],
+    ) {
         let p = self.planes();
         let texels0 = sampler.texels0();
         let cols = self.cols.clone();
@@ -715,22 +719,18 @@ impl Run<'_> {
             }
         }
         let plan = sampler.plan(lo, hi);
-        let dims = match plan {
-            Plan::One(level) => [level.dims(); 2],
-            Plan::Two(_, first, second) => [first.dims(), second.dims()],
-            Plan::Any => {
-                [sampler::LevelDims {
-                    width_sub: 0.0,
-                    height_sub: 0.0,
-                    width: 1,
-                    height: 1,
-                }; 2]
+        let level = |l: &'s sampler::Level| (l.dims(), l.texels());
+        let (pair, one);
+        let levels: &[lanes::LevelRef] = match plan {
+            Plan::One(l) => {
+                one = [level(l)];
+                &one
             }
-        };
-        let levels = match plan {
-            Plan::One(_) => &dims[..1],
-            Plan::Two(..) => &dims[..],
-            Plan::Any => &dims[..0],
+            Plan::Two(_, first, second) => {
+                pair = [level(first), level(second)];
+                &pair
+            }
+            Plan::Any => &[],
         };
         let (max_lod, count) = sampler.lod_range();
         let mix = match plan {
@@ -749,18 +749,16 @@ impl Run<'_> {
                 block_chunks(&mut row.fv, &blocks),
                 block_chunks(&mut row.lod, &blocks),
             );
-            let [taps0, taps1] = &mut row.taps;
-            let (taps0, taps1) = (block_chunks(taps0, &blocks), block_chunks(taps1, &blocks));
+            let colour = block_chunks(&mut row.colour, &blocks);
             let weights = block_chunks(&mut row.mix, &blocks);
             let outs = z
                 .iter_mut()
                 .zip(fu)
                 .zip(fv)
                 .zip(lod)
-                .zip(taps0)
-                .zip(taps1)
+                .zip(colour)
                 .zip(weights);
-            for (b, ((((((z, fu), fv), lod), t0), t1), w)) in blocks.clone().zip(outs) {
+            for (b, (((((z, fu), fv), lod), colour), w)) in blocks.clone().zip(outs) {
                 let a = b * SHADE_LANES / LOD_ANCHOR_PX;
                 let ramp = LodRamp {
                     left: row.anchor_lod.get(a).copied().unwrap_or(0.0),
@@ -780,7 +778,7 @@ impl Run<'_> {
                     fv,
                     lod,
                     levels,
-                    taps: [t0, t1],
+                    colour,
                     mix: mix.map(|m| (m, w)),
                 };
                 lanes.coords(&p, block, ramp, out);
@@ -797,34 +795,20 @@ impl Run<'_> {
             let at = |buf: &[f32]| buf.get(c).copied().unwrap_or(0.0);
             sampler.sample(at(&row.fu), at(&row.fv), at(&row.lod))
         };
-        let taps0 = row.taps[0].get(cols.clone()).unwrap_or_default();
+        let colour = row.colour.get(cols.clone()).unwrap_or_default();
         match plan {
-            Plan::One(level) => {
-                let texels = level.texels();
-                for ((o, &z), t) in rgb.iter_mut().zip(z).zip(taps0) {
+            Plan::One(_) => {
+                for ((o, &z), &c) in rgb.iter_mut().zip(z).zip(colour) {
                     if z >= 0.0 {
-                        *o = to_rgb8(fetch(texels, &t.index, &t.weight));
+                        *o = to_rgb8(c);
                     }
                 }
             }
-            Plan::Two(_, first, second) => {
-                let (texels0, texels1) = (first.texels(), second.texels());
-                let taps1 = row.taps[1].get(cols.clone()).unwrap_or_default();
+            Plan::Two(..) => {
                 let weights = row.mix.get(cols.clone()).unwrap_or_default();
-                let pixels = pixels.zip(taps0).zip(taps1).zip(weights);
-                for (((((o, &z), c), t0), t1), &w) in pixels {
+                for (((o, &z), c), (&colour, &w)) in pixels.zip(colour.iter().zip(weights)) {
                     if z >= 0.0 {
-                        let colour = match w {
-                            0 => fetch(texels0, &t0.index, &t0.weight),
-                            WEIGHT_ONE => fetch(texels1, &t1.index, &t1.weight),
-                            MIX_OTHER => sample(c),
-                            _ => lerp(
-                                fetch(texels0, &t0.index, &t0.weight),
-                                fetch(texels1, &t1.index, &t1.weight),
-                                w,
-                            ),
-                        };
-                        *o = to_rgb8(colour);
+                        *o = to_rgb8(if w == MIX_OTHER { sample(c) } else { colour });
                     }
                 }
             }

@@ -11,7 +11,13 @@
 //! agree.
 
 use super::NO_PIXEL;
-use super::sampler::{LevelDims, WEIGHT_ONE, levels_at, log2_approx, taps, wrap_unit};
+use super::sampler::{LevelDims, Taps, WEIGHT_ONE, lerp, levels_at, log2_approx, taps, wrap_unit};
+
+/// [`super::sampler::fetch`] of a footprint.
+#[inline(always)]
+fn fetch(texels: &[u64], (index, weights): Taps) -> u64 {
+    super::sampler::fetch(texels, &index, &weights)
+}
 
 /// Pixels per block. Blocks start at multiples of this column.
 pub(super) const LANES: usize = 4;
@@ -106,14 +112,6 @@ pub(super) struct LodRamp<'a> {
     pub(super) along: &'a [f32; LANES],
 }
 
-/// One pixel's bilinear footprint in one mip level (see
-/// [`super::sampler::Taps`]).
-#[derive(Clone, Copy, Default)]
-pub(super) struct PixelTaps {
-    pub(super) index: [u32; 4],
-    pub(super) weight: [u32; 4],
-}
-
 /// The blend between two consecutive mip levels `first` and `first + 1`
 /// (of `count`, the coarsest at level of detail `max_lod`): per pixel the
 /// weight of the second in `0..=256`, or [`MIX_OTHER`] when a sample reads
@@ -141,15 +139,20 @@ impl Mix {
     }
 }
 
-/// A block's slices of the row buffers, and the mip levels whose footprints
-/// to compute (into `taps`, in order) and whose blend to weigh.
+/// A mip level to sample: its addressing and texels.
+pub(super) type LevelRef<'a> = (LevelDims, &'a [u64]);
+
+/// A block's slices of the row buffers, and the mip levels to sample: one
+/// (its bilinear samples go to `colour`), or two with `mix` (the blend of
+/// their samples by the weights, which go to `mix` too; lanes weighted
+/// [`MIX_OTHER`] get the second level's sample).
 pub(super) struct BlockOut<'a> {
     pub(super) z: &'a mut [f32; LANES],
     pub(super) fu: &'a mut [f32; LANES],
     pub(super) fv: &'a mut [f32; LANES],
     pub(super) lod: &'a mut [f32; LANES],
-    pub(super) levels: &'a [LevelDims],
-    pub(super) taps: [&'a mut [PixelTaps; LANES]; 2],
+    pub(super) levels: &'a [LevelRef<'a>],
+    pub(super) colour: &'a mut [u64; LANES],
     pub(super) mix: Option<(Mix, &'a mut [u32; LANES])>,
 }
 
@@ -348,12 +351,14 @@ impl Lanes for Scalar {
             out.fv[i] = fv;
             let l = lod.left + (lod.right - lod.left) * lod.along[i];
             out.lod[i] = l;
-            for (d, t) in out.levels.iter().zip(&mut out.taps) {
-                let (index, weight) = taps(d, fu, fv);
-                t[i] = PixelTaps { index, weight };
-            }
-            if let Some((m, w)) = &mut out.mix {
-                w[i] = m.weight(l);
+            let sample = |(d, texels): &LevelRef| fetch(texels, taps(d, fu, fv));
+            match (out.levels, &mut out.mix) {
+                ([level], _) => out.colour[i] = sample(level),
+                ([first, second], Some((m, w))) => {
+                    w[i] = m.weight(l);
+                    out.colour[i] = lerp(sample(first), sample(second), w[i].min(WEIGHT_ONE));
+                }
+                _ => {}
             }
         }
     }
@@ -425,10 +430,10 @@ impl Lanes for Avx2 {
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{
-        ANCHOR_LANES, Block, BlockOut, LANES, LevelDims, LodRamp, MIX_OTHER, Mix, NO_PIXEL,
-        PixelTaps, RowPlanes, SpanTest,
+        ANCHOR_LANES, Block, BlockOut, LANES, LevelDims, LevelRef, LodRamp, MIX_OTHER, Mix,
+        NO_PIXEL, RowPlanes, SpanTest,
     };
-    use crate::render::sampler::{LOD_BLEND_SCALE, ROUND_F32, ROUND_F64, WEIGHT_ONE};
+    use crate::render::sampler::{LANE_HALF, LOD_BLEND_SCALE, ROUND_F32, ROUND_F64, WEIGHT_ONE};
     use std::arch::x86_64::*;
 
     /// # Safety
@@ -626,8 +631,6 @@ mod avx2 {
                 depth,
             )
         };
-        store_f32x4(out.fu, wrap_unit(plane(p.uz_u, p.uz_row)));
-        store_f32x4(out.fv, wrap_unit(plane(p.vz_u, p.vz_row)));
         let fu = wrap_unit(plane(p.uz_u, p.uz_row));
         let fv = wrap_unit(plane(p.vz_u, p.vz_row));
         store_f32x4(out.fu, fu);
@@ -635,12 +638,76 @@ mod avx2 {
         let ramp = _mm_mul_ps(_mm_set1_ps(lod.right - lod.left), load_f32x4(lod.along));
         let l = _mm_add_ps(_mm_set1_ps(lod.left), ramp);
         store_f32x4(out.lod, l);
-        for (d, t) in out.levels.iter().zip(out.taps) {
-            taps(d, fu, fv, t);
+        let sample = |(d, texels): &LevelRef| {
+            let (index, weight) = taps(d, fu, fv);
+            fetch(texels, index, weight)
+        };
+        match (out.levels, out.mix) {
+            ([level], _) => store_u64x4(out.colour, sample(level)),
+            ([first, second], Some((m, w))) => {
+                let weight = mix_weight(&m, l);
+                store_u32x4(w, weight);
+                let t = _mm_min_epu32(weight, splat_u32(WEIGHT_ONE));
+                store_u64x4(out.colour, lerp(sample(first), sample(second), t));
+            }
+            _ => {}
         }
-        if let Some((m, w)) = out.mix {
-            store_u32x4(w, mix_weight(&m, l));
+    }
+
+    /// Each 64-bit lane's low 32 bits of `x` (below 2^16) in all four of
+    /// its 16-bit lanes.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn spread_u16(x: __m128i) -> __m256i {
+        let pattern = _mm256_setr_epi8(
+            0, 1, 0, 1, 0, 1, 0, 1, 8, 9, 8, 9, 8, 9, 8, 9, 0, 1, 0, 1, 0, 1, 0, 1, 8, 9, 8, 9, 8,
+            9, 8, 9,
+        );
+        _mm256_shuffle_epi8(_mm256_cvtepu32_epi64(x), pattern)
+    }
+
+    /// `sampler::fetch` on four lanes: the texels by a masked gather (lanes
+    /// past the level read 0, as there), weighted in 16-bit lanes (every
+    /// product and sum stays below 2^16, as in the scalar SWAR sum).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn fetch(texels: &[u64], index: [__m128i; 4], weight: [__m128i; 4]) -> __m256i {
+        // Levels hold at most 2^28 texels (`MAX_SIDE_TEXELS`), so the
+        // gather's signed 32-bit indices are exact for every lane it reads.
+        let Some(last) = texels.len().min(i32::MAX as usize).checked_sub(1) else {
+            return _mm256_setzero_si256();
+        };
+        let last = splat_u32(last as u32);
+        let mut sum = _mm256_set1_epi64x(LANE_HALF as i64);
+        for (i, w) in index.into_iter().zip(weight) {
+            let inside = _mm_cmpeq_epi32(_mm_min_epu32(i, last), i);
+            // SAFETY: the lanes read are those with `i <= last`, that is
+            // inside `texels` (8-byte elements from its start); the others
+            // are masked off and take 0.
+            let texel = unsafe {
+                _mm256_mask_i32gather_epi64::<8>(
+                    _mm256_setzero_si256(),
+                    texels.as_ptr().cast(),
+                    i,
+                    _mm256_cvtepi32_epi64(inside),
+                )
+            };
+            sum = _mm256_add_epi16(sum, _mm256_mullo_epi16(texel, spread_u16(w)));
         }
+        _mm256_srli_epi16::<8>(sum)
+    }
+
+    /// `sampler::lerp` on four lanes, for weights `t` in `0..=256`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lerp(a: __m256i, b: __m256i, t: __m128i) -> __m256i {
+        let t = spread_u16(t);
+        let s = _mm256_sub_epi16(_mm256_set1_epi16(WEIGHT_ONE as i16), t);
+        let sum = _mm256_add_epi16(
+            _mm256_set1_epi64x(LANE_HALF as i64),
+            _mm256_add_epi16(_mm256_mullo_epi16(a, s), _mm256_mullo_epi16(b, t)),
+        );
+        _mm256_srli_epi16::<8>(sum)
     }
 
     /// `_mm_set1_epi32` of a non-negative `u32` below 2^31.
@@ -730,10 +797,10 @@ mod avx2 {
         (i0, i1, t)
     }
 
-    /// [`super::taps`] on four lanes, into `out`.
+    /// [`super::taps`] on four lanes: indices and weights by tap.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn taps(d: &LevelDims, fu: __m128, fv: __m128, out: &mut [PixelTaps; LANES]) {
+    fn taps(d: &LevelDims, fu: __m128, fv: __m128) -> ([__m128i; 4], [__m128i; 4]) {
         let (x0, x1, tx) = wrap_pair(fu, d.width_sub, d.width);
         let (y0, y1, ty) = wrap_pair(fv, d.height_sub, d.height);
         let width = _mm_set1_epi32(d.width as i32);
@@ -753,37 +820,11 @@ mod avx2 {
         let over = _mm_cmpgt_epi32(_mm_add_epi32(_mm_add_epi32(w00, w10), w01), one);
         let w00 = _mm_add_epi32(w00, over);
         let w11 = _mm_sub_epi32(one, _mm_add_epi32(_mm_add_epi32(w00, w10), w01));
-        let [t0, t1, t2, t3] = out;
-        let [i0, i1, i2, i3] = transpose(index);
-        let [w0, w1, w2, w3] = transpose([w00, w10, w01, w11]);
-        for (t, (i, w)) in
-            [t0, t1, t2, t3]
-                .into_iter()
-                .zip([(i0, w0), (i1, w1), (i2, w2), (i3, w3)])
-        {
-            store_u32x4(&mut t.index, i);
-            store_u32x4(&mut t.weight, w);
-        }
+        (index, [w00, w10, w01, w11])
     }
 
-    /// Four vectors (by tap, over lanes) as four by lane.
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    fn transpose([a, b, c, d]: [__m128i; 4]) -> [__m128i; 4] {
-        let ab_lo = _mm_unpacklo_epi32(a, b);
-        let ab_hi = _mm_unpackhi_epi32(a, b);
-        let cd_lo = _mm_unpacklo_epi32(c, d);
-        let cd_hi = _mm_unpackhi_epi32(c, d);
-        [
-            _mm_unpacklo_epi64(ab_lo, cd_lo),
-            _mm_unpackhi_epi64(ab_lo, cd_lo),
-            _mm_unpacklo_epi64(ab_hi, cd_hi),
-            _mm_unpackhi_epi64(ab_hi, cd_hi),
-        ]
-    }
-
-    // SAFETY (all three): the reference covers exactly the 16 bytes accessed,
-    // and the unaligned forms need no alignment.
+    // SAFETY (these three and `store_u64x4`): the reference covers exactly
+    // the bytes accessed, and the unaligned forms need no alignment.
     #[inline(always)]
     fn load_f32x4(a: &[f32; LANES]) -> __m128 {
         unsafe { _mm_loadu_ps(a.as_ptr()) }
@@ -797,6 +838,12 @@ mod avx2 {
     #[inline(always)]
     fn store_u32x4(a: &mut [u32; LANES], v: __m128i) {
         unsafe { _mm_storeu_si128(a.as_mut_ptr().cast(), v) }
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn store_u64x4(a: &mut [u64; LANES], v: __m256i) {
+        unsafe { _mm256_storeu_si256(a.as_mut_ptr().cast(), v) }
     }
 
     // SAFETY (all four): the reference covers exactly the 32 bytes accessed,
@@ -935,7 +982,7 @@ mod tests {
             return;
         };
         let along = [0.5, 0.625, 0.75, 0.875];
-        let levels = [
+        let dims = [
             LevelDims {
                 width_sub: 512.0 * 256.0,
                 height_sub: 256.0 * 256.0,
@@ -949,6 +996,13 @@ mod tests {
                 height: 1,
             },
         ];
+        let texels = |n: usize| -> Vec<u64> {
+            (0..n as u64)
+                .map(|i| (i * 7 % 256) | (i * 13 % 256) << 16 | (i * 29 % 256) << 32)
+                .collect()
+        };
+        let (big, small) = (texels(512 * 256), texels(3));
+        let levels = [(dims[0], &big[..]), (dims[1], &small[..])];
         // Level-of-detail ramps across the blend bands, the ends and NaN.
         let ramps: Vec<(f32, f32)> = (0..40)
             .map(|k| (k as f32 * 0.137 - 1.0, k as f32 * 0.071 + 0.3))
@@ -973,29 +1027,29 @@ mod tests {
                         right,
                         along: &along,
                     };
-                    let run = |lanes: &dyn Fn(BlockOut)| {
+                    let run = |lanes: &dyn Fn(BlockOut), levels: &[LevelRef]| {
                         let mut f = [[7.0f32; LANES]; 4];
-                        let mut t = [[PixelTaps::default(); LANES]; 2];
+                        let mut colour = [3u64; LANES];
                         let mut w = [5u32; LANES];
                         let [z, fu, fv, lod] = &mut f;
-                        let [t0, t1] = &mut t;
                         lanes(BlockOut {
                             z,
                             fu,
                             fv,
                             lod,
-                            levels: &levels,
-                            taps: [t0, t1],
-                            mix: Some((mix, &mut w)),
+                            levels,
+                            colour: &mut colour,
+                            mix: (levels.len() == 2).then_some((mix, &mut w)),
                         });
                         // Any NaN is as good as another (such pixels are not drawn).
                         let canon = |x: f32| if x.is_nan() { u32::MAX } else { x.to_bits() };
-                        let taps = t.map(|t| t.map(|t| (t.index, t.weight)));
-                        (f.map(|x| x.map(canon)), taps, w)
+                        (f.map(|x| x.map(canon)), colour, w)
                     };
-                    let s = run(&|out| Scalar.coords(p, b, lod, out));
-                    let v = run(&|out| avx2.coords(p, b, lod, out));
-                    assert_eq!(s, v);
+                    for levels in [&levels[..], &levels[..1], &levels[1..], &[]] {
+                        let s = run(&|out| Scalar.coords(p, b, lod, out), levels);
+                        let v = run(&|out| avx2.coords(p, b, lod, out), levels);
+                        assert_eq!(s, v);
+                    }
                     let canon = |x: f32| if x.is_nan() { u32::MAX } else { x.to_bits() };
                     let (mut zs, mut zv) = ([3.0f32; LANES], [3.0f32; LANES]);
                     Scalar.depth(p, b, &mut zs);

@@ -47,7 +47,7 @@ pub(crate) const WEIGHT_ONE: u32 = 1 << SUBTEXEL_BITS;
 /// The three 8-bit channel lanes of an unpacked texel.
 const LANES: u64 = 0x0000_00FF_00FF_00FF;
 /// Half a weight unit in every lane: rounds the weighted sum.
-const LANE_HALF: u64 = 0x0000_0080_0080_0080;
+pub(crate) const LANE_HALF: u64 = 0x0000_0080_0080_0080;
 /// Largest texture side whose fixed-point coordinates [`round_to_i32`] converts.
 const MAX_SIDE_TEXELS: u32 = 1 << (ROUND_EXACT_BITS - SUBTEXEL_BITS);
 
