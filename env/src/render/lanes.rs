@@ -648,7 +648,19 @@ mod avx2 {
                 let weight = mix_weight(&m, l);
                 store_u32x4(w, weight);
                 let t = _mm_min_epu32(weight, splat_u32(WEIGHT_ONE));
-                store_u64x4(out.colour, lerp(sample(first), sample(second), t));
+                // Where every lane weighs one level alone, the lerp gives
+                // that level's samples exactly: skip the other.
+                let all = |w: u32| {
+                    _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(t, splat_u32(w)))) == 0xf
+                };
+                let colour = if all(0) {
+                    sample(first)
+                } else if all(WEIGHT_ONE) {
+                    sample(second)
+                } else {
+                    lerp(sample(first), sample(second), t)
+                };
+                store_u64x4(out.colour, colour);
             }
             _ => {}
         }
