@@ -56,7 +56,7 @@ use crate::{DepthImage, EnvError, Intrinsics, RgbImage};
 use lanes::Avx2;
 use lanes::{
     ANCHOR_LANES, Block, BlockOut, LANES as SHADE_LANES, Lanes, LodRamp, MIX_OTHER, Mix, RowPlanes,
-    Scalar, SpanTest,
+    Scalar, SpanTest, Tile,
 };
 use sampler::{Plan, Sampler, to_rgb8, wrap_unit};
 
@@ -1050,9 +1050,32 @@ fn rasterise_band<L: Lanes>(
             inv_near,
             id: id as u32,
         };
-        // A narrow triangle's rows are tested whole: cheaper than
-        // intersecting its edges with every row.
-        let narrow = t.col_last - t.col_first < NARROW_TRIANGLE_PX;
+        if r0 >= r1 {
+            continue;
+        }
+        // A narrow triangle's rows are tested whole, as one tile: cheaper
+        // than intersecting its edges with every row.
+        if t.col_last - t.col_first < NARROW_TRIANGLE_PX {
+            let tile = Tile {
+                edge_b: t.edge.map(|e| e[1]),
+                edge_c: t.edge.map(|e| e[2]),
+                inv_depth_bc: [t.inv_depth[1], t.inv_depth[2]],
+                rows: (r0, r1 - r0),
+                cols: (t.col_first, t.col_last - t.col_first + 1),
+                stride: width,
+            };
+            // The buffers are padded so that the last block of a row stays
+            // in bounds; lanes past the span are masked and keep their values.
+            let start = (r0 as usize - row_first) * width + t.col_first as usize;
+            let end =
+                start + (tile.rows.1 as usize - 1) * width + tile.cols.1 as usize + RASTER_PAD;
+            let (Some(wd), Some(idd)) = (inv_depth.get_mut(start..end), ids.get_mut(start..end))
+            else {
+                continue;
+            };
+            lanes.tile(&test, &tile, wd, idd);
+            continue;
+        }
         for row in r0..r1 {
             let v = row as f32 + 0.5;
             let r = [
@@ -1060,12 +1083,7 @@ fn rasterise_band<L: Lanes>(
                 t.edge[1][1] * v + t.edge[1][2],
                 t.edge[2][1] * v + t.edge[2][2],
             ];
-            let span = if narrow {
-                Some((t.col_first, t.col_last))
-            } else {
-                row_span(t, &r)
-            };
-            let Some((c0, c1)) = span else {
+            let Some((c0, c1)) = row_span(t, &r) else {
                 continue;
             };
             let rw = t.inv_depth[1] * v + t.inv_depth[2];

@@ -169,8 +169,45 @@ pub(super) struct SpanTest {
     pub(super) id: u32,
 }
 
+/// A rectangle of rows tested whole: rows `rows.0..rows.0 + rows.1`, each
+/// over columns `cols.0..cols.0 + cols.1`, `stride` entries apart in the
+/// buffers. Row `row` has centre `v = row as f32 + 0.5`, edge row parts
+/// `edge_b[e] * v + edge_c[e]` and `1/z` row part `b * v + c` from
+/// `inv_depth_bc`, as in the row-by-row pass.
+pub(super) struct Tile {
+    pub(super) edge_b: [f32; 3],
+    pub(super) edge_c: [f32; 3],
+    pub(super) inv_depth_bc: [f32; 2],
+    pub(super) rows: (u32, u32),
+    pub(super) cols: (u32, u32),
+    pub(super) stride: usize,
+}
+
+impl Tile {
+    /// Row `k`'s centre and edge and `1/z` row parts.
+    #[inline(always)]
+    fn row(&self, k: u32) -> (f32, [f32; 3], f32) {
+        let v = (self.rows.0 + k) as i32 as f32 + 0.5;
+        let r = [0, 1, 2].map(|e| self.edge_b[e] * v + self.edge_c[e]);
+        (v, r, self.inv_depth_bc[0] * v + self.inv_depth_bc[1])
+    }
+}
+
 /// The block arithmetic.
 pub(super) trait Lanes: Copy {
+    /// [`Lanes::span`] over every row of a tile; the buffers start at the
+    /// tile's first pixel and hold whole blocks of its last row.
+    #[inline(always)]
+    fn tile(self, t: &SpanTest, tile: &Tile, w: &mut [f32], ids: &mut [u32]) {
+        for k in 0..tile.rows.1 {
+            let (_, r, rw) = tile.row(k);
+            let start = k as usize * tile.stride;
+            let w = w.get_mut(start..).unwrap_or_default();
+            let ids = ids.get_mut(start..).unwrap_or_default();
+            self.span(t, &r, rw, tile.cols, w, ids);
+        }
+    }
+
     /// The visibility test of columns `c0..c0 + len` of a row (see
     /// [`SpanTest`]) against the buffers `w` and `ids`, which start at column
     /// `c0` and hold at least `len + 7` entries (whole blocks; the lanes past
@@ -389,6 +426,12 @@ impl Avx2 {
 #[cfg(target_arch = "x86_64")]
 impl Lanes for Avx2 {
     #[inline(always)]
+    fn tile(self, t: &SpanTest, tile: &Tile, w: &mut [f32], ids: &mut [u32]) {
+        // SAFETY: an `Avx2` value exists only when the CPU supports AVX2.
+        unsafe { avx2::tile(t, tile, w, ids) }
+    }
+
+    #[inline(always)]
     fn span(
         self,
         t: &SpanTest,
@@ -431,10 +474,75 @@ impl Lanes for Avx2 {
 mod avx2 {
     use super::{
         ANCHOR_LANES, Block, BlockOut, LANES, LevelDims, LevelRef, LodRamp, MIX_OTHER, Mix,
-        NO_PIXEL, RowPlanes, SpanTest,
+        NO_PIXEL, RowPlanes, SpanTest, Tile,
     };
     use crate::render::sampler::{LANE_HALF, LOD_BLEND_SCALE, ROUND_F32, ROUND_F64, WEIGHT_ONE};
     use std::arch::x86_64::*;
+
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn tile(t: &SpanTest, tile: &Tile, w: &mut [f32], ids: &mut [u32]) {
+        let (c0, len) = tile.cols;
+        let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let blocks = len.div_ceil(8) as usize;
+        // The column centres and lane masks of the (up to three) blocks of
+        // a row, the same for every row. Exact: small integers.
+        let col = |k: i32| _mm256_add_epi32(_mm256_set1_epi32(c0 as i32 + 8 * k), lane);
+        let u = [0, 1, 2].map(|k| _mm256_add_ps(_mm256_cvtepi32_ps(col(k)), _mm256_set1_ps(0.5)));
+        let inside = [0, 1, 2].map(|k| {
+            _mm256_castsi256_ps(_mm256_cmpgt_epi32(
+                _mm256_set1_epi32(len as i32 - 8 * k),
+                lane,
+            ))
+        });
+        let edge_a = t.edge_a.map(|x| _mm256_set1_ps(x));
+        let threshold = t.threshold.map(|x| _mm256_set1_ps(x));
+        let w_a = _mm256_set1_ps(t.inv_depth_a);
+        let inv_near = _mm256_set1_ps(t.inv_near);
+        let id = _mm256_set1_epi32(t.id as i32);
+        for k in 0..tile.rows.1 {
+            let (_, r, rw) = tile.row(k);
+            let edge_row = r.map(|x| _mm256_set1_ps(x));
+            let w_row = _mm256_set1_ps(rw);
+            let start = k as usize * tile.stride;
+            let (Some(w), Some(ids)) = (
+                w.get_mut(start..start + 8 * blocks),
+                ids.get_mut(start..start + 8 * blocks),
+            ) else {
+                continue;
+            };
+            let row = w
+                .as_chunks_mut::<8>()
+                .0
+                .iter_mut()
+                .zip(ids.as_chunks_mut::<8>().0);
+            for (b, (w_block, id_block)) in row.enumerate().take(3) {
+                let u = u[b];
+                let mut pass = inside[b];
+                for e in 0..3 {
+                    let value = _mm256_add_ps(_mm256_mul_ps(edge_a[e], u), edge_row[e]);
+                    pass = _mm256_and_ps(pass, _mm256_cmp_ps::<_CMP_GE_OQ>(value, threshold[e]));
+                }
+                let wu = _mm256_add_ps(_mm256_mul_ps(w_a, u), w_row);
+                let slot = load_f32x8(w_block);
+                let pass = _mm256_and_ps(
+                    pass,
+                    _mm256_and_ps(
+                        _mm256_cmp_ps::<_CMP_GT_OQ>(wu, slot),
+                        _mm256_cmp_ps::<_CMP_LT_OQ>(wu, inv_near),
+                    ),
+                );
+                store_f32x8(w_block, _mm256_blendv_ps(slot, wu, pass));
+                let old = load_u32x8(id_block);
+                store_u32x8(
+                    id_block,
+                    _mm256_blendv_epi8(old, id, _mm256_castps_si256(pass)),
+                );
+            }
+        }
+    }
 
     /// # Safety
     /// The CPU must support AVX2.
@@ -978,6 +1086,25 @@ mod tests {
                 f(&mut w, &mut ids);
                 (w.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), ids)
             };
+            let tile = Tile {
+                edge_b: [next(), next(), next()],
+                edge_c: [next() * 100.0, next() * 100.0, next() * 100.0],
+                inv_depth_bc: [next() * 1e-2, next() + 0.5],
+                rows: (k % 300, 1 + k % 5),
+                cols: (c0, 1 + k % 16),
+                stride: 23,
+            };
+            let n_tile = 4 * 23 + 16 + 7;
+            let tile_run = |f: &dyn Fn(&mut [f32], &mut [u32])| {
+                let mut w: Vec<f32> = (0..n_tile).map(|i| (i % 7) as f32 * 0.1).collect();
+                let mut ids = vec![u32::MAX; n_tile];
+                f(&mut w, &mut ids);
+                (w.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), ids)
+            };
+            let base = tile_run(&|w, ids| Scalar.tile(&t, &tile, w, ids));
+            if let Some(avx2) = Avx2::detect() {
+                assert_eq!(base, tile_run(&|w, ids| avx2.tile(&t, &tile, w, ids)));
+            }
             let scalar = run(&|w, ids| span_scalar(&t, &r, rw, (c0, len), w, ids));
             let sse2 = run(&|w, ids| Scalar.span(&t, &r, rw, (c0, len), w, ids));
             assert_eq!(scalar, sse2);
