@@ -83,7 +83,7 @@ const DEGENERATE_TRIPLE_PRODUCT_REL: f64 = 1e-12;
 const LOD_ANCHOR_PX: usize = 8;
 
 /// Runs at most this long are shaded pixel by pixel.
-const SHORT_RUN_PX: usize = 5;
+const SHORT_RUN_PX: usize = 3;
 
 /// Triangles at most this many columns wide skip the per-row span search.
 const NARROW_TRIANGLE_PX: u32 = 16;
