@@ -304,20 +304,23 @@ impl Renderer {
 
     /// Render RGB and depth from `world_from_camera`.
     pub fn render(&self, world_from_camera: &Isometry3<f64>, k: &Intrinsics) -> Frame {
-        let (rgb, depth) = self.render_impl(world_from_camera, k, true);
+        let (rgb, depth) = self.render_impl(world_from_camera, k, true, true);
         Frame { rgb, depth }
     }
 
     /// Render depth only.
     pub fn render_depth(&self, world_from_camera: &Isometry3<f64>, k: &Intrinsics) -> DepthImage {
-        self.render_impl(world_from_camera, k, false).1
+        self.render_impl(world_from_camera, k, false, true).1
     }
 
+    /// `simd`: whether the passes may use AVX2 (false tests the baseline
+    /// code, which gives the same images).
     fn render_impl(
         &self,
         world_from_camera: &Isometry3<f64>,
         k: &Intrinsics,
         with_colour: bool,
+        simd: bool,
     ) -> (RgbImage, DepthImage) {
         let width = k.width as usize;
         let height = k.height as usize;
@@ -390,6 +393,7 @@ impl Renderer {
                         row_first,
                         rows,
                         width,
+                        simd,
                     };
                     job.run(scratch, depth_band, valid_band, colour.then_some(rgb_band));
                 });
@@ -507,6 +511,8 @@ struct BandJob<'a> {
     row_first: usize,
     rows: usize,
     width: usize,
+    /// Whether AVX2 may be used.
+    simd: bool,
 }
 
 impl BandJob<'_> {
@@ -522,7 +528,7 @@ impl BandJob<'_> {
         rgb: Option<&mut [u8]>,
     ) {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
+        if self.simd && std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked just above.
             unsafe { self.run_avx2(scratch, depth_m, valid, rgb) };
             return;
@@ -1179,6 +1185,23 @@ mod tests {
             }
         }
         count
+    }
+
+    /// The AVX2 passes and the baseline code give the same images.
+    #[test]
+    fn simd_and_baseline_render_alike() {
+        let k = Intrinsics::from_hfov(160, 120, 70.0).unwrap();
+        let e = crate::episodes::builtin_episode("test-library-a", 0, &k).unwrap();
+        let r = Renderer::new(&e.scene).unwrap();
+        for pose in [
+            e.episode.poses.world_from_goal,
+            e.episode.poses.world_from_initial,
+        ] {
+            let simd = r.render_impl(&pose, &k, true, true);
+            let baseline = r.render_impl(&pose, &k, true, false);
+            assert!(simd.1.valid.iter().any(|&v| v));
+            assert_eq!(simd, baseline);
+        }
     }
 
     #[test]
