@@ -86,7 +86,8 @@ const LOD_ANCHOR_PX: usize = 8;
 const SHORT_RUN_PX: usize = 3;
 
 /// Triangles at most this many columns wide skip the per-row span search.
-const NARROW_TRIANGLE_PX: u32 = 16;
+const NARROW_TRIANGLE_PX: u32 = 48;
+const _: () = assert!(NARROW_TRIANGLE_PX as usize <= 8 * lanes::TILE_BLOCKS);
 
 /// Padding of the visibility buffers past a band's last pixel, so that a
 /// span's last block (up to eight pixels) stays in bounds.
@@ -1200,7 +1201,8 @@ mod tests {
             let simd = r.render_impl(&pose, &k, true, true);
             let baseline = r.render_impl(&pose, &k, true, false);
             assert!(simd.1.valid.iter().any(|&v| v));
-            assert_eq!(simd, baseline);
+            // Not assert_eq: the images would flood the log.
+            assert!(simd == baseline, "the AVX2 and baseline images differ");
         }
     }
 

@@ -169,7 +169,11 @@ pub(super) struct SpanTest {
     pub(super) id: u32,
 }
 
-/// A rectangle of rows tested whole: rows `rows.0..rows.0 + rows.1`, each
+/// Widest tile, in 8-pixel blocks.
+pub(super) const TILE_BLOCKS: usize = 6;
+
+/// A rectangle of rows tested whole (at most `8 * TILE_BLOCKS` columns):
+/// rows `rows.0..rows.0 + rows.1`, each
 /// over columns `cols.0..cols.0 + cols.1`, `stride` entries apart in the
 /// buffers. Row `row` has centre `v = row as f32 + 0.5`, edge row parts
 /// `edge_b[e] * v + edge_c[e]` and `1/z` row part `b * v + c` from
@@ -474,7 +478,7 @@ impl Lanes for Avx2 {
 mod avx2 {
     use super::{
         ANCHOR_LANES, Block, BlockOut, LANES, LevelDims, LevelRef, LodRamp, MIX_OTHER, Mix,
-        NO_PIXEL, RowPlanes, SpanTest, Tile,
+        NO_PIXEL, RowPlanes, SpanTest, TILE_BLOCKS, Tile,
     };
     use crate::render::sampler::{LANE_HALF, LOD_BLEND_SCALE, ROUND_F32, ROUND_F64, WEIGHT_ONE};
     use std::arch::x86_64::*;
@@ -487,11 +491,12 @@ mod avx2 {
         let (c0, len) = tile.cols;
         let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         let blocks = len.div_ceil(8) as usize;
-        // The column centres and lane masks of the (up to three) blocks of
-        // a row, the same for every row. Exact: small integers.
+        // The column centres and lane masks of the blocks of a row, the
+        // same for every row. Exact: small integers.
         let col = |k: i32| _mm256_add_epi32(_mm256_set1_epi32(c0 as i32 + 8 * k), lane);
-        let u = [0, 1, 2].map(|k| _mm256_add_ps(_mm256_cvtepi32_ps(col(k)), _mm256_set1_ps(0.5)));
-        let inside = [0, 1, 2].map(|k| {
+        let block = std::array::from_fn::<i32, TILE_BLOCKS, _>(|k| k as i32);
+        let u = block.map(|k| _mm256_add_ps(_mm256_cvtepi32_ps(col(k)), _mm256_set1_ps(0.5)));
+        let inside = block.map(|k| {
             _mm256_castsi256_ps(_mm256_cmpgt_epi32(
                 _mm256_set1_epi32(len as i32 - 8 * k),
                 lane,
@@ -518,9 +523,8 @@ mod avx2 {
                 .0
                 .iter_mut()
                 .zip(ids.as_chunks_mut::<8>().0);
-            for (b, (w_block, id_block)) in row.enumerate().take(3) {
-                let u = u[b];
-                let mut pass = inside[b];
+            for ((w_block, id_block), (&u, &inside)) in row.zip(u.iter().zip(&inside)) {
+                let mut pass = inside;
                 for e in 0..3 {
                     let value = _mm256_add_ps(_mm256_mul_ps(edge_a[e], u), edge_row[e]);
                     pass = _mm256_and_ps(pass, _mm256_cmp_ps::<_CMP_GE_OQ>(value, threshold[e]));
@@ -1091,10 +1095,10 @@ mod tests {
                 edge_c: [next() * 100.0, next() * 100.0, next() * 100.0],
                 inv_depth_bc: [next() * 1e-2, next() + 0.5],
                 rows: (k % 300, 1 + k % 5),
-                cols: (c0, 1 + k % 16),
-                stride: 23,
+                cols: (c0, 1 + k % 48),
+                stride: 56,
             };
-            let n_tile = 4 * 23 + 16 + 7;
+            let n_tile = 4 * 56 + 48 + 7;
             let tile_run = |f: &dyn Fn(&mut [f32], &mut [u32])| {
                 let mut w: Vec<f32> = (0..n_tile).map(|i| (i % 7) as f32 * 0.1).collect();
                 let mut ids = vec![u32::MAX; n_tile];
