@@ -15,7 +15,7 @@ use super::sampler::{LevelDims, Taps, WEIGHT_ONE, lerp, levels_at, log2_approx, 
 
 /// [`super::sampler::fetch`] of a footprint.
 #[inline(always)]
-fn fetch(texels: &[u64], (index, weights): Taps) -> u64 {
+fn fetch(texels: &[u32], (index, weights): Taps) -> u64 {
     super::sampler::fetch(texels, &index, &weights)
 }
 
@@ -140,7 +140,7 @@ impl Mix {
 }
 
 /// A mip level to sample: its addressing and texels.
-pub(super) type LevelRef<'a> = (LevelDims, &'a [u64]);
+pub(super) type LevelRef<'a> = (LevelDims, &'a [u32]);
 
 /// A block's slices of the row buffers, and the mip levels to sample: one
 /// (its bilinear samples go to `colour`), or two with `mix` (the blend of
@@ -790,12 +790,14 @@ mod avx2 {
         _mm256_shuffle_epi8(_mm256_cvtepu32_epi64(x), pattern)
     }
 
-    /// `sampler::fetch` on four lanes: the texels by a masked gather (lanes
-    /// past the level read 0, as there), weighted in 16-bit lanes (every
-    /// product and sum stays below 2^16, as in the scalar SWAR sum).
+    /// `sampler::fetch` on four lanes: the packed texels by a masked gather
+    /// (lanes past the level read 0, as there), widened to the unpacked
+    /// layout (a byte to a 16-bit lane, the zero fourth byte included) and
+    /// weighted in 16-bit lanes (every product and sum stays below 2^16, as
+    /// in the scalar SWAR sum).
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn fetch(texels: &[u64], index: [__m128i; 4], weight: [__m128i; 4]) -> __m256i {
+    fn fetch(texels: &[u32], index: [__m128i; 4], weight: [__m128i; 4]) -> __m256i {
         // Levels hold at most 2^28 texels (`MAX_SIDE_TEXELS`), so the
         // gather's signed 32-bit indices are exact for every lane it reads.
         let Some(last) = texels.len().min(i32::MAX as usize).checked_sub(1) else {
@@ -806,16 +808,17 @@ mod avx2 {
         for (i, w) in index.into_iter().zip(weight) {
             let inside = _mm_cmpeq_epi32(_mm_min_epu32(i, last), i);
             // SAFETY: the lanes read are those with `i <= last`, that is
-            // inside `texels` (8-byte elements from its start); the others
+            // inside `texels` (4-byte elements from its start); the others
             // are masked off and take 0.
-            let texel = unsafe {
-                _mm256_mask_i32gather_epi64::<8>(
-                    _mm256_setzero_si256(),
+            let packed = unsafe {
+                _mm_mask_i32gather_epi32::<4>(
+                    _mm_setzero_si128(),
                     texels.as_ptr().cast(),
                     i,
-                    _mm256_cvtepi32_epi64(inside),
+                    inside,
                 )
             };
+            let texel = _mm256_cvtepu8_epi16(packed);
             sum = _mm256_add_epi16(sum, _mm256_mullo_epi16(texel, spread_u16(w)));
         }
         _mm256_srli_epi16::<8>(sum)
@@ -1139,9 +1142,9 @@ mod tests {
                 height: 1,
             },
         ];
-        let texels = |n: usize| -> Vec<u64> {
-            (0..n as u64)
-                .map(|i| (i * 7 % 256) | (i * 13 % 256) << 16 | (i * 29 % 256) << 32)
+        let texels = |n: usize| -> Vec<u32> {
+            (0..n as u32)
+                .map(|i| (i * 7 % 256) | (i * 13 % 256) << 8 | (i * 29 % 256) << 16)
                 .collect()
         };
         let (big, small) = (texels(512 * 256), texels(3));

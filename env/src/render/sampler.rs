@@ -1,11 +1,12 @@
 //! Mipmapped texture sampling with wrap addressing, bilinear filtering within
 //! a level and a continuous blend between levels ("brilinear").
 //!
-//! Texels are stored as `u64` with red, green and blue in separate 16-bit
-//! lanes (`0x0000_00BB_00GG_00RR`, 8 bytes each) and filtered in 8-bit fixed
-//! point: a channel times a weight of at most 256 stays below 2^16, so one
-//! 64-bit multiply-add weights all three channels at once ("SWAR") and a
-//! bilinear fetch is a few dozen integer instructions.
+//! Texels are stored packed as `u32` (`0x00BB_GGRR`, 4 bytes each, to keep
+//! the levels' cache footprint small) and filtered unpacked as `u64` with
+//! red, green and blue in separate 16-bit lanes (`0x0000_00BB_00GG_00RR`) in
+//! 8-bit fixed point: a channel times a weight of at most 256 stays below
+//! 2^16, so one 64-bit multiply-add weights all three channels at once
+//! ("SWAR") and a bilinear fetch is a few dozen integer instructions.
 
 use mpcvs_scenes::Texture;
 
@@ -16,7 +17,8 @@ pub(crate) struct Level {
     /// `width` and `height` in 1/256 texels, as f32 (the fixed-point scale).
     width_sub: f32,
     height_sub: f32,
-    texels: Vec<u64>,
+    /// Packed texels (see [`pack`]).
+    texels: Vec<u32>,
 }
 
 /// A baked texture ready for filtered sampling.
@@ -69,9 +71,22 @@ fn round_to_i32(x: f32) -> i32 {
 }
 
 /// Spread 8-bit RGB into the 16-bit lanes of a `u64`.
-#[inline]
+#[cfg(test)]
 fn unpack(rgb: &[u8; 3]) -> u64 {
-    u64::from(rgb[0]) | u64::from(rgb[1]) << 16 | u64::from(rgb[2]) << 32
+    widen(pack(rgb))
+}
+
+/// 8-bit RGB as `0x00BB_GGRR`.
+#[inline]
+fn pack(rgb: &[u8; 3]) -> u32 {
+    u32::from(rgb[0]) | u32::from(rgb[1]) << 8 | u32::from(rgb[2]) << 16
+}
+
+/// A packed texel spread into the 16-bit lanes of a `u64`.
+#[inline(always)]
+fn widen(t: u32) -> u64 {
+    let t = u64::from(t);
+    (t & 0xff) | (t & 0xff00) << 8 | (t & 0xff_0000) << 16
 }
 
 /// Per-channel weighted sum of unpacked texels with weights summing to
@@ -118,7 +133,7 @@ impl Sampler {
                 height: l.height,
                 width_sub: (l.width << SUBTEXEL_BITS) as f32,
                 height_sub: (l.height << SUBTEXEL_BITS) as f32,
-                texels: l.rgb.as_chunks::<3>().0.iter().map(unpack).collect(),
+                texels: l.rgb.as_chunks::<3>().0.iter().map(pack).collect(),
             });
         }
         const GREY: [u8; 3] = [128; 3];
@@ -128,7 +143,7 @@ impl Sampler {
                 height: 1,
                 width_sub: SUBTEXEL_ONE as f32,
                 height_sub: SUBTEXEL_ONE as f32,
-                texels: vec![unpack(&GREY)],
+                texels: vec![pack(&GREY)],
             });
         }
         let (w0, h0) = levels
@@ -269,7 +284,7 @@ impl Level {
     }
 
     /// The level's texels, for [`fetch`].
-    pub(crate) fn texels(&self) -> &[u64] {
+    pub(crate) fn texels(&self) -> &[u32] {
         &self.texels
     }
 }
@@ -277,8 +292,8 @@ impl Level {
 /// The weighted sum of the texels of a footprint given by `index` and
 /// `weights` (see [`Taps`]); indices past `texels` read black.
 #[inline(always)]
-pub(crate) fn fetch(texels: &[u64], index: &[u32; 4], weights: &[u32; 4]) -> u64 {
-    let fetch = |i: u32| texels.get(i as usize).copied().unwrap_or(0);
+pub(crate) fn fetch(texels: &[u32], index: &[u32; 4], weights: &[u32; 4]) -> u64 {
+    let fetch = |i: u32| texels.get(i as usize).map_or(0, |&t| widen(t));
     blend(index.map(fetch), *weights)
 }
 
