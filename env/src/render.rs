@@ -1194,12 +1194,18 @@ mod tests {
         let k = Intrinsics::from_hfov(160, 120, 70.0).unwrap();
         let e = crate::episodes::builtin_episode("test-library-a", 0, &k).unwrap();
         let r = Renderer::new(&e.scene).unwrap();
-        for pose in [
+        let poses = [
             e.episode.poses.world_from_goal,
             e.episode.poses.world_from_initial,
-        ] {
-            let simd = r.render_impl(&pose, &k, true, true);
-            let baseline = r.render_impl(&pose, &k, true, false);
+        ];
+        // Also a width that is no multiple of the block widths.
+        let odd = Intrinsics::from_hfov(101, 37, 70.0).unwrap();
+        for (k, pose) in [k, odd]
+            .iter()
+            .flat_map(|k| poses.iter().map(move |p| (k, p)))
+        {
+            let simd = r.render_impl(pose, k, true, true);
+            let baseline = r.render_impl(pose, k, true, false);
             assert!(simd.1.valid.iter().any(|&v| v));
             // Not assert_eq: the images would flood the log.
             assert!(simd == baseline, "the AVX2 and baseline images differ");
