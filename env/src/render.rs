@@ -16,10 +16,14 @@
 //!    metric depth `z = 1 / (sum lambda_i / z)` and the perspective-correct
 //!    texture coordinates; the mip level comes from their analytic screen
 //!    derivatives, evaluated on the triangle's plane at fixed anchor columns
-//!    (every 8) and interpolated linearly in between. The plane arithmetic
-//!    runs four pixels at a time (f64x4 with AVX2, or the identical scalar
-//!    code) into row buffers; the texture fetches then run pixel by pixel,
-//!    reading one mip level directly when the run's level of detail allows.
+//!    (every 8) and interpolated linearly in between. A run's pixels are
+//!    shaded four at a time (AVX2, or baseline code with identical results):
+//!    depth, texture coordinates, level of detail, bilinear footprints and
+//!    texel fetches (gathers); the level choice is made once per run when
+//!    its level-of-detail range allows. Runs of a few pixels are shaded pixel
+//!    by pixel. The visibility pass tests triangles up to 48 columns wide as
+//!    whole bounding-box tiles and wider ones by exact per-row spans, eight
+//!    pixels at a time.
 //!
 //! # Guarantees
 //! - **Near plane**: points closer than [`NEAR_PLANE_M`] are not drawn (per
@@ -681,12 +685,14 @@ impl Run<'_> {
     /// independent of where runs start (no popping). Where an anchor falls
     /// behind the camera on the plane, the pixel's own value is used.
     ///
-    /// Two stages: the plane arithmetic (depth, wrapped texture coordinates,
-    /// level of detail) four pixels at a time into the row buffers, in
-    /// straight-line lane code the compiler vectorises; then the texture
-    /// fetches pixel by pixel. When the level of detail stays within one mip
-    /// level's single-level range over the whole run (the anchors bound it),
-    /// that level is read directly.
+    /// Two stages: a block stage ([`Lanes::coords`]) computes depth,
+    /// wrapped texture coordinates, level of detail and the filtered colour
+    /// four pixels at a time into the row buffers; then the drawn pixels'
+    /// colours are copied out. The levels to read are planned per run from
+    /// the anchors, which bound its level of detail: one level, two
+    /// consecutive ones (blend weights per pixel; a pixel needing another
+    /// level falls back to [`Sampler::sample`]), or any (every pixel
+    /// through [`Sampler::sample`]).
     #[inline(always)]
     fn shade<'s, L: Lanes>(
         &self,
