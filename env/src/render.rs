@@ -16,7 +16,14 @@
 //!    metric depth `z = 1 / (sum lambda_i / z)` and the perspective-correct
 //!    texture coordinates; the mip level comes from their analytic screen
 //!    derivatives, evaluated on the triangle's plane at fixed anchor columns
-//!    (every 8) and interpolated linearly in between.
+//!    (every 8) and interpolated linearly in between. A run's pixels are
+//!    shaded four at a time (AVX2, or baseline code with identical results):
+//!    depth, texture coordinates, level of detail, bilinear footprints and
+//!    texel fetches (gathers); the level choice is made once per run when
+//!    its level-of-detail range allows. Runs of a few pixels are shaded pixel
+//!    by pixel. The visibility pass tests triangles up to 48 columns wide as
+//!    whole bounding-box tiles and wider ones by exact per-row spans, eight
+//!    pixels at a time.
 //!
 //! # Guarantees
 //! - **Near plane**: points closer than [`NEAR_PLANE_M`] are not drawn (per
@@ -41,6 +48,7 @@
 //! - **Determinism**: the image does not depend on the thread count (rows are
 //!   split into bands; every pixel's computation is the same in any band).
 
+mod lanes;
 mod sampler;
 
 use mpcvs_scenes::Scene;
@@ -48,7 +56,13 @@ use nalgebra::{Isometry3, Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::{DepthImage, EnvError, Intrinsics, RgbImage};
-use sampler::{Sampler, log2_approx, to_rgb8, wrap_unit};
+#[cfg(target_arch = "x86_64")]
+use lanes::Avx2;
+use lanes::{
+    ANCHOR_LANES, Block, BlockOut, LANES as SHADE_LANES, Lanes, LodRamp, MIX_OTHER, Mix, RowPlanes,
+    Scalar, SpanTest, Tile,
+};
+use sampler::{Plan, Sampler, to_rgb8, wrap_unit};
 
 /// Distance of the near clipping plane, metres.
 pub const NEAR_PLANE_M: f64 = 0.02;
@@ -72,11 +86,16 @@ const DEGENERATE_TRIPLE_PRODUCT_REL: f64 = 1e-12;
 /// evaluated exactly (it is interpolated in between).
 const LOD_ANCHOR_PX: usize = 8;
 
-/// Triangles at most this many columns wide skip the per-row span search.
-const NARROW_TRIANGLE_PX: u32 = 16;
+/// Runs at most this long are shaded pixel by pixel.
+const SHORT_RUN_PX: usize = 3;
 
-/// Pixels the visibility pass tests at once (one SIMD register of f32).
-const RASTER_LANES: usize = 4;
+/// Triangles at most this many columns wide skip the per-row span search.
+const NARROW_TRIANGLE_PX: u32 = 48;
+const _: () = assert!(NARROW_TRIANGLE_PX as usize <= 8 * lanes::TILE_BLOCKS);
+
+/// Padding of the visibility buffers past a band's last pixel, so that a
+/// span's last block (up to eight pixels) stays in bounds.
+const RASTER_PAD: usize = 7;
 
 /// Rows per band when the frame is split over several threads.
 const BAND_ROWS_MIN: usize = 16;
@@ -84,10 +103,55 @@ const BAND_ROWS_MIN: usize = 16;
 /// Colour of pixels that see nothing.
 const BACKGROUND_RGB: [u8; 3] = [0, 0, 0];
 
+/// Depth of a pixel in the resolve pass's row buffer that shows nothing (no
+/// triangle, or its plane behind the camera there); real depths are `>= 0`.
+const NO_PIXEL: f32 = -1.0;
+
+// Blocks start at multiples of their width, so each lies between two LOD
+// anchors (see `LANE_ALONG`).
+const _: () = assert!(LOD_ANCHOR_PX == 2 * SHADE_LANES);
+
+/// Per-thread buffers, reused across frames (fresh megabyte buffers cost page
+/// faults).
+struct Scratch {
+    /// Visibility buffers: `1/z` and triangle id per pixel of a band.
+    inv_depth: Vec<f32>,
+    ids: Vec<u32>,
+    /// The resolve pass's buffers for one row.
+    row: RowScratch,
+}
+
+/// One row of the resolve pass, by column (padded to whole blocks): depth
+/// (or [`NO_PIXEL`]), wrapped texture coordinates and level of detail.
+struct RowScratch {
+    z: Vec<f32>,
+    fu: Vec<f32>,
+    fv: Vec<f32>,
+    lod: Vec<f32>,
+    /// Level of detail at the anchors of the current run, by anchor.
+    anchor_lod: Vec<f32>,
+    /// Per pixel, the colour from the mip levels the current run reads, and
+    /// the blend weight of the second (see [`Mix`]).
+    colour: Vec<u64>,
+    mix: Vec<u32>,
+}
+
 thread_local! {
-    /// Per-thread visibility buffers (`1/z` and triangle id), reused across frames.
-    static SCRATCH: std::cell::RefCell<(Vec<f32>, Vec<u32>)> =
-        const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+    static SCRATCH: std::cell::RefCell<Scratch> = const {
+        std::cell::RefCell::new(Scratch {
+            inv_depth: Vec::new(),
+            ids: Vec::new(),
+            row: RowScratch {
+                z: Vec::new(),
+                fu: Vec::new(),
+                fv: Vec::new(),
+                lod: Vec::new(),
+                anchor_lod: Vec::new(),
+                colour: Vec::new(),
+                mix: Vec::new(),
+            },
+        })
+    };
 }
 
 /// One rendered view.
@@ -245,20 +309,23 @@ impl Renderer {
 
     /// Render RGB and depth from `world_from_camera`.
     pub fn render(&self, world_from_camera: &Isometry3<f64>, k: &Intrinsics) -> Frame {
-        let (rgb, depth) = self.render_impl(world_from_camera, k, true);
+        let (rgb, depth) = self.render_impl(world_from_camera, k, true, true);
         Frame { rgb, depth }
     }
 
     /// Render depth only.
     pub fn render_depth(&self, world_from_camera: &Isometry3<f64>, k: &Intrinsics) -> DepthImage {
-        self.render_impl(world_from_camera, k, false).1
+        self.render_impl(world_from_camera, k, false, true).1
     }
 
+    /// `simd`: whether the passes may use AVX2 (false tests the baseline
+    /// code, which gives the same images).
     fn render_impl(
         &self,
         world_from_camera: &Isometry3<f64>,
         k: &Intrinsics,
         with_colour: bool,
+        simd: bool,
     ) -> (RgbImage, DepthImage) {
         let width = k.width as usize;
         let height = k.height as usize;
@@ -308,14 +375,22 @@ impl Renderer {
             .for_each(|(band, ((rgb_band, depth_band), valid_band))| {
                 let row_first = band * band_rows;
                 let rows = depth_band.len() / width;
-                SCRATCH.with_borrow_mut(|(inv_depth, ids)| {
-                    // Reused per thread: fresh megabyte buffers cost page faults.
+                SCRATCH.with_borrow_mut(|scratch| {
                     // Padded for the last block of the last row.
-                    let padded = rows * width + RASTER_LANES - 1;
-                    inv_depth.clear();
-                    inv_depth.resize(padded, 0.0);
-                    ids.clear();
-                    ids.resize(padded, NO_TRIANGLE);
+                    let padded = rows * width + RASTER_PAD;
+                    scratch.inv_depth.clear();
+                    scratch.inv_depth.resize(padded, 0.0);
+                    scratch.ids.clear();
+                    scratch.ids.resize(padded, NO_TRIANGLE);
+                    // Every entry is written before it is read.
+                    let row = &mut scratch.row;
+                    let row_len = width.next_multiple_of(SHADE_LANES);
+                    for buf in [&mut row.z, &mut row.fu, &mut row.fv, &mut row.lod] {
+                        buf.resize(row_len, 0.0);
+                    }
+                    row.anchor_lod.resize(width / LOD_ANCHOR_PX + 2, 0.0);
+                    row.colour.resize(row_len, 0);
+                    row.mix.resize(row_len, 0);
                     let job = BandJob {
                         renderer: self,
                         raster: &raster,
@@ -323,14 +398,9 @@ impl Renderer {
                         row_first,
                         rows,
                         width,
+                        simd,
                     };
-                    job.run(
-                        inv_depth,
-                        ids,
-                        depth_band,
-                        valid_band,
-                        colour.then_some(rgb_band),
-                    );
+                    job.run(scratch, depth_band, valid_band, colour.then_some(rgb_band));
                 });
             });
         (rgb, depth)
@@ -380,15 +450,19 @@ impl Renderer {
 
     /// Depth, validity and colour of one band from its visibility buffer.
     /// Each row is walked in runs of pixels won by the same triangle, so the
-    /// triangle's constants and sampler are fetched once per run.
+    /// triangle's constants and sampler are fetched once per run; a run's
+    /// depth and texture coordinates go into `row` (see [`Run::shade`]) and
+    /// the row's depth and validity are written from there at the end.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn resolve_band(
+    fn resolve_band<L: Lanes>(
         &self,
+        lanes: L,
         shade: &[ShadeTri],
         row_first: usize,
         width: usize,
         ids: &[u32],
+        scratch: &mut RowScratch,
         depth_m: &mut [f32],
         valid: &mut [bool],
         mut rgb: Option<&mut [u8]>,
@@ -402,33 +476,33 @@ impl Renderer {
             let mut rgb_row = rgb
                 .as_deref_mut()
                 .and_then(|c| c.get_mut(3 * row * width..3 * (row + 1) * width));
+            scratch.z.fill(NO_PIXEL);
             let mut c0 = 0;
             while let Some(rest) = ids_row.get(c0..) {
                 let Some(&id) = rest.first() else {
                     break;
                 };
                 let c1 = c0 + rest.iter().position(|&x| x != id).unwrap_or(rest.len());
-                let runs = (depth_row.get_mut(c0..c1), valid_row.get_mut(c0..c1));
-                if let (Some(t), (Some(depth_run), Some(valid_run))) =
-                    (shade.get(id as usize), runs)
-                {
+                if let Some(t) = shade.get(id as usize) {
                     let run = Run {
                         tri: t,
                         v,
-                        col_first: c0,
+                        cols: c0..c1,
                     };
                     let sampler = self.samplers.get(t.material as usize);
-                    let rgb_run = rgb_row
-                        .as_deref_mut()
-                        .and_then(|c| c.get_mut(3 * c0..3 * c1));
-                    match (rgb_run, sampler) {
-                        (Some(rgb_run), Some(sampler)) => {
-                            run.shade(sampler, depth_run, valid_run, rgb_run);
+                    match (rgb_row.as_deref_mut(), sampler) {
+                        (Some(rgb_row), Some(sampler)) => {
+                            run.shade(lanes, sampler, scratch, rgb_row)
                         }
-                        _ => run.depth(depth_run, valid_run),
+                        _ => run.depth(lanes, &mut scratch.z),
                     }
                 }
                 c0 = c1;
+            }
+            for ((d, ok), &z) in depth_row.iter_mut().zip(valid_row).zip(&scratch.z) {
+                let seen = z >= 0.0;
+                *d = if seen { z } else { 0.0 };
+                *ok = seen;
             }
         }
     }
@@ -442,52 +516,63 @@ struct BandJob<'a> {
     row_first: usize,
     rows: usize,
     width: usize,
+    /// Whether AVX2 may be used.
+    simd: bool,
 }
 
 impl BandJob<'_> {
     /// Runs the passes compiled for AVX2 where the CPU has it: the same
     /// source and IEEE operations (Rust never fuses them), so the same
-    /// pixels, in fewer instructions (three-operand forms, wider blends).
+    /// pixels, in fewer instructions (three-operand forms, wider blends,
+    /// and the resolve pass's block arithmetic in f64x4).
     fn run(
         &self,
-        inv_depth: &mut [f32],
-        ids: &mut [u32],
+        scratch: &mut Scratch,
         depth_m: &mut [f32],
         valid: &mut [bool],
         rgb: Option<&mut [u8]>,
     ) {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
+        if self.simd && std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked just above.
-            unsafe { self.run_avx2(inv_depth, ids, depth_m, valid, rgb) };
+            unsafe { self.run_avx2(scratch, depth_m, valid, rgb) };
             return;
         }
-        self.run_any(inv_depth, ids, depth_m, valid, rgb);
+        self.run_any(Scalar, scratch, depth_m, valid, rgb);
     }
 
+    /// # Safety
+    /// The CPU must support AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn run_avx2(
         &self,
-        inv_depth: &mut [f32],
-        ids: &mut [u32],
+        scratch: &mut Scratch,
         depth_m: &mut [f32],
         valid: &mut [bool],
         rgb: Option<&mut [u8]>,
     ) {
-        self.run_any(inv_depth, ids, depth_m, valid, rgb);
+        // SAFETY: this function's contract.
+        let lanes = unsafe { Avx2::new_unchecked() };
+        self.run_any(lanes, scratch, depth_m, valid, rgb);
     }
 
     #[inline(always)]
-    fn run_any(
+    fn run_any<L: Lanes>(
         &self,
-        inv_depth: &mut [f32],
-        ids: &mut [u32],
+        lanes: L,
+        scratch: &mut Scratch,
         depth_m: &mut [f32],
         valid: &mut [bool],
         rgb: Option<&mut [u8]>,
     ) {
+        let Scratch {
+            inv_depth,
+            ids,
+            row,
+        } = scratch;
         rasterise_band(
+            lanes,
             self.raster,
             self.row_first,
             self.rows,
@@ -496,10 +581,12 @@ impl BandJob<'_> {
             ids,
         );
         self.renderer.resolve_band(
+            lanes,
             self.shade,
             self.row_first,
             self.width,
             ids.get(..self.rows * self.width).unwrap_or_default(),
+            row,
             depth_m,
             valid,
             rgb,
@@ -507,31 +594,82 @@ impl BandJob<'_> {
     }
 }
 
+/// Column centre of LOD anchor `anchor` (exact: a small integer plus 1/2).
+#[inline(always)]
+fn anchor_u(anchor: usize) -> f64 {
+    f64::from((anchor * LOD_ANCHOR_PX) as u32) + 0.5
+}
+
+/// Blocks `blocks` of a row buffer.
+#[inline(always)]
+fn block_chunks<'a, T>(
+    v: &'a mut [T],
+    blocks: &std::ops::Range<usize>,
+) -> &'a mut [[T; SHADE_LANES]] {
+    let chunks = v.as_chunks_mut::<SHADE_LANES>().0;
+    chunks.get_mut(blocks.clone()).unwrap_or_default()
+}
+
 /// Consecutive pixels of one row won by the same triangle.
 struct Run<'a> {
     tri: &'a ShadeTri,
     /// Row centre, pixels.
     v: f64,
-    /// Column of the first pixel.
-    col_first: usize,
+    /// Columns of the run's pixels.
+    cols: std::ops::Range<usize>,
 }
 
+/// Positions of a block's lanes between its LOD anchors, for blocks starting
+/// on an anchor and halfway between two (exact: multiples of 1/8).
+const LANE_ALONG: [[f32; SHADE_LANES]; 2] = [[0.0, 0.125, 0.25, 0.375], [0.5, 0.625, 0.75, 0.875]];
+
 impl Run<'_> {
-    /// Exact metric depth of the run's pixels: `z = 1 / (1/z plane)` in f64.
-    /// The plane's row part is hoisted but the sum keeps its
-    /// `(a u + b v) + c` order, so depth is the same with or without colour.
     #[inline(always)]
-    fn depth(&self, depth_m: &mut [f32], valid: &mut [bool]) {
-        let w = &self.tri.inv_depth;
-        let bv = w[1] * self.v;
-        let mut u = self.col_first as f64 - 0.5;
-        for (d, ok) in depth_m.iter_mut().zip(valid) {
-            u += 1.0;
-            let inv_z = w[0] * u + bv + w[2];
-            // NaN fails the test too.
-            if inv_z > 0.0 {
-                *d = (1.0 / inv_z) as f32;
-                *ok = true;
+    fn planes(&self) -> RowPlanes {
+        let t = self.tri;
+        let (w, uz, vz) = (&t.inv_depth, &t.u_over_z, &t.v_over_z);
+        let v = self.v;
+        RowPlanes {
+            w_u: w[0],
+            w_v: w[1] * v,
+            w_c: w[2],
+            uz_u: uz[0],
+            uz_row: uz[1] * v + uz[2],
+            vz_u: vz[0],
+            vz_row: vz[1] * v + vz[2],
+            w_dv: w[1],
+            uz_dv: uz[1],
+            vz_dv: vz[1],
+        }
+    }
+
+    /// The blocks covering the run: their indices and which lanes are in it.
+    #[inline(always)]
+    fn blocks(&self) -> impl Iterator<Item = (usize, Block)> + use<> {
+        let cols = self.cols.clone();
+        let first = cols.start / SHADE_LANES;
+        let last = cols.end.div_ceil(SHADE_LANES);
+        (first..last).map(move |b| {
+            let c = b * SHADE_LANES;
+            let block = Block {
+                col: c as u32,
+                start: cols.start as u32,
+                end: cols.end as u32,
+            };
+            (b, block)
+        })
+    }
+
+    /// Exact metric depth of the run's pixels, `z = 1 / (1/z plane)` in f64,
+    /// into the row's depths ([`NO_PIXEL`] where the plane is behind the
+    /// camera). Four pixels at a time: lanes outside the run keep their value.
+    #[inline(always)]
+    fn depth<L: Lanes>(&self, lanes: L, z: &mut [f32]) {
+        let p = self.planes();
+        let blocks = z.as_chunks_mut::<SHADE_LANES>().0;
+        for (b, block) in self.blocks() {
+            if let Some(z) = blocks.get_mut(b) {
+                lanes.depth(&p, block, z);
             }
         }
     }
@@ -546,72 +684,215 @@ impl Run<'_> {
     /// of some fifty, and it stays a continuous function of the camera pose,
     /// independent of where runs start (no popping). Where an anchor falls
     /// behind the camera on the plane, the pixel's own value is used.
-    #[inline]
-    fn shade(&self, sampler: &Sampler, depth_m: &mut [f32], valid: &mut [bool], rgb: &mut [u8]) {
-        let t = self.tri;
-        let (w, uz, vz) = (&t.inv_depth, &t.u_over_z, &t.v_over_z);
-        let v = self.v;
-        let (w_bv, uz_row, vz_row) = (w[1] * v, uz[1] * v + uz[2], vz[1] * v + vz[2]);
-        let (width0, height0) = (sampler.width0_texels, sampler.height0_texels);
-        // Level of detail at column centre u from the texture coordinates
-        // there: d(U/W)/du = (U_u - tu W_u) / W, in level-0 texels.
-        let lod_from = |z: f64, tu: f64, tv: f64| {
-            let sx = width0 * z;
-            let sy = height0 * z;
-            let dtu_du = (uz[0] - tu * w[0]) * sx;
-            let dtv_du = (vz[0] - tv * w[0]) * sy;
-            let dtu_dv = (uz[1] - tu * w[1]) * sx;
-            let dtv_dv = (vz[1] - tv * w[1]) * sy;
-            let footprint_sq =
-                (dtu_du * dtu_du + dtv_du * dtv_du).max(dtu_dv * dtu_dv + dtv_dv * dtv_dv) as f32;
-            0.5 * log2_approx(footprint_sq)
-        };
-        // NaN where the plane is behind the camera at u.
-        let lod_at = |u: f64| {
-            let inv_z = w[0] * u + w_bv + w[2];
-            if inv_z > 0.0 {
-                let z = 1.0 / inv_z;
-                lod_from(z, (uz[0] * u + uz_row) * z, (vz[0] * u + vz_row) * z)
-            } else {
-                f32::NAN
+    ///
+    /// Two stages: a block stage ([`Lanes::coords`]) computes depth,
+    /// wrapped texture coordinates, level of detail and the filtered colour
+    /// four pixels at a time into the row buffers; then the drawn pixels'
+    /// colours are copied out. The levels to read are planned per run from
+    /// the anchors, which bound its level of detail: one level, two
+    /// consecutive ones (blend weights per pixel; a pixel needing another
+    /// level falls back to [`Sampler::sample`]), or any (every pixel
+    /// through [`Sampler::sample`]).
+    #[inline(always)]
+    fn shade<'s, L: Lanes>(
+        &self,
+        lanes: L,
+        sampler: &'s Sampler,
+        row: &mut RowScratch,
+        rgb: &mut [u8],
+    ) {
+        let p = self.planes();
+        let texels0 = sampler.texels0();
+        let cols = self.cols.clone();
+        let anchors = cols.start / LOD_ANCHOR_PX..(cols.end - 1) / LOD_ANCHOR_PX + 2;
+        if cols.len() <= SHORT_RUN_PX && anchors.len() <= ANCHOR_LANES {
+            // Short runs: the blocks' set-up would cost more than it saves.
+            let mut lods = [0.0; ANCHOR_LANES];
+            lanes.anchor_lods(&p, texels0, anchor_u(anchors.start), &mut lods);
+            let lod = |a: usize| lods.get(a - anchors.start).copied().unwrap_or(f32::NAN);
+            self.shade_pixels(&p, sampler, &mut row.z, rgb, lod);
+            return;
+        }
+        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+        for first in anchors.clone().step_by(ANCHOR_LANES) {
+            let mut lods = [0.0; ANCHOR_LANES];
+            lanes.anchor_lods(&p, texels0, anchor_u(first), &mut lods);
+            let slots = row
+                .anchor_lod
+                .get_mut(first..anchors.end)
+                .unwrap_or_default();
+            for (slot, &lod) in slots.iter_mut().zip(&lods) {
+                if lod.is_nan() {
+                    self.shade_scalar(sampler, &mut row.z, rgb);
+                    return;
+                }
+                *slot = lod;
+                lo = lo.min(lod);
+                hi = hi.max(lod);
             }
+        }
+        let plan = sampler.plan(lo, hi);
+        let level = |l: &'s sampler::Level| (l.dims(), l.texels());
+        let (pair, one);
+        let levels: &[lanes::LevelRef] = match plan {
+            Plan::One(l) => {
+                one = [level(l)];
+                &one
+            }
+            Plan::Two(_, first, second) => {
+                pair = [level(first), level(second)];
+                &pair
+            }
+            Plan::Any => &[],
         };
-        let anchor_u = |anchor: usize| f64::from((anchor * LOD_ANCHOR_PX) as u32) + 0.5;
-        let pixels = depth_m.iter_mut().zip(valid).zip(rgb.chunks_exact_mut(3));
-        // Stepped rather than converted from the column (exact: small integers).
-        let mut u = self.col_first as f64 - 0.5;
-        let mut anchor = usize::MAX;
+        let (max_lod, count) = sampler.lod_range();
+        let mix = match plan {
+            Plan::Two(first, ..) => Some(Mix {
+                first: first as u32,
+                max_lod,
+                count: count as u32,
+            }),
+            _ => None,
+        };
+        {
+            let blocks = cols.start / SHADE_LANES..cols.end.div_ceil(SHADE_LANES);
+            let (z, fu, fv, lod) = (
+                block_chunks(&mut row.z, &blocks),
+                block_chunks(&mut row.fu, &blocks),
+                block_chunks(&mut row.fv, &blocks),
+                block_chunks(&mut row.lod, &blocks),
+            );
+            let colour = block_chunks(&mut row.colour, &blocks);
+            let weights = block_chunks(&mut row.mix, &blocks);
+            let outs = z
+                .iter_mut()
+                .zip(fu)
+                .zip(fv)
+                .zip(lod)
+                .zip(colour)
+                .zip(weights);
+            for (b, (((((z, fu), fv), lod), colour), w)) in blocks.clone().zip(outs) {
+                let a = b * SHADE_LANES / LOD_ANCHOR_PX;
+                let ramp = LodRamp {
+                    left: row.anchor_lod.get(a).copied().unwrap_or(0.0),
+                    right: row.anchor_lod.get(a + 1).copied().unwrap_or(0.0),
+                    along: &LANE_ALONG[b % 2],
+                };
+                let block = Block {
+                    col: (b * SHADE_LANES) as u32,
+                    start: cols.start as u32,
+                    end: cols.end as u32,
+                };
+                // Lanes outside the run write neighbours' coordinates: the
+                // left ones are used up, the right ones not yet written.
+                let out = BlockOut {
+                    z,
+                    fu,
+                    fv,
+                    lod,
+                    levels,
+                    colour,
+                    mix: mix.map(|m| (m, w)),
+                };
+                lanes.coords(&p, block, ramp, out);
+            }
+        }
+        let rgb = rgb
+            .as_chunks_mut::<3>()
+            .0
+            .get_mut(cols.clone())
+            .unwrap_or_default();
+        let z = row.z.get(cols.clone()).unwrap_or_default();
+        let pixels = rgb.iter_mut().zip(z).zip(cols.clone());
+        let sample = |c: usize| {
+            let at = |buf: &[f32]| buf.get(c).copied().unwrap_or(0.0);
+            sampler.sample(at(&row.fu), at(&row.fv), at(&row.lod))
+        };
+        let colour = row.colour.get(cols.clone()).unwrap_or_default();
+        match plan {
+            Plan::One(_) => {
+                for ((o, &z), &c) in rgb.iter_mut().zip(z).zip(colour) {
+                    if z >= 0.0 {
+                        *o = to_rgb8(c);
+                    }
+                }
+            }
+            Plan::Two(..) => {
+                let weights = row.mix.get(cols.clone()).unwrap_or_default();
+                for (((o, &z), c), (&colour, &w)) in pixels.zip(colour.iter().zip(weights)) {
+                    if z >= 0.0 {
+                        *o = to_rgb8(if w == MIX_OTHER { sample(c) } else { colour });
+                    }
+                }
+            }
+            Plan::Any => {
+                for ((o, &z), c) in pixels {
+                    if z >= 0.0 {
+                        *o = to_rgb8(sample(c));
+                    }
+                }
+            }
+        }
+    }
+
+    /// [`Run::shade`] pixel by pixel, for runs where an anchor's level of
+    /// detail is undefined (behind the camera): such pixels use their own.
+    #[inline(never)]
+    fn shade_scalar(&self, sampler: &Sampler, z: &mut [f32], rgb: &mut [u8]) {
+        let p = self.planes();
+        let texels0 = sampler.texels0();
+        self.shade_pixels(&p, sampler, z, rgb, |a| p.lod_at(texels0, anchor_u(a)));
+    }
+
+    /// [`Run::shade`] pixel by pixel, with the level of detail at anchor
+    /// `a` from `anchor_lod(a)`.
+    #[inline(always)]
+    fn shade_pixels(
+        &self,
+        p: &RowPlanes,
+        sampler: &Sampler,
+        z: &mut [f32],
+        rgb: &mut [u8],
+        anchor_lod: impl Fn(usize) -> f32,
+    ) {
+        let texels0 = sampler.texels0();
+        let cols = self.cols.clone();
+        let rgb = rgb
+            .as_chunks_mut::<3>()
+            .0
+            .get_mut(cols.clone())
+            .unwrap_or_default();
+        let z = z.get_mut(cols.clone()).unwrap_or_default();
+        let pixels = z.iter_mut().zip(rgb);
+        let mut anchor = None;
         let (mut lod_left, mut lod_right) = (f32::NAN, f32::NAN);
-        for (c, ((d, ok), o)) in (self.col_first..).zip(pixels) {
-            u += 1.0;
+        for (c, (d, o)) in cols.zip(pixels) {
+            let u = f64::from(c as u32) + 0.5;
             let a = c / LOD_ANCHOR_PX;
-            if a != anchor {
+            if anchor != Some(a) {
                 // The right anchor of the previous interval is this one's left.
-                lod_left = if a == anchor.wrapping_add(1) {
+                lod_left = if anchor.is_some_and(|prev| prev + 1 == a) {
                     lod_right
                 } else {
-                    lod_at(anchor_u(a))
+                    anchor_lod(a)
                 };
-                lod_right = lod_at(anchor_u(a + 1));
-                anchor = a;
+                lod_right = anchor_lod(a + 1);
+                anchor = Some(a);
             }
-            let inv_z = w[0] * u + w_bv + w[2];
+            let inv_z = p.inv_depth(u);
             if inv_z.is_nan() || inv_z <= 0.0 {
                 continue;
             }
-            let z = 1.0 / inv_z;
-            *d = z as f32;
-            *ok = true;
-            let tu = (uz[0] * u + uz_row) * z;
-            let tv = (vz[0] * u + vz_row) * z;
-            // Via i32: a usize to f32 conversion costs several instructions.
-            let along = (c - a * LOD_ANCHOR_PX) as i32 as f32 * (1.0 / LOD_ANCHOR_PX as f32);
+            let depth = 1.0 / inv_z;
+            *d = depth as f32;
+            let tu = (p.uz_u * u + p.uz_row) * depth;
+            let tv = (p.vz_u * u + p.vz_row) * depth;
+            let along = LANE_ALONG[(c / SHADE_LANES) % 2][c % SHADE_LANES];
             let mut lod = lod_left + (lod_right - lod_left) * along;
             if lod.is_nan() {
-                lod = lod_from(z, tu, tv);
+                lod = p.lod_from(texels0, depth, tu, tv);
             }
-            let c = sampler.sample(wrap_unit(tu), wrap_unit(tv), lod);
-            o.copy_from_slice(&to_rgb8(c));
+            *o = to_rgb8(sampler.sample(wrap_unit(tu), wrap_unit(tv), lod));
         }
     }
 }
@@ -761,7 +1042,8 @@ fn pixel_range(lo: f64, hi: f64, size: u32) -> Option<(u32, u32)> {
 /// centre keep the nearest covering triangle (`1/z` and id). Triangles are
 /// visited in a fixed order and ties keep the earlier one.
 #[inline(always)]
-fn rasterise_band(
+fn rasterise_band<L: Lanes>(
+    lanes: L,
     tris: &[RasterTri],
     row_first: usize,
     rows: usize,
@@ -774,7 +1056,39 @@ fn rasterise_band(
     for (id, t) in tris.iter().enumerate() {
         let r0 = t.row_first.max(row_first as u32);
         let r1 = (t.row_last + 1).min(band_last);
-        let id = id as u32;
+        let test = SpanTest {
+            edge_a: t.edge.map(|e| e[0]),
+            threshold: t.threshold,
+            inv_depth_a: t.inv_depth[0],
+            inv_near,
+            id: id as u32,
+        };
+        if r0 >= r1 {
+            continue;
+        }
+        // A narrow triangle's rows are tested whole, as one tile: cheaper
+        // than intersecting its edges with every row.
+        if t.col_last - t.col_first < NARROW_TRIANGLE_PX {
+            let tile = Tile {
+                edge_b: t.edge.map(|e| e[1]),
+                edge_c: t.edge.map(|e| e[2]),
+                inv_depth_bc: [t.inv_depth[1], t.inv_depth[2]],
+                rows: (r0, r1 - r0),
+                cols: (t.col_first, t.col_last - t.col_first + 1),
+                stride: width,
+            };
+            // The buffers are padded so that the last block of a row stays
+            // in bounds; lanes past the span are masked and keep their values.
+            let start = (r0 as usize - row_first) * width + t.col_first as usize;
+            let end =
+                start + (tile.rows.1 as usize - 1) * width + tile.cols.1 as usize + RASTER_PAD;
+            let (Some(wd), Some(idd)) = (inv_depth.get_mut(start..end), ids.get_mut(start..end))
+            else {
+                continue;
+            };
+            lanes.tile(&test, &tile, wd, idd);
+            continue;
+        }
         for row in r0..r1 {
             let v = row as f32 + 0.5;
             let r = [
@@ -782,171 +1096,21 @@ fn rasterise_band(
                 t.edge[1][1] * v + t.edge[1][2],
                 t.edge[2][1] * v + t.edge[2][2],
             ];
-            // A narrow triangle's rows are tested whole: cheaper than
-            // intersecting its edges with every row.
-            let span = if t.col_last - t.col_first < NARROW_TRIANGLE_PX {
-                Some((t.col_first, t.col_last))
-            } else {
-                row_span(t, &r)
-            };
-            let Some((c0, c1)) = span else {
+            let Some((c0, c1)) = row_span(t, &r) else {
                 continue;
             };
             let rw = t.inv_depth[1] * v + t.inv_depth[2];
-            let len = (c1 - c0 + 1) as usize;
-            // Whole blocks of `RASTER_LANES`: the buffers are padded so that
-            // the last block of a row stays in bounds; lanes past the span are
-            // masked and keep their values.
+            let len = c1 - c0 + 1;
+            // The buffers are padded so that the last block of a row stays
+            // in bounds; lanes past the span are masked and keep their values.
             let start = (row as usize - row_first) * width + c0 as usize;
-            let span = start..start + len.next_multiple_of(RASTER_LANES);
+            let span = start..start + len as usize + RASTER_PAD;
             let (Some(wd), Some(idd)) = (inv_depth.get_mut(span.clone()), ids.get_mut(span)) else {
                 continue;
             };
-            let blocks = wd
-                .as_chunks_mut::<RASTER_LANES>()
-                .0
-                .iter_mut()
-                .zip(idd.as_chunks_mut::<RASTER_LANES>().0);
-            let span = SpanTest::new(t, &r, rw, inv_near, id);
-            for ((w_block, id_block), b) in blocks.zip((0..).step_by(RASTER_LANES)) {
-                span.block(c0 as i32 + b, len as i32 - b, w_block, id_block);
-            }
+            lanes.span(&test, &r, rw, (c0, len), wd, idd);
         }
     }
-}
-
-/// One row of one triangle in the visibility pass, tested [`RASTER_LANES`]
-/// pixels at a time. The SSE2 and scalar versions do the same f32 operations
-/// in the same order, so they give identical buffers.
-struct SpanTest {
-    edge_a: [f32; 3],
-    edge_row: [f32; 3],
-    threshold: [f32; 3],
-    inv_depth_a: f32,
-    inv_depth_row: f32,
-    inv_near: f32,
-    id: u32,
-}
-
-impl SpanTest {
-    fn new(t: &RasterTri, r: &[f32; 3], rw: f32, inv_near: f32, id: u32) -> Self {
-        SpanTest {
-            edge_a: t.edge.map(|e| e[0]),
-            edge_row: *r,
-            threshold: t.threshold,
-            inv_depth_a: t.inv_depth[0],
-            inv_depth_row: rw,
-            inv_near,
-            id,
-        }
-    }
-
-    /// Test columns `col0..col0 + RASTER_LANES`, of which the first `left`
-    /// belong to the span, against the buffers' block.
-    #[cfg(not(target_arch = "x86_64"))]
-    #[inline(always)]
-    fn block(
-        &self,
-        col0: i32,
-        left: i32,
-        w_block: &mut [f32; RASTER_LANES],
-        id_block: &mut [u32; RASTER_LANES],
-    ) {
-        for i in 0..RASTER_LANES {
-            let u = (col0 + i as i32) as f32 + 0.5;
-            let inside = (0..3).fold(i < left as usize, |acc, e| {
-                acc & (self.edge_a[e] * u + self.edge_row[e] >= self.threshold[e])
-            });
-            let w = self.inv_depth_a * u + self.inv_depth_row;
-            let pass = inside & (w > w_block[i]) & (w < self.inv_near);
-            w_block[i] = if pass { w } else { w_block[i] };
-            id_block[i] = if pass { self.id } else { id_block[i] };
-        }
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[inline(always)]
-    fn block(
-        &self,
-        col0: i32,
-        left: i32,
-        w_block: &mut [f32; RASTER_LANES],
-        id_block: &mut [u32; RASTER_LANES],
-    ) {
-        use std::arch::x86_64::*;
-        // SAFETY: SSE2 is part of the x86_64 baseline, so the intrinsics are
-        // always available; memory is accessed only through the array helpers.
-        unsafe {
-            // Exact: columns are small integers.
-            let u = _mm_add_ps(
-                _mm_cvtepi32_ps(_mm_add_epi32(
-                    _mm_set1_epi32(col0),
-                    _mm_setr_epi32(0, 1, 2, 3),
-                )),
-                _mm_set1_ps(0.5),
-            );
-            let mut inside = _mm_castsi128_ps(_mm_cmplt_epi32(
-                _mm_setr_epi32(0, 1, 2, 3),
-                _mm_set1_epi32(left),
-            ));
-            for e in 0..3 {
-                let value = _mm_add_ps(
-                    _mm_mul_ps(_mm_set1_ps(self.edge_a[e]), u),
-                    _mm_set1_ps(self.edge_row[e]),
-                );
-                inside = _mm_and_ps(inside, _mm_cmpge_ps(value, _mm_set1_ps(self.threshold[e])));
-            }
-            let w = _mm_add_ps(
-                _mm_mul_ps(_mm_set1_ps(self.inv_depth_a), u),
-                _mm_set1_ps(self.inv_depth_row),
-            );
-            let slot = load_f32x4(w_block);
-            let pass = _mm_and_ps(
-                inside,
-                _mm_and_ps(
-                    _mm_cmpgt_ps(w, slot),
-                    _mm_cmplt_ps(w, _mm_set1_ps(self.inv_near)),
-                ),
-            );
-            store_f32x4(
-                w_block,
-                _mm_or_ps(_mm_and_ps(pass, w), _mm_andnot_ps(pass, slot)),
-            );
-            let pass = _mm_castps_si128(pass);
-            let ids = load_u32x4(id_block);
-            let new = _mm_set1_epi32(self.id as i32);
-            store_u32x4(
-                id_block,
-                _mm_or_si128(_mm_and_si128(pass, new), _mm_andnot_si128(pass, ids)),
-            );
-        }
-    }
-}
-
-// Loads and stores of whole arrays. SAFETY (all four): the reference covers
-// exactly the 16 bytes accessed, and the unaligned forms need no alignment.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn load_f32x4(a: &[f32; 4]) -> std::arch::x86_64::__m128 {
-    unsafe { std::arch::x86_64::_mm_loadu_ps(a.as_ptr()) }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn store_f32x4(a: &mut [f32; 4], v: std::arch::x86_64::__m128) {
-    unsafe { std::arch::x86_64::_mm_storeu_ps(a.as_mut_ptr(), v) }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn load_u32x4(a: &[u32; 4]) -> std::arch::x86_64::__m128i {
-    unsafe { std::arch::x86_64::_mm_loadu_si128(a.as_ptr().cast()) }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn store_u32x4(a: &mut [u32; 4], v: std::arch::x86_64::__m128i) {
-    unsafe { std::arch::x86_64::_mm_storeu_si128(a.as_mut_ptr().cast(), v) }
 }
 
 /// `floor` without a libm call (the baseline x86-64 target has no rounding
@@ -964,7 +1128,7 @@ fn ceil_f32(x: f32) -> f32 {
 }
 
 /// The exact coverage test of pixel column centre `u` in a row whose edge
-/// function row parts are `r` (the visibility pass inlines it as [`SpanTest`]).
+/// function row parts are `r` (the visibility pass inlines it in [`SpanTest`]).
 #[cfg(test)]
 fn covers(t: &RasterTri, u: f32, r: &[f32; 3]) -> bool {
     (t.edge[0][0] * u + r[0] >= t.threshold[0])
@@ -1028,6 +1192,30 @@ mod tests {
             }
         }
         count
+    }
+
+    /// The AVX2 passes and the baseline code give the same images.
+    #[test]
+    fn simd_and_baseline_render_alike() {
+        let k = Intrinsics::from_hfov(160, 120, 70.0).unwrap();
+        let e = crate::episodes::builtin_episode("test-library-a", 0, &k).unwrap();
+        let r = Renderer::new(&e.scene).unwrap();
+        let poses = [
+            e.episode.poses.world_from_goal,
+            e.episode.poses.world_from_initial,
+        ];
+        // Also a width that is no multiple of the block widths.
+        let odd = Intrinsics::from_hfov(101, 37, 70.0).unwrap();
+        for (k, pose) in [k, odd]
+            .iter()
+            .flat_map(|k| poses.iter().map(move |p| (k, p)))
+        {
+            let simd = r.render_impl(pose, k, true, true);
+            let baseline = r.render_impl(pose, k, true, false);
+            assert!(simd.1.valid.iter().any(|&v| v));
+            // Not assert_eq: the images would flood the log.
+            assert!(simd == baseline, "the AVX2 and baseline images differ");
+        }
     }
 
     #[test]

@@ -1,22 +1,24 @@
 //! Mipmapped texture sampling with wrap addressing, bilinear filtering within
 //! a level and a continuous blend between levels ("brilinear").
 //!
-//! Texels are stored as `u64` with red, green and blue in separate 16-bit
-//! lanes (`0x0000_00BB_00GG_00RR`, 8 bytes each) and filtered in 8-bit fixed
-//! point: a channel times a weight of at most 256 stays below 2^16, so one
-//! 64-bit multiply-add weights all three channels at once ("SWAR") and a
-//! bilinear fetch is a few dozen integer instructions.
+//! Texels are stored packed as `u32` (`0x00BB_GGRR`, 4 bytes each, to keep
+//! the levels' cache footprint small) and filtered unpacked as `u64` with
+//! red, green and blue in separate 16-bit lanes (`0x0000_00BB_00GG_00RR`) in
+//! 8-bit fixed point: a channel times a weight of at most 256 stays below
+//! 2^16, so one 64-bit multiply-add weights all three channels at once
+//! ("SWAR") and a bilinear fetch is a few dozen integer instructions.
 
 use mpcvs_scenes::Texture;
 
 /// One mip level.
-struct Level {
+pub(crate) struct Level {
     width: u32,
     height: u32,
     /// `width` and `height` in 1/256 texels, as f32 (the fixed-point scale).
     width_sub: f32,
     height_sub: f32,
-    texels: Vec<u64>,
+    /// Packed texels (see [`pack`]).
+    texels: Vec<u32>,
 }
 
 /// A baked texture ready for filtered sampling.
@@ -25,8 +27,8 @@ pub(crate) struct Sampler {
     /// Coarsest level of detail (the last level's index), as f32.
     max_lod: f32,
     /// Level-0 size in texels, to turn UV derivatives into texel footprints.
-    pub(crate) width0_texels: f64,
-    pub(crate) height0_texels: f64,
+    width0_texels: f64,
+    height0_texels: f64,
 }
 
 /// Width, in levels, of the blend between two mip levels ("brilinear"
@@ -35,27 +37,30 @@ pub(crate) struct Sampler {
 /// so a small camera motion never makes the image jump.
 const LOD_BLEND_BAND: f32 = 0.2;
 
+/// The slope of the blend weight in the band.
+pub(crate) const LOD_BLEND_SCALE: f32 = 1.0 / LOD_BLEND_BAND;
+
 /// Fractional bits of the fixed-point texel coordinates and weights.
-const SUBTEXEL_BITS: u32 = 8;
+pub(crate) const SUBTEXEL_BITS: u32 = 8;
 /// One texel (and a weight of one) in fixed point.
 const SUBTEXEL_ONE: i32 = 1 << SUBTEXEL_BITS;
 /// The same as an unsigned weight.
-const WEIGHT_ONE: u32 = 1 << SUBTEXEL_BITS;
+pub(crate) const WEIGHT_ONE: u32 = 1 << SUBTEXEL_BITS;
 /// The three 8-bit channel lanes of an unpacked texel.
 const LANES: u64 = 0x0000_00FF_00FF_00FF;
 /// Half a weight unit in every lane: rounds the weighted sum.
-const LANE_HALF: u64 = 0x0000_0080_0080_0080;
+pub(crate) const LANE_HALF: u64 = 0x0000_0080_0080_0080;
 /// Largest texture side whose fixed-point coordinates [`round_to_i32`] converts.
 const MAX_SIDE_TEXELS: u32 = 1 << (ROUND_EXACT_BITS - SUBTEXEL_BITS);
 
 /// `1.5 * 2^23`: adding it to an f32 below 2^22 in magnitude leaves the
 /// nearest integer in the low mantissa bits (the classic magic-number
 /// conversion: no saturating `as` cast with its NaN and range branches).
-const ROUND_F32: f32 = 12_582_912.0;
+pub(crate) const ROUND_F32: f32 = 12_582_912.0;
 /// Magnitudes below `2^ROUND_EXACT_BITS` convert exactly with [`ROUND_F32`].
 const ROUND_EXACT_BITS: u32 = 22;
 /// `1.5 * 2^52`, the f64 counterpart of [`ROUND_F32`] (for `|x| < 2^51`).
-const ROUND_F64: f64 = 6_755_399_441_055_744.0;
+pub(crate) const ROUND_F64: f64 = 6_755_399_441_055_744.0;
 
 /// `x` rounded to the nearest integer (ties to even) for `|x| < 2^22`.
 /// Outside that range (or for NaN) the result is some integer, never a
@@ -66,9 +71,22 @@ fn round_to_i32(x: f32) -> i32 {
 }
 
 /// Spread 8-bit RGB into the 16-bit lanes of a `u64`.
-#[inline]
+#[cfg(test)]
 fn unpack(rgb: &[u8; 3]) -> u64 {
-    u64::from(rgb[0]) | u64::from(rgb[1]) << 16 | u64::from(rgb[2]) << 32
+    widen(pack(rgb))
+}
+
+/// 8-bit RGB as `0x00BB_GGRR`.
+#[inline]
+fn pack(rgb: &[u8; 3]) -> u32 {
+    u32::from(rgb[0]) | u32::from(rgb[1]) << 8 | u32::from(rgb[2]) << 16
+}
+
+/// A packed texel spread into the 16-bit lanes of a `u64`.
+#[inline(always)]
+fn widen(t: u32) -> u64 {
+    let t = u64::from(t);
+    (t & 0xff) | (t & 0xff00) << 8 | (t & 0xff_0000) << 16
 }
 
 /// Per-channel weighted sum of unpacked texels with weights summing to
@@ -85,7 +103,7 @@ fn blend(texels: [u64; 4], weights: [u32; 4]) -> u64 {
 
 /// `a + (b - a) t / 256` per channel, rounded, for `t` in `0..=256`.
 #[inline(always)]
-fn lerp(a: u64, b: u64, t: u32) -> u64 {
+pub(crate) fn lerp(a: u64, b: u64, t: u32) -> u64 {
     blend([a, b, 0, 0], [WEIGHT_ONE - t, t, 0, 0])
 }
 
@@ -115,7 +133,7 @@ impl Sampler {
                 height: l.height,
                 width_sub: (l.width << SUBTEXEL_BITS) as f32,
                 height_sub: (l.height << SUBTEXEL_BITS) as f32,
-                texels: l.rgb.as_chunks::<3>().0.iter().map(unpack).collect(),
+                texels: l.rgb.as_chunks::<3>().0.iter().map(pack).collect(),
             });
         }
         const GREY: [u8; 3] = [128; 3];
@@ -125,7 +143,7 @@ impl Sampler {
                 height: 1,
                 width_sub: SUBTEXEL_ONE as f32,
                 height_sub: SUBTEXEL_ONE as f32,
-                texels: vec![unpack(&GREY)],
+                texels: vec![pack(&GREY)],
             });
         }
         let (w0, h0) = levels
@@ -139,60 +157,175 @@ impl Sampler {
         }
     }
 
+    /// The levels a sample at level of detail `lod` reads: one, or two with
+    /// the second's weight in `1..256` (see [`levels_at`]).
+    #[inline(always)]
+    pub(crate) fn levels_at(&self, lod: f32) -> (usize, u32) {
+        levels_at(lod, self.max_lod, self.levels.len())
+    }
+
+    /// Level-0 size in texels, for the level of detail.
+    pub(crate) fn texels0(&self) -> (f64, f64) {
+        (self.width0_texels, self.height0_texels)
+    }
+
+    /// Coarsest level of detail and number of levels, for [`levels_at`].
+    pub(crate) fn lod_range(&self) -> (f32, usize) {
+        (self.max_lod, self.levels.len())
+    }
+
     /// Filtered sample at wrapped texture coordinates `(fu, fv)` in `[0, 1]`
     /// with level of detail `lod` (log2 of the footprint in level-0 texels).
     /// Returns an unpacked texel (see [`to_rgb8`]).
     #[inline]
     pub(crate) fn sample(&self, fu: f32, fv: f32, lod: f32) -> u64 {
-        // `max` then `min` maps NaN to 0.
-        let lod = lod.max(0.0).min(self.max_lod);
-        // Nearest integer to lod - 1/2: the floor, except that an exact
-        // integer may land one level lower with fraction 1, which selects
-        // the same level below.
-        let base = round_to_i32(lod - 0.5).max(0);
-        // Blend the two levels only in a band around the midpoint between them
-        // (continuous, so the image still changes smoothly with the camera),
-        // so that most pixels need one bilinear footprint instead of two.
-        let t = ((lod - base as f32 - 0.5) * (1.0 / LOD_BLEND_BAND) + 0.5).clamp(0.0, 1.0);
-        let l0 = base as usize;
-        let t8 = round_to_i32(t * WEIGHT_ONE as f32) as u32;
-        if t8 == 0 || l0 + 1 >= self.levels.len() {
-            self.bilinear(l0, fu, fv)
-        } else if t8 >= WEIGHT_ONE {
-            self.bilinear(l0 + 1, fu, fv)
+        let (l0, t8) = self.levels_at(lod);
+        let bilinear = |l: usize| self.levels.get(l).map_or(0, |l| l.bilinear(fu, fv));
+        if t8 == 0 {
+            bilinear(l0)
         } else {
-            lerp(self.bilinear(l0, fu, fv), self.bilinear(l0 + 1, fu, fv), t8)
+            lerp(bilinear(l0), bilinear(l0 + 1), t8)
         }
     }
 
-    /// Bilinear sample of one level at wrapped coordinates `fu, fv` in `[0, 1]`.
+    /// Which levels [`Sampler::sample`] reads for the levels of detail in
+    /// `lo..=hi`. The levels read are a monotone function of the level of
+    /// detail (every step of [`Sampler::levels_at`] is, and at integers the
+    /// two sides agree), so the two ends decide for the whole interval.
     #[inline]
-    fn bilinear(&self, level: usize, fu: f32, fv: f32) -> u64 {
-        let Some(l) = self.levels.get(level) else {
-            return 0;
-        };
-        let (x0, x1, tx) = wrap_pair(fu, l.width_sub, l.width);
-        let (y0, y1, ty) = wrap_pair(fv, l.height_sub, l.height);
-        let w = l.width as usize;
-        let (row0, row1) = (y0 * w, y1 * w);
-        // Indices are in range by construction; the fallback is never taken.
-        let fetch = |i: usize| l.texels.get(i).copied().unwrap_or(0);
-        let texels = [
-            fetch(row0 + x0),
-            fetch(row0 + x1),
-            fetch(row1 + x0),
-            fetch(row1 + x1),
-        ];
-        // Products of the 1D weights rounded back to 8 bits; the last takes the
-        // remainder so the four always sum to one (a flat texture stays flat).
-        let (sx, sy) = (WEIGHT_ONE - tx, WEIGHT_ONE - ty);
-        let round = |a: u32, b: u32| (a * b + WEIGHT_ONE / 2) >> SUBTEXEL_BITS;
-        let w00 = round(sx, sy);
-        let w10 = round(tx, sy);
-        let w01 = round(sx, ty);
-        let w11 = WEIGHT_ONE - w00 - w10 - w01;
-        blend(texels, [w00, w10, w01, w11])
+    pub(crate) fn plan(&self, lo: f32, hi: f32) -> Plan<'_> {
+        let ((a, ta), (b, tb)) = (self.levels_at(lo), self.levels_at(hi));
+        let level = |l: usize| self.levels.get(l);
+        match (level(a), level(a + 1)) {
+            _ if lo.partial_cmp(&hi).is_none_or(|o| o.is_gt()) => Plan::Any,
+            (Some(one), _) if (a, ta, tb) == (b, 0, 0) => Plan::One(one),
+            (Some(first), Some(second)) if b == a || (b == a + 1 && tb == 0) => {
+                Plan::Two(a, first, second)
+            }
+            _ => Plan::Any,
+        }
     }
+}
+
+/// The levels that samples over a range of levels of detail read.
+pub(crate) enum Plan<'a> {
+    /// Every sample reads this level alone.
+    One(&'a Level),
+    /// Every sample reads level `l` (the first), level `l + 1` (the second)
+    /// or a blend of the two ([`Sampler::levels_at`] gives `l` and the
+    /// blend weight, or `l + 1` and 0).
+    Two(usize, &'a Level, &'a Level),
+    /// Anything.
+    Any,
+}
+
+/// The levels a sample at level of detail `lod` reads from a pyramid of
+/// `count` levels whose coarsest level of detail is `max_lod`: one, or two
+/// with the second's weight in `1..256`.
+#[inline(always)]
+pub(crate) fn levels_at(lod: f32, max_lod: f32, count: usize) -> (usize, u32) {
+    // `max` then `min` maps NaN to 0.
+    let lod = lod.max(0.0).min(max_lod);
+    // Nearest integer to lod - 1/2: the floor, except that an exact
+    // integer may land one level lower with fraction 1, which selects
+    // the same level below.
+    let base = round_to_i32(lod - 0.5).max(0);
+    // Blend the two levels only in a band around the midpoint between them
+    // (continuous, so the image still changes smoothly with the camera),
+    // so that most pixels need one bilinear footprint instead of two.
+    let t = ((lod - base as f32 - 0.5) * LOD_BLEND_SCALE + 0.5).clamp(0.0, 1.0);
+    let l0 = base as usize;
+    let t8 = round_to_i32(t * WEIGHT_ONE as f32) as u32;
+    if t8 == 0 || l0 + 1 >= count {
+        (l0, 0)
+    } else if t8 >= WEIGHT_ONE {
+        (l0 + 1, 0)
+    } else {
+        (l0, t8)
+    }
+}
+
+/// What addressing one mip level needs: its size in texels and in 1/256
+/// texels (as f32, the fixed-point scale).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct LevelDims {
+    pub(crate) width_sub: f32,
+    pub(crate) height_sub: f32,
+    pub(crate) width: u32,
+    pub(crate) height: u32,
+}
+
+/// A bilinear footprint: four texel indices (top-left, top-right,
+/// bottom-left, bottom-right) and their weights, which sum to
+/// [`WEIGHT_ONE`].
+pub(crate) type Taps = ([u32; 4], [u32; 4]);
+
+impl Level {
+    pub(crate) fn dims(&self) -> LevelDims {
+        LevelDims {
+            width_sub: self.width_sub,
+            height_sub: self.height_sub,
+            width: self.width,
+            height: self.height,
+        }
+    }
+
+    /// Bilinear sample at wrapped coordinates `fu, fv` in `[0, 1]`.
+    #[inline]
+    pub(crate) fn bilinear(&self, fu: f32, fv: f32) -> u64 {
+        self.fetch(taps(&self.dims(), fu, fv))
+    }
+
+    /// The weighted sum of a footprint's texels. Indices past the level
+    /// (only from non-finite coordinates) read black.
+    #[inline(always)]
+    pub(crate) fn fetch(&self, (index, weights): Taps) -> u64 {
+        fetch(&self.texels, &index, &weights)
+    }
+
+    /// The level's texels, for [`fetch`].
+    pub(crate) fn texels(&self) -> &[u32] {
+        &self.texels
+    }
+}
+
+/// The weighted sum of the texels of a footprint given by `index` and
+/// `weights` (see [`Taps`]); indices past `texels` read black.
+#[inline(always)]
+pub(crate) fn fetch(texels: &[u32], index: &[u32; 4], weights: &[u32; 4]) -> u64 {
+    let fetch = |i: u32| texels.get(i as usize).map_or(0, |&t| widen(t));
+    blend(index.map(fetch), *weights)
+}
+
+impl Level {}
+
+/// The bilinear footprint at wrapped coordinates `fu, fv` in `[0, 1]` of a
+/// level. Integer arithmetic wraps (in u32 and i32, as the four-lane version
+/// in `lanes.rs` does), so that non-finite coordinates give some index
+/// rather than a panic; finite ones never overflow (sides are at most
+/// [`MAX_SIDE_TEXELS`]).
+#[inline(always)]
+pub(crate) fn taps(d: &LevelDims, fu: f32, fv: f32) -> Taps {
+    let (x0, x1, tx) = wrap_pair(fu, d.width_sub, d.width);
+    let (y0, y1, ty) = wrap_pair(fv, d.height_sub, d.height);
+    let (row0, row1) = (y0.wrapping_mul(d.width), y1.wrapping_mul(d.width));
+    let index = [
+        row0.wrapping_add(x0),
+        row0.wrapping_add(x1),
+        row1.wrapping_add(x0),
+        row1.wrapping_add(x1),
+    ];
+    // Products of the 1D weights rounded back to 8 bits; the last takes the
+    // remainder so the four always sum to one (a flat texture stays flat).
+    // Where `tx * ty` is 128 all three round up and sum to 257: then the
+    // first gives the unit back (a remainder of -1 would wrap).
+    let (sx, sy) = (WEIGHT_ONE - tx, WEIGHT_ONE - ty);
+    let round = |a: u32, b: u32| (a * b + WEIGHT_ONE / 2) >> SUBTEXEL_BITS;
+    let (w00, w10, w01) = (round(sx, sy), round(tx, sy), round(sx, ty));
+    let over = u32::from(w00 + w10 + w01 > WEIGHT_ONE);
+    let w00 = w00 - over;
+    let w11 = WEIGHT_ONE.wrapping_sub(w00 + w10 + w01);
+    (index, [w00, w10, w01, w11])
 }
 
 /// The two wrapped texel indices around wrapped coordinate `f` in `[0, 1]` on
@@ -200,17 +333,19 @@ impl Sampler {
 /// weight of the second in `0..256`. Fixed point: one float-to-int
 /// conversion, and an arithmetic shift floors.
 #[inline(always)]
-fn wrap_pair(f: f32, size_sub: f32, size: u32) -> (usize, usize, u32) {
+fn wrap_pair(f: f32, size_sub: f32, size: u32) -> (u32, u32, u32) {
     // Texel centres sit at half-integers, as pixel centres do.
-    let x = round_to_i32(f * size_sub) - SUBTEXEL_ONE / 2;
+    let x = round_to_i32(f * size_sub).wrapping_sub(SUBTEXEL_ONE / 2);
     let t = (x & (SUBTEXEL_ONE - 1)) as u32;
     let size_i = size as i32;
     // x lies in [-1/2, size - 1/2] texels, so i lies in [-1, size - 1]
-    // (anything else, from a NaN coordinate, fails the fetch's bounds check).
+    // (anything else, from a non-finite coordinate, fails the fetch's
+    // bounds check or reads some texel).
     let i = x >> SUBTEXEL_BITS;
-    let i0 = if i < 0 { i + size_i } else { i };
-    let i1 = if i + 1 >= size_i { 0 } else { i + 1 };
-    (i0 as u32 as usize, i1 as u32 as usize, t)
+    let i0 = i.wrapping_add(size_i & (i >> 31));
+    let i1 = i.wrapping_add(1);
+    let i1 = if i1 > size_i - 1 { 0 } else { i1 };
+    (i0 as u32, i1 as u32, t)
 }
 
 /// The fractional part `x - floor(x)` of a texture coordinate, in `[0, 1]`:
@@ -288,6 +423,54 @@ mod tests {
         let s = Sampler::new(&t);
         for (u, v, lod) in [(0.1, 0.2, 0.0), (0.3, 0.25, 1.5), (0.999, 0.0, 9.0)] {
             assert_eq!(to_rgb8(s.sample(u, v, lod)), [10, 20, 30]);
+        }
+    }
+
+    /// The plan for a range of levels of detail holds for every level of
+    /// detail in it (dense sweeps around the blend bands and the ends).
+    #[test]
+    fn plan_holds_across_its_range() {
+        let t = Texture::from_rgb8("t", 64, 32, vec![0; 64 * 32 * 3]).unwrap();
+        let s = Sampler::new(&t);
+        let lods: Vec<f32> = (-200..=1000).map(|k| k as f32 * 0.00731 - 0.3).collect();
+        for (i, &lo) in lods.iter().enumerate().step_by(7) {
+            for &hi in lods[i..].iter().step_by(5).take(60) {
+                let plan = s.plan(lo, hi);
+                for k in 0..=64 {
+                    let lod = lo + (hi - lo) * (k as f32 / 64.0);
+                    let lod = lod.clamp(lo, hi);
+                    let (l, t8) = s.levels_at(lod);
+                    match plan {
+                        Plan::One(level) => {
+                            assert_eq!(t8, 0);
+                            assert!(std::ptr::eq(level, &s.levels[l]));
+                        }
+                        Plan::Two(first, ..) => {
+                            assert!(l == first || (l == first + 1 && t8 == 0), "{lo} {hi} {lod}");
+                        }
+                        Plan::Any => {}
+                    }
+                }
+            }
+        }
+    }
+
+    /// Every pair of fixed-point fractions gives four weights in `0..=256`
+    /// that sum to one.
+    #[test]
+    fn bilinear_weights_sum_to_one() {
+        let d = LevelDims {
+            width_sub: 4.0 * 256.0,
+            height_sub: 4.0 * 256.0,
+            width: 4,
+            height: 4,
+        };
+        for x in 0..1024 {
+            for y in (0..1024).step_by(3) {
+                let (_, w) = taps(&d, x as f32 / 1024.0, y as f32 / 1024.0);
+                assert!(w.iter().all(|&w| w <= WEIGHT_ONE), "{x} {y} {w:?}");
+                assert_eq!(w.iter().sum::<u32>(), WEIGHT_ONE);
+            }
         }
     }
 
