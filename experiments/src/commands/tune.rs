@@ -182,9 +182,10 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
         .take(args.episodes)
         .cloned()
         .collect();
-    let agents = args.agents.clone().unwrap_or_else(|| {
-        TUNED_AGENTS.map(String::from).to_vec()
-    });
+    let agents = args
+        .agents
+        .clone()
+        .unwrap_or_else(|| TUNED_AGENTS.map(String::from).to_vec());
     let mut jobs = Vec::new();
     for a in &agents {
         let g = grid(a).ok_or_else(|| CliError::Usage(format!("no tuning grid for `{a}`")))?;
