@@ -35,6 +35,7 @@ pub const REGISTRY: &[AgentEntry] = &[
     agents::cem_mpc::ENTRY,
     agents::dfvs::ENTRY,
     agents::photovs::ENTRY,
+    agents::pose_regression::ENTRY,
 ];
 
 /// The names of all registered agents.

@@ -5,3 +5,4 @@ pub mod dfvs;
 pub mod mpc_lstm;
 pub mod mpc_mlp;
 pub mod photovs;
+pub mod pose_regression;

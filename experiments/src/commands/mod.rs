@@ -3,6 +3,7 @@
 mod render;
 mod run;
 mod scenes;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -29,6 +30,8 @@ enum Command {
     Run(run::RunArgs),
     /// List the registered agents.
     Agents,
+    /// Train a learned component (pose-regression): weights, loss.png, metrics.json.
+    Train(train::TrainArgs),
 }
 
 pub fn run(cli: Cli) -> Result<(), CliError> {
@@ -38,6 +41,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Flow(a) => render::run_flow(&a),
         Command::Episode(a) => render::run_episode(&a),
         Command::Run(a) => run::run(&a),
+        Command::Train(a) => train::run(&a),
         Command::Agents => {
             for e in mpcvs_agents::REGISTRY {
                 println!("{:<16} {}", e.name, e.summary);

@@ -1,0 +1,253 @@
+//! `pose-regression`: a CNN ([`crate::posenet::PoseNet`]) regresses the pose
+//! of the goal camera in the current camera frame from the two images, and a
+//! position-based visual-servoing (PBVS) law drives the camera there:
+//!
+//! `v = lambda * log(current_from_goal)`
+//!
+//! the body twist of the SE(3) geodesic from the current pose to the goal. With
+//! a perfect estimate and `T <- T exp(v dt)`, the remaining error stays on that
+//! geodesic and decays as `exp(-lambda t)`. The twist is scaled down uniformly
+//! (direction kept) to respect the configured speed limits.
+
+use std::path::PathBuf;
+
+use burn::tensor::Device;
+use mpcvs_env::se3::log_isometry;
+use mpcvs_env::{Observation, Twist};
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+
+use crate::AgentError;
+use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
+use crate::posenet::{
+    IMAGE_LEN, OUTPUT_LEN, PoseNet, batch_tensor, cpu_device, decode_pose, push_pair_input, resample_rgb,
+};
+
+pub const NAME: &str = "pose-regression";
+
+/// The committed weights, relative to the workspace root.
+pub const DEFAULT_WEIGHTS: &str = "assets/pose-regression/model.bpk";
+
+pub const ENTRY: AgentEntry = AgentEntry {
+    name: NAME,
+    summary: "CNN relative-pose regression (ServoNet-like) driving a PBVS law",
+    build: |table| Ok(Box::new(PoseRegression::new(parse_config(NAME, table)?)?)),
+};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PoseRegressionConfig {
+    /// Weights file (burnpack); a relative path is resolved against the
+    /// workspace root. Default: the committed [`DEFAULT_WEIGHTS`].
+    pub weights: Option<PathBuf>,
+    /// PBVS gain, 1/s.
+    pub lambda_per_s: f64,
+    /// Speed limits the twist is scaled into (direction preserved), per component.
+    pub max_linear_mps: f64,
+    pub max_angular_radps: f64,
+}
+
+impl Default for PoseRegressionConfig {
+    fn default() -> Self {
+        PoseRegressionConfig {
+            weights: None,
+            lambda_per_s: 2.0,
+            max_linear_mps: 1.0,
+            max_angular_radps: 1.0,
+        }
+    }
+}
+
+/// The workspace root (this crate's parent directory).
+pub fn workspace_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The weights path a configuration means.
+pub fn weights_path(config: &PoseRegressionConfig) -> PathBuf {
+    match &config.weights {
+        Some(p) if p.is_absolute() => p.clone(),
+        Some(p) => workspace_root().join(p),
+        None => workspace_root().join(DEFAULT_WEIGHTS),
+    }
+}
+
+/// `v = lambda * log(current_from_goal)`, scaled uniformly so that no
+/// component exceeds its limit.
+pub fn pbvs_command(
+    current_from_goal: &Isometry3<f64>,
+    lambda_per_s: f64,
+    max_linear_mps: f64,
+    max_angular_radps: f64,
+) -> Twist {
+    let xi = log_isometry(current_from_goal);
+    let v = xi.linear_mps * lambda_per_s;
+    let w = xi.angular_radps * lambda_per_s;
+    let over = (v.amax() / max_linear_mps).max(w.amax() / max_angular_radps);
+    let scale = if over > 1.0 { 1.0 / over } else { 1.0 };
+    Twist {
+        linear_mps: v * scale,
+        angular_radps: w * scale,
+    }
+}
+
+pub struct PoseRegression {
+    config: PoseRegressionConfig,
+    model: PoseNet,
+    device: Device,
+    /// The resampled goal image, kept while the goal stays the same.
+    goal: Option<(usize, Vec<u8>)>,
+    /// The last estimate of `current_from_goal`, for diagnostics.
+    last_estimate: Option<Isometry3<f64>>,
+}
+
+impl PoseRegression {
+    pub fn new(config: PoseRegressionConfig) -> Result<Self, AgentError> {
+        for (field, v) in [
+            ("lambda_per_s", config.lambda_per_s),
+            ("max_linear_mps", config.max_linear_mps),
+            ("max_angular_radps", config.max_angular_radps),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(AgentError::Config {
+                    field: field.into(),
+                    message: format!("{v} must be finite and > 0"),
+                });
+            }
+        }
+        let device = cpu_device();
+        let path = weights_path(&config);
+        let model = PoseNet::load(&path, &device).map_err(|e| AgentError::Config {
+            field: "weights".into(),
+            message: e.to_string(),
+        })?;
+        Ok(PoseRegression {
+            config,
+            model,
+            device,
+            goal: None,
+            last_estimate: None,
+        })
+    }
+
+    /// The most recent `current_from_goal` estimate.
+    pub fn last_estimate(&self) -> Option<Isometry3<f64>> {
+        self.last_estimate
+    }
+
+    /// Estimate `current_from_goal` from an observation's two images.
+    pub fn estimate(&mut self, obs: &Observation) -> Result<Isometry3<f64>, AgentError> {
+        let key = std::sync::Arc::as_ptr(&obs.goal_rgb) as usize;
+        let goal = match &self.goal {
+            Some((k, g)) if *k == key => g.clone(),
+            _ => {
+                let g = resample_rgb(&obs.goal_rgb).map_err(|e| AgentError::Input(e.to_string()))?;
+                self.goal = Some((key, g.clone()));
+                g
+            }
+        };
+        let current = resample_rgb(&obs.rgb).map_err(|e| AgentError::Input(e.to_string()))?;
+        let mut input = Vec::with_capacity(2 * IMAGE_LEN);
+        push_pair_input(&current, &goal, &mut input);
+        let y = self.model.forward(batch_tensor(input, 1, &self.device));
+        let values = y
+            .try_into_data()
+            .map_err(|e| AgentError::Degenerate(format!("reading the network output: {e:?}")))?
+            .try_to_vec::<f32>()
+            .map_err(|e| AgentError::Degenerate(format!("reading the network output: {e:?}")))?;
+        let mut out = [0.0f32; OUTPUT_LEN];
+        if values.len() != OUTPUT_LEN {
+            return Err(AgentError::Degenerate(format!("network gave {} outputs", values.len())));
+        }
+        out.copy_from_slice(&values);
+        if out.iter().any(|v| !v.is_finite()) {
+            return Err(AgentError::Degenerate("the network output is not finite".into()));
+        }
+        Ok(decode_pose(&out))
+    }
+}
+
+impl Agent for PoseRegression {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+
+    fn reset(&mut self, _seed: u64) {
+        self.goal = None;
+        self.last_estimate = None;
+    }
+
+    fn act(&mut self, obs: &Observation) -> Result<Twist, AgentError> {
+        let est = self.estimate(obs)?;
+        self.last_estimate = Some(est);
+        finite_command(
+            pbvs_command(
+                &est,
+                self.config.lambda_per_s,
+                self.config.max_linear_mps,
+                self.config.max_angular_radps,
+            ),
+            NAME,
+        )
+    }
+
+    fn config(&self) -> toml::Table {
+        config_table(&self.config)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mpcvs_env::se3::exp_twist;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    #[test]
+    fn pbvs_with_the_true_pose_converges_kinematically() {
+        let goal = Isometry3::from_parts(
+            Translation3::new(1.0, 2.0, 1.2),
+            UnitQuaternion::from_euler_angles(0.1, -0.4, 2.0),
+        );
+        let offset = Isometry3::from_parts(
+            Translation3::new(1.2, -0.6, 0.9),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.2, -0.25, 0.15)),
+        );
+        let mut pose = goal * offset;
+        let dt = 1.0 / 240.0;
+        let (t0, r0) = mpcvs_env::se3::pose_error(&pose, &goal);
+        let mut errors = Vec::new();
+        for _ in 0..1500 {
+            let rel = pose.inverse() * goal;
+            let v = pbvs_command(&rel, 2.0, 1.0, 1.0);
+            assert!(v.linear_mps.amax() <= 1.0 + 1e-12 && v.angular_radps.amax() <= 1.0 + 1e-12);
+            pose *= exp_twist(&v, dt);
+            errors.push(mpcvs_env::se3::pose_error(&pose, &goal));
+        }
+        let (t, r) = errors[errors.len() - 1];
+        assert!(t < 1e-3 * t0 && r < 1e-3 * r0, "{t0} m {r0} deg -> {t} m {r} deg");
+        // Monotone decrease: the geodesic law never moves away from the goal.
+        assert!(errors.windows(2).all(|w| w[1].0 <= w[0].0 + 1e-12));
+    }
+
+    #[test]
+    fn pbvs_points_along_the_geodesic() {
+        let rel = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.1), UnitQuaternion::identity());
+        let v = pbvs_command(&rel, 1.5, 1.0, 1.0);
+        assert!((v.linear_mps - Vector3::new(0.0, 0.0, 0.15)).norm() < 1e-12);
+        assert!(v.angular_radps.norm() < 1e-12);
+    }
+
+    #[test]
+    fn missing_weights_is_an_error_not_a_panic() {
+        let config = PoseRegressionConfig {
+            weights: Some(PathBuf::from("/nonexistent/model.bpk")),
+            ..Default::default()
+        };
+        assert!(matches!(PoseRegression::new(config), Err(AgentError::Config { .. })));
+        let bad = PoseRegressionConfig {
+            lambda_per_s: -1.0,
+            ..Default::default()
+        };
+        assert!(PoseRegression::new(bad).is_err());
+    }
+}
