@@ -1,6 +1,7 @@
 //! Subcommands. Adding one is a file here and one line in [`Command`].
 
 mod render;
+mod reproduce;
 mod run;
 mod scenes;
 mod train;
@@ -28,6 +29,8 @@ enum Command {
     Episode(render::EpisodeArgs),
     /// Run one agent on one episode: steps.csv, summary.json, final.png.
     Run(run::RunArgs),
+    /// Every agent on every benchmark episode: table.md/csv and figures (resumable).
+    Reproduce(reproduce::ReproduceArgs),
     /// List the registered agents.
     Agents,
     /// Train a learned component (pose-regression): weights, loss.png, metrics.json.
@@ -42,6 +45,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Episode(a) => render::run_episode(&a),
         Command::Run(a) => run::run(&a),
         Command::Train(a) => train::run(&a),
+        Command::Reproduce(a) => reproduce::run(&a),
         Command::Agents => {
             for e in mpcvs_agents::REGISTRY {
                 println!("{:<16} {}", e.name, e.summary);
