@@ -237,6 +237,54 @@ mod tests {
         assert!(v.angular_radps.norm() < 1e-12);
     }
 
+    /// Acceptance: from 0.1 m and 5 deg off the goal in a held-out training
+    /// scene (validation split of the training run), the committed network at
+    /// least halves both the translation and the rotation error.
+    #[test]
+    fn committed_weights_halve_the_error_of_an_easy_episode() {
+        use mpcvs_env::episodes::builtin_episode;
+        use mpcvs_env::{Env, EnvConfig, EpisodePoses, Intrinsics};
+        const SCENE: &str = "train-19";
+        const STEPS: usize = 480;
+        let sampler_k = Intrinsics::default();
+        let ep = builtin_episode(SCENE, 0, &sampler_k).unwrap();
+        let goal = ep.episode.poses.world_from_goal;
+        let offset = Isometry3::from_parts(
+            Translation3::from(Vector3::new(0.6, -0.3, 0.74).normalize() * 0.1),
+            UnitQuaternion::from_scaled_axis(Vector3::new(-0.4, 0.8, 0.2).normalize() * 5f64.to_radians()),
+        );
+        let poses = EpisodePoses {
+            world_from_initial: goal * offset,
+            world_from_goal: goal,
+        };
+        let config = EnvConfig {
+            intrinsics: Intrinsics::from_hfov(256, 192, 90.0).unwrap(),
+            max_steps: STEPS,
+            privileged_flow: false,
+            // Run the whole budget: judge the pose, not the photometric test.
+            convergence_threshold: 1e-9,
+            ..EnvConfig::default()
+        };
+        let mut env = Env::new(&ep.scene, poses, config).unwrap();
+        let mut agent = PoseRegression::new(PoseRegressionConfig::default()).unwrap();
+        agent.reset(0);
+        let (mut obs, info0) = env.reset(0);
+        let (t0, r0) = (info0.t_error_m, info0.r_error_deg);
+        let (mut t, mut r) = (t0, r0);
+        for _ in 0..STEPS {
+            let v = agent.act(&obs).unwrap();
+            let s = env.step(&v).unwrap();
+            t = s.info.t_error_m;
+            r = s.info.r_error_deg;
+            obs = s.observation;
+            if s.terminated || s.truncated {
+                break;
+            }
+        }
+        println!("easy episode in {SCENE}: {t0:.4} m {r0:.3} deg -> {t:.4} m {r:.3} deg");
+        assert!(t < 0.5 * t0 && r < 0.5 * r0, "{t0:.4} m {r0:.3} deg -> {t:.4} m {r:.3} deg");
+    }
+
     #[test]
     fn missing_weights_is_an_error_not_a_panic() {
         let config = PoseRegressionConfig {

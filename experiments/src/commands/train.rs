@@ -117,13 +117,13 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         render_k.width,
         render_k.height
     );
-    let train_data = render_clusters(train_names, &plan, &mut log)?;
+    let train_data = render_clusters(train_names, &plan, &mut log).map_err(|e| CliError::Usage(e.to_string()))?;
     let val_plan = RenderPlan {
         clusters_per_scene: clusters_per_scene.div_ceil(3).max(1),
         seed: args.seed ^ 0x0000_0000_5EED_0001,
         ..plan.clone()
     };
-    let val_data = render_clusters(val_names, &val_plan, &mut log)?;
+    let val_data = render_clusters(val_names, &val_plan, &mut log).map_err(|e| CliError::Usage(e.to_string()))?;
     let render_seconds = start.elapsed().as_secs_f64();
     println!(
         "rendered {} training views ({} clusters) and {} validation views in {render_seconds:.0} s",
