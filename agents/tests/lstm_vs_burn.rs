@@ -93,7 +93,13 @@ impl BurnLstm {
         let mut out = Vec::new();
         let mut push = |t: &Tensor<2>| {
             let g = t.grad(grads).expect("a gradient for every parameter");
-            out.extend(g.into_data().try_to_vec::<f32>().unwrap().into_iter().map(f64::from));
+            out.extend(
+                g.into_data()
+                    .try_to_vec::<f32>()
+                    .unwrap()
+                    .into_iter()
+                    .map(f64::from),
+            );
         };
         for (w, b) in &self.layers {
             push(w);
@@ -106,13 +112,21 @@ impl BurnLstm {
 }
 
 fn to_vec(t: &Tensor<2>) -> Vec<f64> {
-    t.to_data().try_to_vec::<f32>().unwrap().into_iter().map(f64::from).collect()
+    t.to_data()
+        .try_to_vec::<f32>()
+        .unwrap()
+        .into_iter()
+        .map(f64::from)
+        .collect()
 }
 
 /// Largest absolute difference divided by the largest magnitude in `reference`.
 fn relative_max_difference(reference: &[f64], other: &[f64]) -> (f64, f64) {
     assert_eq!(reference.len(), other.len());
-    let scale = reference.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-30);
+    let scale = reference
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(1e-30);
     let diff = reference
         .iter()
         .zip(other)
@@ -227,8 +241,10 @@ fn linear_loss(horizon: usize, seed: u64) -> Loss {
 fn quadratic_loss(seed: u64) -> Loss {
     let mut rng = StdRng::seed_from_u64(seed);
     // H = A^T A (positive semi-definite, like L^T L), g random.
-    let a: [[f64; IO]; IO] = std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
-    let h = std::array::from_fn(|i| std::array::from_fn(|j| (0..IO).map(|k| a[k][i] * a[k][j]).sum()));
+    let a: [[f64; IO]; IO] =
+        std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
+    let h =
+        std::array::from_fn(|i| std::array::from_fn(|j| (0..IO).map(|k| a[k][i] * a[k][j]).sum()));
     let g = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
     Loss::Quadratic { h, g, scale: 0.5 }
 }
@@ -239,7 +255,10 @@ fn check(name: &str, c: &Comparison) {
         c.forward.0, c.forward.1, c.gradient.0, c.gradient.1
     );
     assert!(c.forward.1 < RELATIVE_TOLERANCE, "{name}: forward differs");
-    assert!(c.gradient.1 < RELATIVE_TOLERANCE, "{name}: gradient differs");
+    assert!(
+        c.gradient.1 < RELATIVE_TOLERANCE,
+        "{name}: gradient differs"
+    );
 }
 
 #[test]

@@ -20,7 +20,8 @@ use serde::{Deserialize, Serialize};
 use crate::AgentError;
 use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
 use crate::posenet::{
-    IMAGE_LEN, OUTPUT_LEN, PoseNet, batch_tensor, cpu_device, decode_pose, push_pair_input, resample_rgb,
+    IMAGE_LEN, OUTPUT_LEN, PoseNet, batch_tensor, cpu_device, decode_pose, push_pair_input,
+    resample_rgb,
 };
 
 pub const NAME: &str = "pose-regression";
@@ -141,7 +142,8 @@ impl PoseRegression {
         let goal = match &self.goal {
             Some((k, g)) if *k == key => g.clone(),
             _ => {
-                let g = resample_rgb(&obs.goal_rgb).map_err(|e| AgentError::Input(e.to_string()))?;
+                let g =
+                    resample_rgb(&obs.goal_rgb).map_err(|e| AgentError::Input(e.to_string()))?;
                 self.goal = Some((key, g.clone()));
                 g
             }
@@ -157,11 +159,16 @@ impl PoseRegression {
             .map_err(|e| AgentError::Degenerate(format!("reading the network output: {e:?}")))?;
         let mut out = [0.0f32; OUTPUT_LEN];
         if values.len() != OUTPUT_LEN {
-            return Err(AgentError::Degenerate(format!("network gave {} outputs", values.len())));
+            return Err(AgentError::Degenerate(format!(
+                "network gave {} outputs",
+                values.len()
+            )));
         }
         out.copy_from_slice(&values);
         if out.iter().any(|v| !v.is_finite()) {
-            return Err(AgentError::Degenerate("the network output is not finite".into()));
+            return Err(AgentError::Degenerate(
+                "the network output is not finite".into(),
+            ));
         }
         Ok(decode_pose(&out))
     }
@@ -224,14 +231,18 @@ mod tests {
             errors.push(mpcvs_env::se3::pose_error(&pose, &goal));
         }
         let (t, r) = errors[errors.len() - 1];
-        assert!(t < 1e-3 * t0 && r < 1e-3 * r0, "{t0} m {r0} deg -> {t} m {r} deg");
+        assert!(
+            t < 1e-3 * t0 && r < 1e-3 * r0,
+            "{t0} m {r0} deg -> {t} m {r} deg"
+        );
         // Monotone decrease: the geodesic law never moves away from the goal.
         assert!(errors.windows(2).all(|w| w[1].0 <= w[0].0 + 1e-12));
     }
 
     #[test]
     fn pbvs_points_along_the_geodesic() {
-        let rel = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.1), UnitQuaternion::identity());
+        let rel =
+            Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.1), UnitQuaternion::identity());
         let v = pbvs_command(&rel, 1.5, 1.0, 1.0);
         assert!((v.linear_mps - Vector3::new(0.0, 0.0, 0.15)).norm() < 1e-12);
         assert!(v.angular_radps.norm() < 1e-12);
@@ -244,14 +255,18 @@ mod tests {
     fn committed_weights_halve_the_error_of_an_easy_episode() {
         use mpcvs_env::episodes::builtin_episode;
         use mpcvs_env::{Env, EnvConfig, EpisodePoses, Intrinsics};
-        const SCENE: &str = "train-19";
         const STEPS: usize = 480;
+        // The last training scene: held out for validation by `mpcvs train`.
+        let names = crate::posenet::data::training_scene_names();
+        let scene = names.last().unwrap();
         let sampler_k = Intrinsics::default();
-        let ep = builtin_episode(SCENE, 0, &sampler_k).unwrap();
+        let ep = builtin_episode(scene, 0, &sampler_k).unwrap();
         let goal = ep.episode.poses.world_from_goal;
         let offset = Isometry3::from_parts(
             Translation3::from(Vector3::new(0.6, -0.3, 0.74).normalize() * 0.1),
-            UnitQuaternion::from_scaled_axis(Vector3::new(-0.4, 0.8, 0.2).normalize() * 5f64.to_radians()),
+            UnitQuaternion::from_scaled_axis(
+                Vector3::new(-0.4, 0.8, 0.2).normalize() * 5f64.to_radians(),
+            ),
         );
         let poses = EpisodePoses {
             world_from_initial: goal * offset,
@@ -281,8 +296,11 @@ mod tests {
                 break;
             }
         }
-        println!("easy episode in {SCENE}: {t0:.4} m {r0:.3} deg -> {t:.4} m {r:.3} deg");
-        assert!(t < 0.5 * t0 && r < 0.5 * r0, "{t0:.4} m {r0:.3} deg -> {t:.4} m {r:.3} deg");
+        println!("easy episode in {scene}: {t0:.4} m {r0:.3} deg -> {t:.4} m {r:.3} deg");
+        assert!(
+            t < 0.5 * t0 && r < 0.5 * r0,
+            "{t0:.4} m {r0:.3} deg -> {t:.4} m {r:.3} deg"
+        );
     }
 
     #[test]
@@ -291,7 +309,10 @@ mod tests {
             weights: Some(PathBuf::from("/nonexistent/model.bpk")),
             ..Default::default()
         };
-        assert!(matches!(PoseRegression::new(config), Err(AgentError::Config { .. })));
+        assert!(matches!(
+            PoseRegression::new(config),
+            Err(AgentError::Config { .. })
+        ));
         let bad = PoseRegressionConfig {
             lambda_per_s: -1.0,
             ..Default::default()

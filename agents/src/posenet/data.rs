@@ -27,7 +27,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
-use super::{PoseNetError, encode_pose, resample_rgb, OUTPUT_LEN};
+use super::{OUTPUT_LEN, PoseNetError, encode_pose, resample_rgb};
 
 /// Views must keep this distance to any geometry (the camera is a ball).
 pub const MIN_VIEW_CLEARANCE_M: f64 = 0.2;
@@ -86,7 +86,10 @@ impl PairData {
 
     /// Distinct ordered pairs available (within clusters).
     pub fn pair_count(&self) -> usize {
-        self.clusters.iter().map(|c| c.views.len() * c.views.len()).sum()
+        self.clusters
+            .iter()
+            .map(|c| c.views.len() * c.views.len())
+            .sum()
     }
 
     /// Draw a random training pair (see [`GOAL_ANCHOR_PROBABILITY`]).
@@ -219,7 +222,8 @@ fn render_view(
     k: &Intrinsics,
     check: bool,
 ) -> Result<Option<View>, PoseNetError> {
-    if check && clearance.clearance_m(&world_from_camera.translation.vector) < MIN_VIEW_CLEARANCE_M {
+    if check && clearance.clearance_m(&world_from_camera.translation.vector) < MIN_VIEW_CLEARANCE_M
+    {
         return Ok(None);
     }
     let frame = renderer.render(&world_from_camera, k);
@@ -315,7 +319,7 @@ pub fn render_clusters(
 /// "seen" from poses by shifting it in proportion to the pose (a smooth,
 /// learnable map from pose to image).
 pub fn synthetic_clusters(clusters: usize, views: usize, seed: u64) -> PairData {
-    use super::{INPUT_HEIGHT, INPUT_WIDTH, IMAGE_CHANNELS};
+    use super::{IMAGE_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH};
     let mut rng = StdRng::seed_from_u64(seed);
     let mut data = PairData::default();
     let base: Vec<u8> = (0..IMAGE_CHANNELS * INPUT_WIDTH * INPUT_HEIGHT)
@@ -327,7 +331,11 @@ pub fn synthetic_clusters(clusters: usize, views: usize, seed: u64) -> PairData 
             views: Vec::new(),
         };
         for _ in 0..views {
-            let t = Vector3::new(rng.random_range(-0.3f64..0.3), rng.random_range(-0.3f64..0.3), 0.0);
+            let t = Vector3::new(
+                rng.random_range(-0.3f64..0.3),
+                rng.random_range(-0.3f64..0.3),
+                0.0,
+            );
             let pose = Isometry3::from_parts(Translation3::from(t), UnitQuaternion::identity());
             // Shift by up to 12 pixels per 0.3 m.
             let dx = (t.x * 40.0).round() as i64;
@@ -365,12 +373,24 @@ mod tests {
             Translation3::new(1.5, 0.0, 0.0),
             UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.35, 0.0)),
         );
-        let offsets: Vec<_> = (0..2000).map(|_| sample_offset(&goal_from_initial, &mut rng)).collect();
-        let near = offsets.iter().filter(|o| o.translation.vector.norm() < 0.1).count();
-        let far = offsets.iter().filter(|o| o.translation.vector.norm() > 0.8).count();
+        let offsets: Vec<_> = (0..2000)
+            .map(|_| sample_offset(&goal_from_initial, &mut rng))
+            .collect();
+        let near = offsets
+            .iter()
+            .filter(|o| o.translation.vector.norm() < 0.1)
+            .count();
+        let far = offsets
+            .iter()
+            .filter(|o| o.translation.vector.norm() > 0.8)
+            .count();
         assert!(near > 200, "{near} near-goal offsets");
         assert!(far > 100, "{far} far offsets");
-        assert!(offsets.iter().all(|o| o.translation.vector.norm() <= 1.5 + 1e-9));
+        assert!(
+            offsets
+                .iter()
+                .all(|o| o.translation.vector.norm() <= 1.5 + 1e-9)
+        );
     }
 
     #[test]
@@ -384,7 +404,11 @@ mod tests {
         let (_, _, rel) = d.pair(p).unwrap();
         let cl = &d.clusters[p.cluster];
         let back = cl.views[p.current].world_from_camera * rel;
-        assert!((back.translation.vector - cl.views[p.goal].world_from_camera.translation.vector).norm() < 1e-12);
+        assert!(
+            (back.translation.vector - cl.views[p.goal].world_from_camera.translation.vector)
+                .norm()
+                < 1e-12
+        );
     }
 
     #[test]

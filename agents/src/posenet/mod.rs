@@ -117,7 +117,10 @@ pub fn resample_rgb(image: &RgbImage) -> Result<Vec<u8>, PoseNetError> {
 /// resampled images to `out` (6 x H x W values, current channels first).
 pub fn push_pair_input(current: &[u8], goal: &[u8], out: &mut Vec<f32>) {
     for img in [current, goal] {
-        out.extend(img.iter().map(|&v| (f32::from(v) - PIXEL_MEAN) / PIXEL_SPREAD));
+        out.extend(
+            img.iter()
+                .map(|&v| (f32::from(v) - PIXEL_MEAN) / PIXEL_SPREAD),
+        );
     }
 }
 
@@ -177,7 +180,10 @@ mod tests {
         img.rgb.pop();
         assert!(resample_rgb(&img).is_err());
         // Non-integer factors work.
-        assert_eq!(resample_rgb(&RgbImage::new(200, 150)).unwrap().len(), IMAGE_LEN);
+        assert_eq!(
+            resample_rgb(&RgbImage::new(200, 150)).unwrap().len(),
+            IMAGE_LEN
+        );
     }
 
     #[test]

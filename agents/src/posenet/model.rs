@@ -44,7 +44,12 @@ impl ConvBlock {
         ConvBlock {
             conv: Conv2dConfig::new([input, output], [kernel, kernel])
                 .with_stride([CONV_STRIDE, CONV_STRIDE])
-                .with_padding(PaddingConfig2d::Explicit(kernel / 2, kernel / 2, kernel / 2, kernel / 2))
+                .with_padding(PaddingConfig2d::Explicit(
+                    kernel / 2,
+                    kernel / 2,
+                    kernel / 2,
+                    kernel / 2,
+                ))
                 .init(device),
             norm: GroupNormConfig::new((output / CHANNELS_PER_GROUP).max(1), output).init(device),
         }
@@ -156,7 +161,10 @@ mod tests {
         assert_eq!(y.dims(), [2, OUTPUT_LEN]);
         assert_eq!(FEATURES, 128 * 3 * 4);
         let params = net.num_params();
-        assert!(params * 4 < 10_000_000, "{params} parameters exceed 10 MB in f32");
+        assert!(
+            params * 4 < 10_000_000,
+            "{params} parameters exceed 10 MB in f32"
+        );
     }
 
     #[test]
@@ -175,7 +183,11 @@ mod tests {
             Distribution::Normal(0.0, 1.0),
             &device,
         );
-        let a = net.forward(x.clone()).into_data().try_to_vec::<f32>().unwrap();
+        let a = net
+            .forward(x.clone())
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
         let b = loaded.forward(x).into_data().try_to_vec::<f32>().unwrap();
         assert_eq!(a, b);
         std::fs::remove_dir_all(&dir).ok();

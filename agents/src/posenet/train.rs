@@ -12,7 +12,9 @@ use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use super::data::{Pair, PairData};
-use super::{OUTPUT_LEN, PoseNet, PoseNetError, batch_tensor, cpu_device, decode_pose, push_pair_input};
+use super::{
+    OUTPUT_LEN, PoseNet, PoseNetError, batch_tensor, cpu_device, decode_pose, push_pair_input,
+};
 
 /// Validation pairs evaluated at each checkpoint of the curve (all of them at the end).
 const CURVE_VALIDATION_PAIRS: usize = 192;
@@ -105,7 +107,11 @@ fn assemble(data: &PairData, pairs: &[(Pair, bool)]) -> (Vec<f32>, Vec<f32>) {
         let Some((a, b, rel)) = data.pair(p) else {
             continue;
         };
-        let (cur, goal, rel) = if swap { (b, a, rel.inverse()) } else { (a, b, rel) };
+        let (cur, goal, rel) = if swap {
+            (b, a, rel.inverse())
+        } else {
+            (a, b, rel)
+        };
         push_pair_input(cur, goal, &mut inputs);
         targets.extend_from_slice(&super::encode_pose(&rel));
     }
@@ -118,7 +124,12 @@ fn mse(pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
 }
 
 /// Predicted normalised outputs for `pairs` (inference, no gradients).
-pub fn predict_pairs(model: &PoseNet, data: &PairData, pairs: &[Pair], device: &Device) -> Result<Vec<[f32; OUTPUT_LEN]>, PoseNetError> {
+pub fn predict_pairs(
+    model: &PoseNet,
+    data: &PairData,
+    pairs: &[Pair],
+    device: &Device,
+) -> Result<Vec<[f32; OUTPUT_LEN]>, PoseNetError> {
     let mut out = Vec::with_capacity(pairs.len());
     for chunk in pairs.chunks(EVAL_BATCH) {
         let tagged: Vec<(Pair, bool)> = chunk.iter().map(|&p| (p, false)).collect();
@@ -148,7 +159,12 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 /// Pose errors of `model` on `pairs`.
-pub fn evaluate(model: &PoseNet, data: &PairData, pairs: &[Pair], device: &Device) -> Result<PoseErrors, PoseNetError> {
+pub fn evaluate(
+    model: &PoseNet,
+    data: &PairData,
+    pairs: &[Pair],
+    device: &Device,
+) -> Result<PoseErrors, PoseNetError> {
     let preds = predict_pairs(model, data, pairs, device)?;
     let mut t_err = Vec::with_capacity(pairs.len());
     let mut r_err = Vec::with_capacity(pairs.len());
@@ -193,7 +209,9 @@ pub fn train(
     progress: &mut dyn FnMut(&str),
 ) -> Result<(PoseNet, TrainReport), PoseNetError> {
     if config.batch == 0 || !(config.budget_s.is_finite() && config.budget_s > 0.0) {
-        return Err(PoseNetError::Training("batch and budget must be positive".into()));
+        return Err(PoseNetError::Training(
+            "batch and budget must be positive".into(),
+        ));
     }
     let device = cpu_device().autodiff();
     device.seed(config.seed);
@@ -214,7 +232,8 @@ pub fn train(
     let lr_ratio = (config.final_learning_rate / config.learning_rate).max(1e-12);
     loop {
         let elapsed = start.elapsed().as_secs_f64();
-        let done = elapsed >= config.budget_s || (config.max_iterations > 0 && iteration >= config.max_iterations);
+        let done = elapsed >= config.budget_s
+            || (config.max_iterations > 0 && iteration >= config.max_iterations);
         if elapsed >= next_eval_s || done {
             let val_loss = if val_curve.is_empty() {
                 f64::NAN
@@ -239,7 +258,11 @@ pub fn train(
             break;
         }
         let batch: Vec<(Pair, bool)> = (0..config.batch)
-            .filter_map(|_| train.sample(&mut rng).map(|p| (p, config.swap_augmentation && rng.random_bool(0.5))))
+            .filter_map(|_| {
+                train
+                    .sample(&mut rng)
+                    .map(|p| (p, config.swap_augmentation && rng.random_bool(0.5)))
+            })
             .collect();
         if batch.is_empty() {
             return Err(PoseNetError::Training("no cluster has two views".into()));
@@ -255,7 +278,9 @@ pub fn train(
             .map(f64::from)
             .map_err(|e| PoseNetError::Training(format!("reading the loss: {e:?}")))?;
         if !value.is_finite() {
-            return Err(PoseNetError::Training(format!("non-finite loss at iteration {iteration}")));
+            return Err(PoseNetError::Training(format!(
+                "non-finite loss at iteration {iteration}"
+            )));
         }
         ema = Some(match ema {
             None => value,

@@ -88,7 +88,10 @@ struct Metrics<'a> {
 pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     let Trainable::PoseRegression = args.what;
     if !(args.minutes.is_finite() && args.minutes > 0.0 && args.minutes <= MAX_MINUTES) {
-        return Err(CliError::Usage(format!("--minutes {} must be in (0, {MAX_MINUTES}]", args.minutes)));
+        return Err(CliError::Usage(format!(
+            "--minutes {} must be in (0, {MAX_MINUTES}]",
+            args.minutes
+        )));
     }
     let start = Instant::now();
     let names = training_scene_names();
@@ -117,13 +120,15 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         render_k.width,
         render_k.height
     );
-    let train_data = render_clusters(train_names, &plan, &mut log).map_err(|e| CliError::Usage(e.to_string()))?;
+    let train_data = render_clusters(train_names, &plan, &mut log)
+        .map_err(|e| CliError::Usage(e.to_string()))?;
     let val_plan = RenderPlan {
         clusters_per_scene: clusters_per_scene.div_ceil(3).max(1),
         seed: args.seed ^ 0x0000_0000_5EED_0001,
         ..plan.clone()
     };
-    let val_data = render_clusters(val_names, &val_plan, &mut log).map_err(|e| CliError::Usage(e.to_string()))?;
+    let val_data = render_clusters(val_names, &val_plan, &mut log)
+        .map_err(|e| CliError::Usage(e.to_string()))?;
     let render_seconds = start.elapsed().as_secs_f64();
     println!(
         "rendered {} training views ({} clusters) and {} validation views in {render_seconds:.0} s",
@@ -149,13 +154,17 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         .map_err(|e| CliError::Usage(e.to_string()))?;
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
     let weights = args.out.join("model.bpk");
-    model.save(&weights).map_err(|e| CliError::Usage(e.to_string()))?;
+    model
+        .save(&weights)
+        .map_err(|e| CliError::Usage(e.to_string()))?;
     let png = args.out.join("loss.png");
     write_loss_png(&png, &report.curve)?;
     let wall_seconds = start.elapsed().as_secs_f64();
     let metrics = Metrics {
         model: "PoseNet: 5 strided conv+GroupNorm+ReLU (16-32-64-96-128), fc 1536-256-6",
-        input: format!("current and goal RGB area-resampled to {INPUT_WIDTH}x{INPUT_HEIGHT}, stacked (6 channels)"),
+        input: format!(
+            "current and goal RGB area-resampled to {INPUT_WIDTH}x{INPUT_HEIGHT}, stacked (6 channels)"
+        ),
         translation_scale_m: TRANSLATION_SCALE_M,
         rotation_scale_rad: ROTATION_SCALE_RAD,
         seed: args.seed,
@@ -180,7 +189,8 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         loss_png: "x: wall time of the training loop (ticks every minute); y: log10 of the normalised MSE \
                    (grid per decade, labelled 1e-k); blue: training loss (EMA), orange: validation loss",
     };
-    let json = serde_json::to_string_pretty(&metrics).map_err(|e| CliError::Usage(e.to_string()))?;
+    let json =
+        serde_json::to_string_pretty(&metrics).map_err(|e| CliError::Usage(e.to_string()))?;
     let mpath = args.out.join("metrics.json");
     std::fs::write(&mpath, json + "\n").map_err(|e| CliError::io(&mpath, e))?;
     println!(
@@ -193,7 +203,12 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         report.validation_near_goal.mean_translation_error_m,
         report.validation_near_goal.mean_rotation_error_deg,
     );
-    println!("wrote {}, {}, {} in {wall_seconds:.0} s", weights.display(), png.display(), mpath.display());
+    println!(
+        "wrote {}, {}, {} in {wall_seconds:.0} s",
+        weights.display(),
+        png.display(),
+        mpath.display()
+    );
     Ok(())
 }
 
@@ -262,7 +277,11 @@ impl Canvas {
                     if bits & (4 >> col) != 0 {
                         for dy in 0..SCALE {
                             for dx in 0..SCALE {
-                                self.put(x + k as i64 * 4 * SCALE + col * SCALE + dx, y + row as i64 * SCALE + dy, rgb);
+                                self.put(
+                                    x + k as i64 * 4 * SCALE + col * SCALE + dx,
+                                    y + row as i64 * SCALE + dy,
+                                    rgb,
+                                );
                             }
                         }
                     }
@@ -288,7 +307,10 @@ fn write_loss_png(path: &Path, curve: &[CurvePoint]) -> Result<(), CliError> {
         finite.iter().copied().reduce(f64::min),
         finite.iter().copied().reduce(f64::max),
     ) {
-        let (dlo, dhi) = (lo.log10().floor(), hi.log10().ceil().max(lo.log10().floor() + 1.0));
+        let (dlo, dhi) = (
+            lo.log10().floor(),
+            hi.log10().ceil().max(lo.log10().floor() + 1.0),
+        );
         let t_max = curve.iter().map(|p| p.elapsed_s).fold(1.0, f64::max);
         let px = |t: f64| x0 + (x1 - x0) * t / t_max;
         let py = |v: f64| y1 - (y1 - y0) * (v.log10() - dlo) / (dhi - dlo);
@@ -296,20 +318,35 @@ fn write_loss_png(path: &Path, curve: &[CurvePoint]) -> Result<(), CliError> {
         while d <= dhi + 1e-9 {
             let y = py(10f64.powf(d));
             c.line((x0, y), (x1, y), GRID_RGB, false);
-            c.text(2, y.round() as i64 - 5, &format!("1e{}", d as i64), AXIS_RGB);
+            c.text(
+                2,
+                y.round() as i64 - 5,
+                &format!("1e{}", d as i64),
+                AXIS_RGB,
+            );
             d += 1.0;
         }
         let mut minute = 0.0;
         while minute * 60.0 <= t_max {
             let x = px(minute * 60.0);
             c.line((x, y1), (x, y1 + 5.0), AXIS_RGB, false);
-            c.text(x.round() as i64 - 4, y1.round() as i64 + 10, &format!("{}m", minute as i64), AXIS_RGB);
+            c.text(
+                x.round() as i64 - 4,
+                y1.round() as i64 + 10,
+                &format!("{}m", minute as i64),
+                AXIS_RGB,
+            );
             minute += if t_max > 900.0 { 5.0 } else { 1.0 };
         }
         for (key, rgb) in [(0, TRAIN_RGB), (1, VAL_RGB)] {
             let pts: Vec<(f64, f64)> = curve
                 .iter()
-                .map(|p| (p.elapsed_s, if key == 0 { p.train_loss } else { p.val_loss }))
+                .map(|p| {
+                    (
+                        p.elapsed_s,
+                        if key == 0 { p.train_loss } else { p.val_loss },
+                    )
+                })
                 .filter(|(_, v)| v.is_finite() && *v > 0.0)
                 .map(|(t, v)| (px(t), py(v)))
                 .collect();
