@@ -420,7 +420,12 @@ mod tests {
             sampler_intrinsics: Intrinsics::default(),
             seed: 0,
         };
-        let r = render_clusters(&["test-00".to_string()], &plan, &mut |_| {});
+        let test_scene = builtin::suite()
+            .into_iter()
+            .find(|s| s.split == Split::Test)
+            .unwrap()
+            .name;
+        let r = render_clusters(&[test_scene], &plan, &mut |_| {});
         assert!(matches!(r, Err(PoseNetError::Training(_))));
     }
 }
