@@ -139,7 +139,7 @@ fn relative_max_difference(reference: &[f64], other: &[f64]) -> (f64, f64) {
 enum Loss {
     Linear(Vec<[f64; IO]>),
     Quadratic {
-        h: [[f64; IO]; IO],
+        h: Box<[[f64; IO]; IO]>,
         g: [f64; IO],
         scale: f64,
     },
@@ -246,7 +246,11 @@ fn quadratic_loss(seed: u64) -> Loss {
     let h =
         std::array::from_fn(|i| std::array::from_fn(|j| (0..IO).map(|k| a[k][i] * a[k][j]).sum()));
     let g = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
-    Loss::Quadratic { h, g, scale: 0.5 }
+    Loss::Quadratic {
+        h: Box::new(h),
+        g,
+        scale: 0.5,
+    }
 }
 
 fn check(name: &str, c: &Comparison) {
