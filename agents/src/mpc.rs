@@ -21,6 +21,20 @@ pub enum LossScaling {
     Sum,
 }
 
+/// What the optimiser minimises over the summed displacement `s = dt sum v_k`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LossMetric {
+    /// The paper's flow loss `|L s - F|^2` (as the 6x6 quadratic form).
+    Flow,
+    /// The same minimiser `s* = H^-1 g`, measured as `|s - s*|^2` in
+    /// metres and radians: Gauss-Newton preconditioning. The flow loss is
+    /// badly conditioned along the translation-rotation ambiguity (a sideways
+    /// shift looks like a pan on a far wall), where gradient descent stalls
+    /// centimetres from the goal; this metric has no weak direction.
+    Twist,
+}
+
 /// Settings of the MPC optimisation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -34,9 +48,16 @@ pub struct MpcConfig {
     /// second (the original code).
     pub execute_index: usize,
     pub loss_scaling: LossScaling,
+    pub loss_metric: LossMetric,
     /// Network outputs in (-1, 1) are multiplied by this: m/s for the three
     /// linear components, rad/s for the angular ones.
     pub velocity_scale: [f64; 6],
+    /// Weight of the smoothness term `sum_k |v_k - v_{k-1}|^2 dt^2` inside the
+    /// horizon, relative to the main loss. The main loss sees only the sum of
+    /// the velocities, so without it the optimiser may push all the motion
+    /// into later steps and keep the executed first velocity at zero, a stall
+    /// measured on test-kitchen-a; any weight > 0 prefers even plans.
+    pub smoothness: f64,
     /// Magnitude of the seeded random initial velocity v0 fed to the network
     /// at the first step (in network units, i.e. a fraction of the scale).
     pub initial_velocity: f64,
@@ -50,7 +71,11 @@ impl Default for MpcConfig {
             adam: AdamConfig::default(),
             execute_index: 0,
             loss_scaling: LossScaling::Mean,
+            // Chosen on training scenes: with the flow metric, MPC-LSTM stalled
+            // 2 cm from the goal on train-livingroom-01 at every learning rate.
+            loss_metric: LossMetric::Twist,
             velocity_scale: [1.0; 6],
+            smoothness: 0.1,
             initial_velocity: 0.01,
         }
     }
@@ -70,15 +95,28 @@ impl MpcConfig {
         if self.execute_index >= self.horizon {
             return bad(
                 "execute_index",
-                format!("{} must be below the horizon {}", self.execute_index, self.horizon),
+                format!(
+                    "{} must be below the horizon {}",
+                    self.execute_index, self.horizon
+                ),
             );
         }
-        if self.velocity_scale.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+        if self
+            .velocity_scale
+            .iter()
+            .any(|v| !(v.is_finite() && *v > 0.0))
+        {
             return bad("velocity_scale", "components must be finite and > 0".into());
         }
         let lr = self.adam.learning_rate;
         if !(lr.is_finite() && lr > 0.0) {
             return bad("adam.learning_rate", format!("{lr} must be finite and > 0"));
+        }
+        if !(self.smoothness.is_finite() && self.smoothness >= 0.0) {
+            return bad(
+                "smoothness",
+                format!("{} must be finite and >= 0", self.smoothness),
+            );
         }
         if !(self.initial_velocity.is_finite() && self.initial_velocity.abs() < 1.0) {
             return bad("initial_velocity", "must be finite and in (-1, 1)".into());
@@ -144,18 +182,49 @@ impl<N: ControlNetwork> MpcOptimizer<N> {
             LossScaling::Mean => form.pixel_count.max(1) as f64,
             LossScaling::Sum => 1.0,
         };
+        let twist_form;
+        let form = match config.loss_metric {
+            LossMetric::Flow => form,
+            LossMetric::Twist => {
+                let target = form
+                    .h
+                    .cholesky()
+                    .map(|c| c.solve(&form.g))
+                    .unwrap_or_else(Vector6::zeros);
+                // |s - s*|^2 = s^T I s - 2 s^T s* + |s*|^2, scaled like the flow
+                // loss so that `Mean` and `Sum` keep their meaning.
+                let w = form.h.trace() / 6.0;
+                twist_form = FlowQuadraticForm {
+                    h: nalgebra::Matrix6::identity() * w,
+                    g: target * w,
+                    c: target.norm_squared() * w,
+                    pixel_count: form.pixel_count,
+                };
+                &twist_form
+            }
+        };
         let scale = config.velocity_scale;
+        // The smoothness term in the main loss's units (curvature per s^2).
+        let smooth_w = config.smoothness * form.h.trace() / 6.0 / norm * dt_s * dt_s;
         let mut loss_before = f64::NAN;
         for it in 0..config.iterations {
             let outputs = self.network.forward(previous);
-            let (loss, ds) = Self::loss_and_gradient(outputs, form, &scale, dt_s, norm);
-            if it == 0 {
-                loss_before = loss;
-            }
+            let (mut loss, ds) = Self::loss_and_gradient(outputs, form, &scale, dt_s, norm);
             for d in self.d_outputs.iter_mut() {
                 for a in 0..6 {
                     d[a] = dt_s * scale[a] * ds[a];
                 }
+            }
+            for k in 1..outputs.len() {
+                for a in 0..6 {
+                    let diff = scale[a] * (outputs[k][a] - outputs[k - 1][a]);
+                    loss += smooth_w * diff * diff;
+                    self.d_outputs[k][a] += 2.0 * smooth_w * diff * scale[a];
+                    self.d_outputs[k - 1][a] -= 2.0 * smooth_w * diff * scale[a];
+                }
+            }
+            if it == 0 {
+                loss_before = loss;
             }
             self.network.backward(&self.d_outputs, &mut self.grad);
             self.adam.step(self.network.parameters_mut(), &self.grad);
@@ -173,6 +242,125 @@ impl<N: ControlNetwork> MpcOptimizer<N> {
             loss_before,
             loss_after,
         }
+    }
+}
+
+/// An MPC agent around any control network: perception, planning, execution.
+pub struct MpcAgent<N: ControlNetwork> {
+    name: &'static str,
+    /// The full configuration of the agent that wraps this loop.
+    config_table: toml::Table,
+    pub config: MpcConfig,
+    perception: crate::percept::Perception,
+    make_network: Box<dyn Fn(u64) -> N + Send>,
+    optimizer: MpcOptimizer<N>,
+    last_command: Option<mpcvs_env::Twist>,
+    initial_velocity: Velocity,
+    /// The last plan, for diagnostics.
+    pub last_plan: Option<Plan>,
+}
+
+impl<N: ControlNetwork> MpcAgent<N> {
+    pub fn new(
+        name: &'static str,
+        config_table: toml::Table,
+        config: MpcConfig,
+        perception: crate::percept::PerceptionConfig,
+        make_network: Box<dyn Fn(u64) -> N + Send>,
+    ) -> Result<Self, AgentError> {
+        config.validate()?;
+        let perception = crate::percept::Perception::new(perception)?;
+        let optimizer = MpcOptimizer::new(make_network(0), config.adam.clone());
+        let mut agent = MpcAgent {
+            name,
+            config_table,
+            config,
+            perception,
+            make_network,
+            optimizer,
+            last_command: None,
+            initial_velocity: [0.0; 6],
+            last_plan: None,
+        };
+        agent.reset(0);
+        Ok(agent)
+    }
+
+    pub fn perception_config(&self) -> &crate::percept::PerceptionConfig {
+        self.perception.config()
+    }
+
+    /// Start over: fresh seeded weights, optimiser state and v0.
+    pub fn reset(&mut self, seed: u64) {
+        use rand::rngs::StdRng;
+        use rand::{RngExt, SeedableRng};
+        self.optimizer = MpcOptimizer::new((self.make_network)(seed), self.config.adam.clone());
+        self.perception.reset();
+        self.last_command = None;
+        self.last_plan = None;
+        let mut rng = StdRng::seed_from_u64(seed ^ 0x0F0F_F0F0);
+        let m = self.config.initial_velocity;
+        self.initial_velocity = std::array::from_fn(|_| {
+            if m > 0.0 {
+                rng.random_range(-m..m)
+            } else {
+                0.0
+            }
+        });
+    }
+
+    /// One MPC step.
+    pub fn act(&mut self, obs: &mpcvs_env::Observation) -> Result<mpcvs_env::Twist, AgentError> {
+        let p = self.perception.perceive(obs, self.last_command.as_ref())?;
+        let scale = self.config.velocity_scale;
+        let previous: Velocity = match &self.last_command {
+            Some(t) => {
+                let a = t.to_array();
+                std::array::from_fn(|k| (a[k] / scale[k]).clamp(-1.0, 1.0))
+            }
+            None => self.initial_velocity,
+        };
+        let plan = self
+            .optimizer
+            .plan(&p.form, &previous, obs.dt_s, &self.config);
+        let v = plan
+            .velocities
+            .get(self.config.execute_index)
+            .copied()
+            .ok_or_else(|| AgentError::Degenerate("empty plan".into()))?;
+        let t = crate::agent::finite_command(mpcvs_env::Twist::from_array(v), self.name)?;
+        self.last_plan = Some(plan);
+        self.last_command = Some(t);
+        Ok(t)
+    }
+}
+
+/// Reject network sizes no laptop should train 100 times per step.
+pub fn validate_network_size(layers: usize, hidden: usize) -> Result<(), AgentError> {
+    if layers == 0 || hidden == 0 || layers > 16 || hidden > 512 {
+        return Err(AgentError::Config {
+            field: "layers/hidden".into(),
+            message: format!("{layers} layers of {hidden} units: expected 1..=16 of 1..=512"),
+        });
+    }
+    Ok(())
+}
+
+impl<N: ControlNetwork + 'static> crate::Agent for MpcAgent<N> {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+
+    fn reset(&mut self, seed: u64) {
+        MpcAgent::reset(self, seed);
+    }
+
+    fn act(&mut self, obs: &mpcvs_env::Observation) -> Result<mpcvs_env::Twist, AgentError> {
+        MpcAgent::act(self, obs)
+    }
+
+    fn config(&self) -> toml::Table {
+        self.config_table.clone()
     }
 }
 
@@ -246,90 +434,15 @@ mod tests {
     #[test]
     fn planning_reduces_the_loss() {
         let form = random_form(5);
-        let mut opt = MpcOptimizer::new(Lstm::new(2, 16, 5, 1), AdamConfig {
-            learning_rate: 1e-2,
-            ..AdamConfig::default()
-        });
+        let mut opt = MpcOptimizer::new(
+            Lstm::new(2, 16, 5, 1),
+            AdamConfig {
+                learning_rate: 1e-2,
+                ..AdamConfig::default()
+            },
+        );
         let config = MpcConfig::default();
         let plan = opt.plan(&form, &[0.0; 6], 0.05, &config);
         assert!(plan.loss_after < plan.loss_before, "{plan:?}");
-    }
-}
-
-/// An MPC agent around any control network: perception, planning, execution.
-pub struct MpcAgent<N: ControlNetwork> {
-    name: &'static str,
-    pub config: MpcConfig,
-    perception: crate::percept::Perception,
-    make_network: Box<dyn Fn(u64) -> N + Send>,
-    optimizer: MpcOptimizer<N>,
-    last_command: Option<mpcvs_env::Twist>,
-    initial_velocity: Velocity,
-    /// The last plan, for diagnostics.
-    pub last_plan: Option<Plan>,
-}
-
-impl<N: ControlNetwork> MpcAgent<N> {
-    pub fn new(
-        name: &'static str,
-        config: MpcConfig,
-        perception: crate::percept::PerceptionConfig,
-        make_network: Box<dyn Fn(u64) -> N + Send>,
-    ) -> Result<Self, AgentError> {
-        config.validate()?;
-        let perception = crate::percept::Perception::new(perception)?;
-        let optimizer = MpcOptimizer::new(make_network(0), config.adam.clone());
-        let mut agent = MpcAgent {
-            name,
-            config,
-            perception,
-            make_network,
-            optimizer,
-            last_command: None,
-            initial_velocity: [0.0; 6],
-            last_plan: None,
-        };
-        agent.reset(0);
-        Ok(agent)
-    }
-
-    pub fn perception_config(&self) -> &crate::percept::PerceptionConfig {
-        self.perception.config()
-    }
-
-    /// Start over: fresh seeded weights, optimiser state and v0.
-    pub fn reset(&mut self, seed: u64) {
-        use rand::rngs::StdRng;
-        use rand::{RngExt, SeedableRng};
-        self.optimizer = MpcOptimizer::new((self.make_network)(seed), self.config.adam.clone());
-        self.perception.reset();
-        self.last_command = None;
-        self.last_plan = None;
-        let mut rng = StdRng::seed_from_u64(seed ^ 0x0F0F_F0F0);
-        let m = self.config.initial_velocity;
-        self.initial_velocity = std::array::from_fn(|_| if m > 0.0 { rng.random_range(-m..m) } else { 0.0 });
-    }
-
-    /// One MPC step.
-    pub fn act(&mut self, obs: &mpcvs_env::Observation) -> Result<mpcvs_env::Twist, AgentError> {
-        let p = self.perception.perceive(obs, self.last_command.as_ref())?;
-        let scale = self.config.velocity_scale;
-        let previous: Velocity = match &self.last_command {
-            Some(t) => {
-                let a = t.to_array();
-                std::array::from_fn(|k| (a[k] / scale[k]).clamp(-1.0, 1.0))
-            }
-            None => self.initial_velocity,
-        };
-        let plan = self.optimizer.plan(&p.form, &previous, obs.dt_s, &self.config);
-        let v = plan
-            .velocities
-            .get(self.config.execute_index)
-            .copied()
-            .ok_or_else(|| AgentError::Degenerate("empty plan".into()))?;
-        let t = crate::agent::finite_command(mpcvs_env::Twist::from_array(v), self.name)?;
-        self.last_plan = Some(plan);
-        self.last_command = Some(t);
-        Ok(t)
     }
 }

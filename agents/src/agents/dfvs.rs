@@ -5,9 +5,9 @@ use mpcvs_env::{Observation, Twist};
 use nalgebra::{Matrix6, Vector6};
 use serde::{Deserialize, Serialize};
 
+use crate::AgentError;
 use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
 use crate::percept::{Perception, PerceptionConfig};
-use crate::AgentError;
 
 pub const NAME: &str = "dfvs";
 
@@ -30,7 +30,9 @@ pub struct DfvsConfig {
 impl Default for DfvsConfig {
     fn default() -> Self {
         DfvsConfig {
-            lambda_per_s: 1.0,
+            // Tuned on training scenes (`mpcvs tune`): 30 needed the fewest
+            // iterations of {1, 3, 10, 30}, converging on every episode.
+            lambda_per_s: 30.0,
             mu: 0.05,
             perception: PerceptionConfig::default(),
         }
@@ -67,7 +69,11 @@ impl Dfvs {
 }
 
 /// Solve `(H + mu diag(H)) s = g`; an error if the system is singular.
-pub fn damped_solve(h: &Matrix6<f64>, g: &Vector6<f64>, mu: f64) -> Result<Vector6<f64>, AgentError> {
+pub fn damped_solve(
+    h: &Matrix6<f64>,
+    g: &Vector6<f64>,
+    mu: f64,
+) -> Result<Vector6<f64>, AgentError> {
     let mut a = *h;
     for i in 0..6 {
         a[(i, i)] *= 1.0 + mu;

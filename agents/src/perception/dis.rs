@@ -23,6 +23,9 @@ use super::pyramid::{
 use super::variational::{self, Hessians, VariationalParams};
 use super::{FlowEstimate, FlowEstimator, PerceptionError};
 
+/// A feature match: (position in a, position in b), full-resolution px.
+pub type MatchPair = ([f32; 2], [f32; 2]);
+
 /// Images smaller than this on a side are refused.
 pub const MIN_IMAGE_SIDE_PX: u32 = 16;
 /// Patch Hessians whose determinant is below this (grey^4 per pixel^2, per
@@ -78,16 +81,14 @@ pub struct DisConfig {
     pub sor_omega: f32,
     /// Seed cold calls from sparse feature matches. Default true.
     pub use_features: bool,
-    /// Pyramid levels on which corners are detected. Default 3.
-    pub feature_levels: usize,
-    /// Corner budget at full resolution (halved per coarser level). Default 1000.
-    pub features_per_level: usize,
-    /// Rotate descriptors to the intensity-centroid orientation. Default true.
-    pub oriented_features: bool,
-    /// Lowe ratio test on Hamming distances. Default 0.85.
+    /// Scale-space octaves searched for blobs (0 = full resolution). Default 4.
+    pub feature_octaves: usize,
+    /// Blob budget of the full-resolution octave (halved per octave). Default 2000.
+    pub features_per_octave: usize,
+    /// Smallest difference-of-Gaussian response of a blob (grey levels 0..255). Default 0.5.
+    pub feature_contrast_grey: f32,
+    /// Lowe ratio test on descriptor distances. Default 0.85.
     pub match_ratio: f32,
-    /// Largest accepted Hamming distance (of 256 bits). Default 80.
-    pub max_hamming_bits: u32,
     /// RANSAC iterations per model (upper bound, adaptive). Default 1000.
     pub ransac_iterations: usize,
     /// RANSAC inlier threshold (px at full resolution). Default 6.
@@ -96,6 +97,9 @@ pub struct DisConfig {
     pub max_models: usize,
     /// A model needs at least this many inliers. Default 12.
     pub min_model_inliers: usize,
+    /// Sampson-distance threshold of the fundamental-matrix RANSAC that
+    /// rejects outlier matches (px at full resolution). Default 2.
+    pub fundamental_threshold_px: f32,
     /// Nearest inlier matches blended per pixel when densifying. Default 6.
     pub densify_neighbours: usize,
     /// Distance floor of the inverse-distance weights (px). Default 16.
@@ -128,15 +132,15 @@ impl Default for DisConfig {
             variational_inner_iterations: 5,
             sor_omega: 1.6,
             use_features: true,
-            feature_levels: 3,
-            features_per_level: 1000,
-            oriented_features: true,
+            feature_octaves: 4,
+            features_per_octave: 2000,
+            feature_contrast_grey: 0.5,
             match_ratio: 0.85,
-            max_hamming_bits: 80,
             ransac_iterations: 1000,
             ransac_threshold_px: 6.0,
             max_models: 6,
             min_model_inliers: 12,
+            fundamental_threshold_px: 2.0,
             densify_neighbours: 6,
             densify_distance_floor_px: 16.0,
             feature_start_level: 3,
@@ -175,8 +179,10 @@ impl DisConfig {
             ("variational_gamma", self.variational_gamma),
             ("variational_delta", self.variational_delta),
             ("ransac_threshold_px", self.ransac_threshold_px),
+            ("fundamental_threshold_px", self.fundamental_threshold_px),
             ("densify_distance_floor_px", self.densify_distance_floor_px),
             ("residual_threshold_grey", self.residual_threshold_grey),
+            ("feature_contrast_grey", self.feature_contrast_grey),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(name, "must be finite and non-negative");
@@ -196,9 +202,11 @@ pub struct DisStats {
     pub start_level: usize,
     /// Whether the call was warm-started.
     pub warm: bool,
+    /// Keypoints detected in the two images (cold calls).
+    pub keypoints: [usize; 2],
     /// Putative feature matches (cold calls).
     pub matches: usize,
-    /// Matches explained by the fitted homographies.
+    /// Matches kept by the outlier rejection (epipolar-consistent).
     pub inlier_matches: usize,
     /// Homographies fitted.
     pub models: usize,
@@ -247,6 +255,29 @@ impl DisFlow {
     /// The parameters.
     pub fn config(&self) -> &DisConfig {
         &self.config
+    }
+
+    /// Putative feature matches `(position in a, position in b)` of a pair
+    /// (full-resolution px), as the cold start computes them: for diagnostics.
+    pub fn feature_matches(
+        &self,
+        a: &RgbImage,
+        b: &RgbImage,
+    ) -> Result<Vec<MatchPair>, PerceptionError> {
+        check_inputs(a, b, None)?;
+        let (ga, gb) = (grey_of(a)?, grey_of(b)?);
+        let cfg = &self.config;
+        let (pa, pb) = (
+            Pyramid::build(&ga, 1, cfg.min_level_side_px),
+            Pyramid::build(&gb, 1, cfg.min_level_side_px),
+        );
+        let fp = feature_params(cfg);
+        let ka = features::detect(&pa.levels[0].image, &fp);
+        let kb = features::detect(&pb.levels[0].image, &fp);
+        Ok(features::match_keypoints(&ka, &kb, &fp)
+            .into_iter()
+            .map(|m| (m.a, m.b))
+            .collect())
     }
 
     /// Statistics of the last successful call.
@@ -622,6 +653,15 @@ fn warm_to_level(warm: &FlowField, level: usize) -> FlowImage {
     out
 }
 
+fn feature_params(cfg: &DisConfig) -> FeatureParams {
+    FeatureParams {
+        octaves: cfg.feature_octaves,
+        max_per_octave: cfg.features_per_octave,
+        contrast_threshold_grey: cfg.feature_contrast_grey,
+        ratio: cfg.match_ratio,
+    }
+}
+
 /// The feature-seeded initial field at `level`, or `None` when matching failed.
 fn feature_init(
     pa: &Pyramid,
@@ -630,16 +670,14 @@ fn feature_init(
     cfg: &DisConfig,
     stats: &mut DisStats,
 ) -> Option<FlowImage> {
-    let fp = FeatureParams {
-        levels: cfg.feature_levels,
-        max_per_level: cfg.features_per_level,
-        oriented: cfg.oriented_features,
-        ratio: cfg.match_ratio,
-        max_hamming: cfg.max_hamming_bits,
-    };
+    let fp = feature_params(cfg);
     let t = Instant::now();
-    let (ka, kb) = rayon::join(|| features::detect(pa, &fp), || features::detect(pb, &fp));
+    let (ka, kb) = rayon::join(
+        || features::detect(&pa.levels[0].image, &fp),
+        || features::detect(&pb.levels[0].image, &fp),
+    );
     stats.detect_ms = ms_since(t);
+    stats.keypoints = [ka.len(), kb.len()];
     let t = Instant::now();
     let matches = features::match_keypoints(&ka, &kb, &fp);
     stats.match_ms = ms_since(t);
@@ -649,13 +687,19 @@ fn feature_init(
         ransac_threshold_px: cfg.ransac_threshold_px,
         max_models: cfg.max_models,
         min_inliers: cfg.min_model_inliers,
+        fundamental_threshold_px: cfg.fundamental_threshold_px,
         neighbours: cfg.densify_neighbours,
         distance_floor_px: cfg.densify_distance_floor_px,
     };
     let base = &pa.levels[0].image;
+    let keep = densify::epipolar_inliers(&matches, base.width, base.height, &dp);
+    let matches: Vec<_> = keep
+        .iter()
+        .filter_map(|&i| matches.get(i).copied())
+        .collect();
     let mm = densify::fit_models(&matches, base.width, base.height, &dp);
     stats.models = mm.models.len();
-    stats.inlier_matches = mm.models.iter().map(|m| m.inliers.len()).sum();
+    stats.inlier_matches = mm.labelled.len();
     let lvl = &pa.levels[level].image;
     densify::densify(&mm, level, lvl.width, lvl.height, &dp)
 }

@@ -1,17 +1,24 @@
 //! Subcommands. Adding one is a file here and one line in [`Command`].
 
+mod flow_bench;
+mod noise_sweep;
 mod render;
-mod reproduce;
-mod run;
+pub mod reproduce;
+pub mod run;
 mod scenes;
 mod train;
+mod tune;
 
 use clap::{Parser, Subcommand};
 
 use crate::error::CliError;
 
 #[derive(Parser)]
-#[command(name = "mpcvs", version, about = "Deep model-predictive visual servoing toolkit")]
+#[command(
+    name = "mpcvs",
+    version,
+    about = "Deep model-predictive visual servoing toolkit"
+)]
 pub struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -31,6 +38,12 @@ enum Command {
     Run(run::RunArgs),
     /// Every agent on every benchmark episode: table.md/csv and figures (resumable).
     Reproduce(reproduce::ReproduceArgs),
+    /// Flow estimators against the exact flow, and flow depth: flow_bench.md/csv.
+    FlowBench(flow_bench::FlowBenchArgs),
+    /// The actuation-noise robustness sweep: noise.md/csv/png.
+    NoiseSweep(noise_sweep::NoiseSweepArgs),
+    /// Tune every agent's main gain on training scenes, one procedure for all.
+    Tune(tune::TuneArgs),
     /// List the registered agents.
     Agents,
     /// Train a learned component (pose-regression): weights, loss.png, metrics.json.
@@ -46,6 +59,9 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Run(a) => run::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Reproduce(a) => reproduce::run(&a),
+        Command::FlowBench(a) => flow_bench::run(&a),
+        Command::Tune(a) => tune::run(&a),
+        Command::NoiseSweep(a) => noise_sweep::run(&a),
         Command::Agents => {
             for e in mpcvs_agents::REGISTRY {
                 println!("{:<16} {}", e.name, e.summary);

@@ -150,8 +150,23 @@ fn scene_dir_name(scene: &str) -> String {
 }
 
 /// Run every missing episode of `c` under `out`; returns how many ran.
-pub fn run_all(c: &ExperimentConfig, out: &Path, jobs: usize, stop_after: Option<usize>, progress: bool) -> Result<usize, CliError> {
+pub fn run_all(
+    c: &ExperimentConfig,
+    out: &Path,
+    jobs: usize,
+    stop_after: Option<usize>,
+    progress: bool,
+) -> Result<usize, CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
+    // Every agent's full configuration, defaults included, so that a change
+    // of defaults in the code is caught like a change of the file.
+    let mut resolved = c.clone();
+    for (label, run) in resolved.agents.iter_mut() {
+        let agent = build_agent(&run.agent, &agent_table(c, run)?)
+            .map_err(|e| CliError::Usage(format!("agent `{label}`: {e}")))?;
+        run.config = agent.config();
+    }
+    let c = &resolved;
     let config_path = out.join("config.toml");
     let text = c.to_toml()?;
     if let Ok(old) = std::fs::read_to_string(&config_path)
@@ -176,7 +191,10 @@ pub fn run_all(c: &ExperimentConfig, out: &Path, jobs: usize, stop_after: Option
             })
         })
         .collect();
-    let mut todo: Vec<Job> = all.into_iter().filter(|j| read_summary(&j.dir).is_none()).collect();
+    let mut todo: Vec<Job> = all
+        .into_iter()
+        .filter(|j| read_summary(&j.dir).is_none())
+        .collect();
     if let Some(n) = stop_after {
         todo.truncate(n);
     }
