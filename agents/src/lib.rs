@@ -12,8 +12,8 @@ pub mod interaction;
 pub mod mpc;
 pub mod nn;
 pub mod percept;
-pub mod posenet;
 pub mod perception;
+pub mod posenet;
 
 pub use agent::{Agent, AgentEntry, REGISTRY, agent_names, build_agent};
 pub use error::AgentError;

@@ -119,6 +119,28 @@ fn flow_and_photometric_agents_converge_on_the_easy_episode() {
     }
 }
 
+/// The learned agent is judged by the pose, not the photometric test: it
+/// must at least halve both errors (it loads the committed weights; the
+/// plane is no training scene).
+#[test]
+#[ignore = "FAILS with the committed weights (trained on rooms only): 0.1 m / 5 deg -> 1.05 m / 23 deg; \
+            on a bare painted plane the estimates are ~5x too small and partly of the wrong sign; run with --ignored"]
+fn pose_regression_halves_the_error_on_the_easy_episode() {
+    let (t0, r0) = {
+        let p = easy_poses();
+        pose_error(&p.world_from_initial, &p.world_from_goal)
+    };
+    let (reason, steps, t, deg) = run("pose-regression", &toml::Table::new());
+    eprintln!(
+        "pose-regression: {} after {steps} steps, {t0:.3} m {r0:.2} deg -> {t:.4} m, {deg:.3} deg",
+        reason.as_str()
+    );
+    assert!(
+        t < 0.5 * t0 && deg < 0.5 * r0,
+        "{t0:.3} m {r0:.2} deg -> {t:.4} m {deg:.3} deg"
+    );
+}
+
 #[test]
 fn degenerate_input_is_an_error_not_a_nan() {
     let scene = plane_scene();

@@ -7,12 +7,14 @@
 //! an initial pose of the benchmark's difficulty. The cluster holds the goal,
 //! the initial pose, and further views `world_from_goal * delta` with `delta`
 //! drawn from a mixture (see [`sample_offset`]):
-//! - on the geodesic from the goal to the initial pose, biased towards the goal
-//!   (the states a servoing run passes through);
-//! - near the goal (up to [`NEAR_TRANSLATION_M`] and [`NEAR_ROTATION_DEG`]),
-//!   where the servo must be precise;
-//! - anywhere within the episode's scale ([`FAR_TRANSLATION_M`],
-//!   [`FAR_ROTATION_DEG`]) in a random direction.
+//! - on the geodesic from the goal to the initial pose, at a log-uniform
+//!   fraction of the way (the states a servoing run passes through);
+//! - in a random direction, with a translation log-uniform in
+//!   [[`MIN_TRANSLATION_M`], [`MAX_TRANSLATION_M`]] and a rotation log-uniform
+//!   in [[`MIN_ROTATION_DEG`], [`MAX_ROTATION_DEG`]] whose decade follows the
+//!   translation's loosely. Log-uniform: every decade of displacement gets as
+//!   many views, because a converging servo spends most of its steps close to
+//!   the goal and must be precise there, not only on the benchmark's ~1 m.
 //!
 //! A view is kept if its centre has [`MIN_VIEW_CLEARANCE_M`] to the geometry
 //! and it sees geometry at [`MIN_VIEW_VALID_FRACTION`] of its pixels. Any two
@@ -33,21 +35,26 @@ use super::{OUTPUT_LEN, PoseNetError, encode_pose, resample_rgb};
 pub const MIN_VIEW_CLEARANCE_M: f64 = 0.2;
 /// Views must see geometry at this fraction of their pixels.
 pub const MIN_VIEW_VALID_FRACTION: f64 = 0.95;
-/// Near-goal offsets reach this translation.
-pub const NEAR_TRANSLATION_M: f64 = 0.2;
-/// Near-goal offsets reach this rotation.
-pub const NEAR_ROTATION_DEG: f64 = 8.0;
-/// Free offsets reach this translation (the benchmark's largest is 1.96 m).
-pub const FAR_TRANSLATION_M: f64 = 1.2;
-/// Free offsets reach this rotation.
-pub const FAR_ROTATION_DEG: f64 = 25.0;
-/// Mixture weights of the offset kinds: geodesic, near, far.
-const OFFSET_MIX: [f64; 3] = [0.35, 0.4, 0.25];
+/// Smallest translation of a free offset (sub-pixel motion at 128 px).
+pub const MIN_TRANSLATION_M: f64 = 0.01;
+/// Largest translation of a free offset (the benchmark's episodes reach ~1.7 m).
+pub const MAX_TRANSLATION_M: f64 = 1.7;
+/// Smallest rotation of a free offset.
+pub const MIN_ROTATION_DEG: f64 = 0.5;
+/// Largest rotation of a free offset (the benchmark's reach ~21 deg).
+pub const MAX_ROTATION_DEG: f64 = 21.0;
+/// The rotation's log-magnitude fraction is the translation's plus a uniform
+/// jitter of this half-width, so both shrink together but not in lockstep.
+const ROTATION_DECADE_JITTER: f64 = 0.25;
+/// Probability that an offset lies on the goal-initial geodesic.
+const GEODESIC_PROBABILITY: f64 = 0.25;
+/// Smallest fraction of the geodesic a path view is placed at.
+const MIN_GEODESIC_FRACTION: f64 = 0.01;
 /// Draws per view before giving up on it.
 const TRIES_PER_VIEW: usize = 20;
 /// A pair's goal is the cluster's goal view with this probability, otherwise
 /// any view of the cluster (pairs between two off-goal views).
-const GOAL_ANCHOR_PROBABILITY: f64 = 0.6;
+const GOAL_ANCHOR_PROBABILITY: f64 = 0.7;
 
 /// One rendered view, resampled to the network input size.
 #[derive(Clone, Debug)]
@@ -185,33 +192,23 @@ fn unit_vector(rng: &mut StdRng) -> Vector3<f64> {
     }
 }
 
+/// `lo * (hi / lo)^u`: log-uniform for uniform `u` in [0, 1].
+fn log_lerp(lo: f64, hi: f64, u: f64) -> f64 {
+    lo * (hi / lo).powf(u)
+}
+
 /// An offset `goal_from_view` of one of the mixture's kinds (module docs).
 pub fn sample_offset(goal_from_initial: &Isometry3<f64>, rng: &mut StdRng) -> Isometry3<f64> {
-    let u: f64 = rng.random_range(0.0..1.0);
-    let kind = if u < OFFSET_MIX[0] {
-        0
-    } else if u < OFFSET_MIX[0] + OFFSET_MIX[1] {
-        1
-    } else {
-        2
-    };
-    match kind {
-        0 => {
-            // Squared uniform: more states near the goal, as a converging run.
-            let s = rng.random_range(0.0f64..1.0).powi(2);
-            exp_twist(&log_isometry(goal_from_initial), s)
-        }
-        _ => {
-            let (t_max, r_max) = if kind == 1 {
-                (NEAR_TRANSLATION_M, NEAR_ROTATION_DEG.to_radians())
-            } else {
-                (FAR_TRANSLATION_M, FAR_ROTATION_DEG.to_radians())
-            };
-            let t = unit_vector(rng) * t_max * rng.random_range(0.0f64..1.0).sqrt();
-            let r = unit_vector(rng) * r_max * rng.random_range(0.0f64..1.0).sqrt();
-            Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_scaled_axis(r))
-        }
+    if rng.random_bool(GEODESIC_PROBABILITY) {
+        let s = log_lerp(MIN_GEODESIC_FRACTION, 1.0, rng.random_range(0.0..=1.0));
+        return exp_twist(&log_isometry(goal_from_initial), s);
     }
+    let u: f64 = rng.random_range(0.0..=1.0);
+    let u_r =
+        (u + rng.random_range(-ROTATION_DECADE_JITTER..=ROTATION_DECADE_JITTER)).clamp(0.0, 1.0);
+    let t = unit_vector(rng) * log_lerp(MIN_TRANSLATION_M, MAX_TRANSLATION_M, u);
+    let r = unit_vector(rng) * log_lerp(MIN_ROTATION_DEG, MAX_ROTATION_DEG, u_r).to_radians();
+    Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_scaled_axis(r))
 }
 
 /// Render a view if it is valid (clearance and coverage), resampled.
@@ -367,29 +364,36 @@ mod tests {
     use super::*;
 
     #[test]
-    fn offsets_cover_the_goal_neighbourhood_and_the_path() {
+    fn offsets_are_spread_over_the_decades() {
         let mut rng = StdRng::seed_from_u64(7);
         let goal_from_initial = Isometry3::from_parts(
             Translation3::new(1.5, 0.0, 0.0),
             UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.35, 0.0)),
         );
-        let offsets: Vec<_> = (0..2000)
+        let offsets: Vec<_> = (0..4000)
             .map(|_| sample_offset(&goal_from_initial, &mut rng))
             .collect();
-        let near = offsets
+        let count = |lo: f64, hi: f64| {
+            offsets
+                .iter()
+                .filter(|o| (lo..hi).contains(&o.translation.vector.norm()))
+                .count()
+        };
+        // Each of the decades below 1 m holds a fair share, not a sliver.
+        for (lo, hi) in [(0.01, 0.03), (0.03, 0.1), (0.1, 0.3), (0.3, 1.0)] {
+            let n = count(lo, hi);
+            assert!(n > 500, "{n} offsets in [{lo}, {hi}) m");
+        }
+        let small_rot = offsets
             .iter()
-            .filter(|o| o.translation.vector.norm() < 0.1)
+            .filter(|o| o.rotation.angle().to_degrees() < 2.0)
             .count();
-        let far = offsets
-            .iter()
-            .filter(|o| o.translation.vector.norm() > 0.8)
-            .count();
-        assert!(near > 200, "{near} near-goal offsets");
-        assert!(far > 100, "{far} far offsets");
+        assert!(small_rot > 800, "{small_rot} offsets under 2 deg");
         assert!(
             offsets
                 .iter()
-                .all(|o| o.translation.vector.norm() <= 1.5 + 1e-9)
+                .all(|o| o.translation.vector.norm() <= MAX_TRANSLATION_M + 1e-9
+                    && o.rotation.angle() <= MAX_ROTATION_DEG.to_radians() + 0.36)
         );
     }
 

@@ -3,12 +3,19 @@
 //!
 //! # Input and output
 //! The current and goal RGB images are area-resampled to [`INPUT_WIDTH`] x
-//! [`INPUT_HEIGHT`], normalised, and stacked as 6 channels (current first).
-//! The 6 outputs are the pose of the goal camera in the current camera frame,
-//! `current_from_goal = world_from_current^-1 * world_from_goal`: its
-//! translation in metres divided by [`TRANSLATION_SCALE_M`] and its rotation
-//! vector (`scaled_axis`) in radians divided by [`ROTATION_SCALE_RAD`], so
-//! both halves of the regression target have comparable spread.
+//! [`INPUT_HEIGHT`] and normalised together (per-channel mean and one spread
+//! over BOTH images, so brightness and contrast do not matter and the
+//! normalisation is symmetric in the two). The network sees 6 channels: the
+//! difference `goal - current` (3) and the mean `(goal + current) / 2` (3).
+//!
+//! The 6 outputs are the twist `xi = log(current_from_goal)` (body frame,
+//! linear in metres divided by [`TRANSLATION_SCALE_M`], angular in radians
+//! divided by [`ROTATION_SCALE_RAD`]), with
+//! `current_from_goal = world_from_current^-1 * world_from_goal`. The twist
+//! is what a PBVS law commands, and swapping the two images negates it
+//! exactly (`log(T^-1) = -log(T)`), which the network builds in: it is odd
+//! in the difference channels (see [`model`]), so identical images give
+//! exactly zero and the goal is always a fixed point of the servo.
 //!
 //! Computation runs on burn's pure-Rust `flex` CPU backend.
 
@@ -17,8 +24,9 @@ pub mod model;
 pub mod train;
 
 use burn::tensor::{Device, Tensor, TensorData};
-use mpcvs_env::RgbImage;
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use mpcvs_env::se3::{exp_twist, log_isometry};
+use mpcvs_env::{RgbImage, Twist};
+use nalgebra::{Isometry3, Vector3};
 
 pub use model::PoseNet;
 
@@ -28,20 +36,24 @@ pub const INPUT_WIDTH: usize = 128;
 pub const INPUT_HEIGHT: usize = 96;
 /// Channels per image (RGB).
 pub const IMAGE_CHANNELS: usize = 3;
-/// Channels of the network input: current and goal image stacked.
+/// Channels of the network input: difference and mean of the two images.
 pub const INPUT_CHANNELS: usize = 2 * IMAGE_CHANNELS;
 /// Values in one resampled image.
 pub const IMAGE_LEN: usize = IMAGE_CHANNELS * INPUT_WIDTH * INPUT_HEIGHT;
 /// Outputs: translation (3) and rotation vector (3).
 pub const OUTPUT_LEN: usize = 6;
-/// Normalised translation output 1.0 means this many metres.
+/// Normalised linear output 1.0 means this many metres.
 pub const TRANSLATION_SCALE_M: f64 = 0.5;
-/// Normalised rotation output 1.0 means this many radians (about 11.5 deg).
+/// Normalised angular output 1.0 means this many radians (about 11.5 deg).
 pub const ROTATION_SCALE_RAD: f64 = 0.2;
-/// Grey level subtracted before scaling (mid grey).
-const PIXEL_MEAN: f32 = 127.5;
-/// Grey-level spread the input is divided by.
-const PIXEL_SPREAD: f32 = 64.0;
+/// Floor of the grey-level spread a pair is divided by: a nearly flat pair is
+/// not amplified into noise.
+const MIN_PIXEL_SPREAD: f32 = 8.0;
+/// The spread maps to this many units (the mean channels land in about [-2, 2]).
+const SPREAD_UNITS: f32 = 1.0;
+/// The difference channels are scaled up by this: near the goal they are
+/// small, and they are all that tells one small displacement from another.
+const DIFF_GAIN: f32 = 2.0;
 
 /// Why a pose network could not be built, loaded, saved or run.
 #[derive(Debug, thiserror::Error)]
@@ -113,13 +125,50 @@ pub fn resample_rgb(image: &RgbImage) -> Result<Vec<u8>, PoseNetError> {
     Ok(out)
 }
 
-/// Append the normalised network input of one (current, goal) pair of
-/// resampled images to `out` (6 x H x W values, current channels first).
+/// Append the network input of one (current, goal) pair of resampled images
+/// to `out`: 3 difference channels `goal - current`, then 3 mean channels,
+/// all divided by the pair's grey-level spread (module docs).
 pub fn push_pair_input(current: &[u8], goal: &[u8], out: &mut Vec<f32>) {
-    for img in [current, goal] {
+    let plane = current.len() / IMAGE_CHANNELS;
+    let n = (2 * plane).max(1) as f32;
+    let mut mean = [0.0f32; IMAGE_CHANNELS];
+    let mut var = 0.0f32;
+    for c in 0..IMAGE_CHANNELS {
+        let range = c * plane..(c + 1) * plane;
+        let sum: u64 = current[range.clone()]
+            .iter()
+            .chain(goal[range].iter())
+            .map(|&v| u64::from(v))
+            .sum();
+        mean[c] = sum as f32 / n;
+    }
+    for c in 0..IMAGE_CHANNELS {
+        let range = c * plane..(c + 1) * plane;
+        for &v in current[range.clone()].iter().chain(goal[range].iter()) {
+            let d = f32::from(v) - mean[c];
+            var += d * d;
+        }
+    }
+    let spread = (var / (IMAGE_CHANNELS as f32 * n))
+        .sqrt()
+        .max(MIN_PIXEL_SPREAD)
+        / SPREAD_UNITS;
+    for c in 0..IMAGE_CHANNELS {
+        let range = c * plane..(c + 1) * plane;
         out.extend(
-            img.iter()
-                .map(|&v| (f32::from(v) - PIXEL_MEAN) / PIXEL_SPREAD),
+            current[range.clone()]
+                .iter()
+                .zip(goal[range].iter())
+                .map(|(&a, &b)| DIFF_GAIN * (f32::from(b) - f32::from(a)) / spread),
+        );
+    }
+    for c in 0..IMAGE_CHANNELS {
+        let range = c * plane..(c + 1) * plane;
+        out.extend(
+            current[range.clone()]
+                .iter()
+                .zip(goal[range].iter())
+                .map(|(&a, &b)| (0.5 * (f32::from(a) + f32::from(b)) - mean[c]) / spread),
         );
     }
 }
@@ -132,19 +181,42 @@ pub fn batch_tensor(values: Vec<f32>, n: usize, device: &Device) -> Tensor<4> {
     )
 }
 
-/// The normalised regression target of a relative pose.
+/// The normalised regression target of a relative pose: its twist (module docs).
 pub fn encode_pose(current_from_goal: &Isometry3<f64>) -> [f32; OUTPUT_LEN] {
-    let t = current_from_goal.translation.vector / TRANSLATION_SCALE_M;
-    let r = current_from_goal.rotation.scaled_axis() / ROTATION_SCALE_RAD;
+    let xi = log_isometry(current_from_goal);
+    let t = xi.linear_mps / TRANSLATION_SCALE_M;
+    let r = xi.angular_radps / ROTATION_SCALE_RAD;
     [t.x, t.y, t.z, r.x, r.y, r.z].map(|v| v as f32)
+}
+
+/// The twist `log(current_from_goal)` a normalised network output stands for.
+pub fn decode_twist(output: &[f32; OUTPUT_LEN]) -> Twist {
+    let o = output.map(f64::from);
+    Twist {
+        linear_mps: Vector3::new(o[0], o[1], o[2]) * TRANSLATION_SCALE_M,
+        angular_radps: Vector3::new(o[3], o[4], o[5]) * ROTATION_SCALE_RAD,
+    }
 }
 
 /// The relative pose a normalised network output stands for.
 pub fn decode_pose(output: &[f32; OUTPUT_LEN]) -> Isometry3<f64> {
-    let o = output.map(f64::from);
-    let t = Vector3::new(o[0], o[1], o[2]) * TRANSLATION_SCALE_M;
-    let r = Vector3::new(o[3], o[4], o[5]) * ROTATION_SCALE_RAD;
-    Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_scaled_axis(r))
+    exp_twist(&decode_twist(output), 1.0)
+}
+
+/// The target of the left-right mirrored pair (both images flipped about the
+/// vertical axis, camera x -> -x): linear x and angular y, z change sign
+/// (angular velocity is a pseudo-vector).
+pub fn mirror_target(t: &[f32; OUTPUT_LEN]) -> [f32; OUTPUT_LEN] {
+    [-t[0], t[1], t[2], t[3], -t[4], -t[5]]
+}
+
+/// A resampled planar image flipped left-right.
+pub fn mirror_image(image: &[u8]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(image.len());
+    for row in image.chunks_exact(INPUT_WIDTH) {
+        out.extend(row.iter().rev());
+    }
+    out
 }
 
 #[cfg(test)]
@@ -187,10 +259,60 @@ mod tests {
     }
 
     #[test]
+    fn the_input_is_odd_in_the_difference_and_even_in_the_mean() {
+        // Even values, so that halving the contrast below is exact.
+        let a: Vec<u8> = (0..IMAGE_LEN).map(|i| (i * 7 % 125 * 2) as u8).collect();
+        let b: Vec<u8> = (0..IMAGE_LEN).map(|i| (i * 13 % 121 * 2) as u8).collect();
+        let (mut ab, mut ba) = (Vec::new(), Vec::new());
+        push_pair_input(&a, &b, &mut ab);
+        push_pair_input(&b, &a, &mut ba);
+        let half = ab.len() / 2;
+        assert_eq!(ab.len(), 2 * IMAGE_LEN);
+        assert!(ab[..half].iter().zip(&ba[..half]).all(|(x, y)| *x == -*y));
+        assert_eq!(ab[half..], ba[half..]);
+        // Brightness and contrast do not change the input.
+        let a2: Vec<u8> = a.iter().map(|&v| v / 2 + 20).collect();
+        let b2: Vec<u8> = b.iter().map(|&v| v / 2 + 20).collect();
+        let mut ab2 = Vec::new();
+        push_pair_input(&a2, &b2, &mut ab2);
+        let max_diff = ab
+            .iter()
+            .zip(&ab2)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
+        assert!(max_diff < 1e-4, "{max_diff}");
+    }
+
+    #[test]
+    fn mirroring_matches_the_mirrored_pose() {
+        // Mirror conjugation M T M (M = diag(-1, 1, 1)) of a pose and its twist.
+        let p = Isometry3::from_parts(
+            nalgebra::Translation3::new(0.3, -0.2, 0.4),
+            nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.1, -0.25, 0.05)),
+        );
+        let m = nalgebra::Matrix4::from_diagonal(&nalgebra::Vector4::new(-1.0, 1.0, 1.0, 1.0));
+        let mm = m * p.to_homogeneous() * m;
+        let rot = nalgebra::Rotation3::from_matrix_unchecked(mm.fixed_view::<3, 3>(0, 0).into());
+        let mirrored = Isometry3::from_parts(
+            nalgebra::Translation3::new(mm[(0, 3)], mm[(1, 3)], mm[(2, 3)]),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
+        );
+        let a = mirror_target(&encode_pose(&p));
+        let b = encode_pose(&mirrored);
+        assert!(
+            a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5),
+            "{a:?} {b:?}"
+        );
+        let img: Vec<u8> = (0..IMAGE_LEN).map(|i| (i % 256) as u8).collect();
+        assert_eq!(mirror_image(&mirror_image(&img)), img);
+        assert_eq!(mirror_image(&img)[0], img[INPUT_WIDTH - 1]);
+    }
+
+    #[test]
     fn pose_encoding_round_trips() {
         let p = Isometry3::from_parts(
-            Translation3::new(0.3, -0.2, 1.1),
-            UnitQuaternion::from_scaled_axis(Vector3::new(0.1, -0.25, 0.05)),
+            nalgebra::Translation3::new(0.3, -0.2, 1.1),
+            nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.1, -0.25, 0.05)),
         );
         let q = decode_pose(&encode_pose(&p));
         assert!((p.translation.vector - q.translation.vector).norm() < 1e-6);

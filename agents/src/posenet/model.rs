@@ -1,6 +1,12 @@
 //! The pose-regression CNN: five strided 3x3/5x5 convolutions with group
 //! normalisation and ReLU, then two fully connected layers.
 //!
+//! The network is odd in the difference channels by construction:
+//! `f(d, m) = h(d, m) - h(-d, m)` for the trunk `h`, so swapping current and
+//! goal negates the predicted twist exactly and identical images predict
+//! exactly zero (the servo's fixed point is the goal, whatever the scene).
+//! Both halves run as one batch of `2n`.
+//!
 //! Group normalisation instead of batch normalisation: training batches are
 //! small, and the network behaves the same in training and inference (no
 //! running statistics to switch).
@@ -103,8 +109,20 @@ impl PoseNet {
         }
     }
 
-    /// `[n, 6, H, W]` normalised pair inputs to `[n, 6]` normalised poses.
+    /// `[n, 6, H, W]` pair inputs (difference channels first) to `[n, 6]`
+    /// normalised twists, odd in the difference (module docs).
     pub fn forward(&self, input: Tensor<4>) -> Tensor<2> {
+        let n = input.dims()[0];
+        let half = INPUT_CHANNELS / 2;
+        let diff = input.clone().narrow(1, 0, half);
+        let mean = input.clone().narrow(1, half, half);
+        let swapped = Tensor::cat(vec![diff.neg(), mean], 1);
+        let y = self.trunk(Tensor::cat(vec![input, swapped], 0));
+        y.clone().narrow(0, 0, n) - y.narrow(0, n, n)
+    }
+
+    /// The unconstrained network `h`.
+    fn trunk(&self, input: Tensor<4>) -> Tensor<2> {
         let mut x = input;
         for b in &self.blocks {
             x = b.forward(x);
@@ -165,6 +183,53 @@ mod tests {
             params * 4 < 10_000_000,
             "{params} parameters exceed 10 MB in f32"
         );
+    }
+
+    #[test]
+    fn the_output_is_odd_in_the_difference_channels() {
+        let device = cpu_device();
+        device.seed(4);
+        let net = PoseNet::new(&device);
+        let x = Tensor::<4>::random(
+            [2, INPUT_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH],
+            Distribution::Normal(0.0, 1.0),
+            &device,
+        );
+        let half = INPUT_CHANNELS / 2;
+        let flipped = Tensor::cat(
+            vec![
+                x.clone().narrow(1, 0, half).neg(),
+                x.clone().narrow(1, half, half),
+            ],
+            1,
+        );
+        let a = net
+            .forward(x.clone())
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let b = net
+            .forward(flipped)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert!(
+            a.iter().zip(&b).all(|(p, q)| (p + q).abs() < 1e-4),
+            "{a:?} {b:?}"
+        );
+        let zero_diff = Tensor::cat(
+            vec![
+                x.clone().narrow(1, 0, half).zeros_like(),
+                x.narrow(1, half, half),
+            ],
+            1,
+        );
+        let z = net
+            .forward(zero_diff)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert!(z.iter().all(|v| v.abs() < 1e-6), "{z:?}");
     }
 
     #[test]

@@ -1,13 +1,17 @@
 //! `mpcvs train pose-regression`: render pairs from the training scenes, train
-//! the pose CNN within a wall-time budget, and write `model.bpk`, `loss.png`
-//! and `metrics.json`.
+//! the pose CNN within a budget of process CPU time (rendering included), and
+//! write `model.bpk`, `loss.png` and `metrics.json`.
+//!
+//! The budget counts CPU seconds, not wall seconds, so that it measures the
+//! training compute on a shared machine honestly: on an idle 2-core machine
+//! the wall time is about half the CPU time; under load it is longer.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::{Args, ValueEnum};
 use mpcvs_agents::posenet::data::{RenderPlan, render_clusters, training_scene_names};
-use mpcvs_agents::posenet::train::{CurvePoint, TrainConfig, TrainReport, train};
+use mpcvs_agents::posenet::train::{BudgetClock, CurvePoint, TrainConfig, TrainReport, train};
 use mpcvs_agents::posenet::{INPUT_HEIGHT, INPUT_WIDTH, ROTATION_SCALE_RAD, TRANSLATION_SCALE_M};
 use mpcvs_env::Intrinsics;
 use mpcvs_env::camera::DEFAULT_HFOV_DEG;
@@ -16,11 +20,11 @@ use serde::Serialize;
 use super::run::parse_size;
 use crate::error::CliError;
 
-/// Views per cluster: the goal, the episode's initial pose and 10 more.
-const VIEWS_PER_CLUSTER: usize = 12;
-/// Seconds of the budget kept for the final evaluation and writing files.
-const FINAL_RESERVE_S: f64 = 30.0;
-/// Wall-time cap of the whole command, minutes (the project's budget).
+/// Views per cluster: the goal, the episode's initial pose and 14 more.
+const VIEWS_PER_CLUSTER: usize = 16;
+/// CPU seconds of the budget kept for the final evaluation and writing files.
+const FINAL_RESERVE_S: f64 = 45.0;
+/// CPU-time cap of the whole command, minutes (the project's budget).
 const MAX_MINUTES: f64 = 30.0;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -36,20 +40,22 @@ pub struct TrainArgs {
     /// Output directory.
     #[arg(long, default_value = "assets/pose-regression")]
     out: PathBuf,
-    /// Total wall-time budget (rendering + training), minutes; at most 30.
-    #[arg(long, default_value_t = 20.0)]
+    /// Total budget of process CPU time (rendering + training, all threads),
+    /// minutes; at most 30.
+    #[arg(long, default_value_t = 30.0)]
     minutes: f64,
     /// Training pairs to render: off-goal views, each paired with its cluster's
     /// goal (training also pairs any two views of a cluster).
-    #[arg(long, default_value_t = 2400)]
+    #[arg(long, default_value_t = 6000)]
     pairs: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// The last N training scenes are held out for validation.
     #[arg(long, default_value_t = 4)]
     val_scenes: usize,
-    /// Render size before area-resampling to the network input.
-    #[arg(long, value_parser = parse_size, default_value = "256x192")]
+    /// Render size before area-resampling to the network input (the
+    /// renderer's mipmaps already filter textures at the input size).
+    #[arg(long, value_parser = parse_size, default_value = "128x96")]
     render_size: (u32, u32),
     #[arg(long, default_value_t = 16)]
     batch: usize,
@@ -73,9 +79,14 @@ struct Metrics<'a> {
     validation_clusters: usize,
     validation_pairs: usize,
     render_size: String,
-    render_seconds: f64,
-    train_seconds: f64,
+    /// CPU seconds (all threads) of rendering, of the training loop, of the command.
+    render_cpu_seconds: f64,
+    train_cpu_seconds: f64,
+    cpu_seconds: f64,
+    render_wall_seconds: f64,
+    train_wall_seconds: f64,
     wall_seconds: f64,
+    budget: &'static str,
     config: &'a TrainConfig,
     train_loss: f64,
     val_loss: f64,
@@ -94,6 +105,10 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         )));
     }
     let start = Instant::now();
+    let clock = BudgetClock::start();
+    if !clock.is_cpu() {
+        println!("process CPU time unreadable: the budget counts wall time instead");
+    }
     let names = training_scene_names();
     if args.val_scenes == 0 || args.val_scenes >= names.len() {
         return Err(CliError::Usage(format!(
@@ -129,9 +144,10 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     };
     let val_data = render_clusters(val_names, &val_plan, &mut log)
         .map_err(|e| CliError::Usage(e.to_string()))?;
-    let render_seconds = start.elapsed().as_secs_f64();
+    let render_seconds = clock.elapsed();
+    let render_wall_seconds = start.elapsed().as_secs_f64();
     println!(
-        "rendered {} training views ({} clusters) and {} validation views in {render_seconds:.0} s",
+        "rendered {} training views ({} clusters) and {} validation views in {render_seconds:.0} s CPU, {render_wall_seconds:.0} s wall",
         train_data.view_count(),
         train_data.clusters.len(),
         val_data.view_count()
@@ -139,7 +155,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     let budget_s = args.minutes * 60.0 - render_seconds - FINAL_RESERVE_S;
     if budget_s <= 0.0 {
         return Err(CliError::Usage(format!(
-            "rendering took {render_seconds:.0} s of the {:.0} s budget; lower --pairs or raise --minutes",
+            "rendering took {render_seconds:.0} s of the {:.0} s CPU budget; lower --pairs or raise --minutes",
             args.minutes * 60.0
         )));
     }
@@ -160,10 +176,13 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     let png = args.out.join("loss.png");
     write_loss_png(&png, &report.curve)?;
     let wall_seconds = start.elapsed().as_secs_f64();
+    let cpu_seconds = clock.elapsed();
     let metrics = Metrics {
-        model: "PoseNet: 5 strided conv+GroupNorm+ReLU (16-32-64-96-128), fc 1536-256-6",
+        model: "PoseNet: f(d, m) = h(d, m) - h(-d, m), h = 5 strided conv+GroupNorm+ReLU \
+                (16-32-64-96-128), fc 1536-256-6; output the twist log(current_from_goal)",
         input: format!(
-            "current and goal RGB area-resampled to {INPUT_WIDTH}x{INPUT_HEIGHT}, stacked (6 channels)"
+            "current and goal RGB area-resampled to {INPUT_WIDTH}x{INPUT_HEIGHT}, normalised \
+             together; channels: difference goal - current (3), mean (3)"
         ),
         translation_scale_m: TRANSLATION_SCALE_M,
         rotation_scale_rad: ROTATION_SCALE_RAD,
@@ -177,17 +196,25 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         validation_clusters: val_data.clusters.len(),
         validation_pairs: report.validation.pairs,
         render_size: format!("{}x{}", render_k.width, render_k.height),
-        render_seconds,
-        train_seconds: report.train_seconds,
+        render_cpu_seconds: render_seconds,
+        train_cpu_seconds: report.train_seconds,
+        cpu_seconds,
+        render_wall_seconds,
+        train_wall_seconds: report.train_wall_seconds,
         wall_seconds,
+        budget: if clock.is_cpu() {
+            "process CPU time, all threads (from /proc/self/stat)"
+        } else {
+            "wall time (CPU time unreadable)"
+        },
         config: &config,
         train_loss: report.final_train_loss,
         val_loss: report.validation.loss,
         val_translation_error_m: report.validation.mean_translation_error_m,
         val_rotation_error_deg: report.validation.mean_rotation_error_deg,
         report: &report,
-        loss_png: "x: wall time of the training loop (ticks every minute); y: log10 of the normalised MSE \
-                   (grid per decade, labelled 1e-k); blue: training loss (EMA), orange: validation loss",
+        loss_png: "x: CPU time of the training loop (ticks every minute); y: log10 of the scale-aware \
+                   loss (grid per decade, labelled 1e-k); blue: training loss (EMA), orange: validation loss",
     };
     let json =
         serde_json::to_string_pretty(&metrics).map_err(|e| CliError::Usage(e.to_string()))?;
@@ -203,8 +230,22 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         report.validation_near_goal.mean_translation_error_m,
         report.validation_near_goal.mean_rotation_error_deg,
     );
+    for b in &report.validation_by_magnitude {
+        println!(
+            "  val {:.2}-{:.2} m: {:4} pairs, true {:.3} m {:5.2} deg, error {:.3} m {:5.2} deg (median relative {:.2} / {:.2})",
+            b.min_translation_m,
+            b.max_translation_m,
+            b.errors.pairs,
+            b.errors.mean_true_translation_m,
+            b.errors.mean_true_rotation_deg,
+            b.errors.mean_translation_error_m,
+            b.errors.mean_rotation_error_deg,
+            b.errors.median_relative_translation_error,
+            b.errors.median_relative_rotation_error,
+        );
+    }
     println!(
-        "wrote {}, {}, {} in {wall_seconds:.0} s",
+        "wrote {}, {}, {} in {cpu_seconds:.0} s CPU, {wall_seconds:.0} s wall",
         weights.display(),
         png.display(),
         mpath.display()
