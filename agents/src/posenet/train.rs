@@ -521,13 +521,18 @@ pub fn train(
         .collect();
     let near_errors = evaluate(&inference, validation, &near, &plain)?;
     let by_magnitude = evaluate_by_magnitude(&inference, validation, &val_pairs_all, &plain)?;
-    // As many training goal pairs as validation pairs, evenly spread.
+    // About as many training goal pairs as validation pairs. Thinned by a
+    // hash of the index, not a stride: a stride equal to the views per
+    // cluster would pick the same view (the far initial pose) of every cluster.
     let train_goal_pairs = train.goal_pairs();
-    let train_stride = (train_goal_pairs.len() / val_pairs_all.len().max(1)).max(1);
+    let train_stride = (train_goal_pairs.len() / val_pairs_all.len().max(1)).max(1) as u64;
     let train_sample: Vec<Pair> = train_goal_pairs
         .iter()
-        .step_by(train_stride)
-        .copied()
+        .enumerate()
+        .filter(|(i, _)| {
+            ((*i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 33).is_multiple_of(train_stride)
+        })
+        .map(|(_, p)| *p)
         .collect();
     let train_by_magnitude = evaluate_by_magnitude(&inference, train, &train_sample, &plain)?;
     let report = TrainReport {
