@@ -13,6 +13,7 @@ pub mod mpc;
 pub mod nn;
 pub mod percept;
 pub mod perception;
+pub mod posenet;
 
 pub use agent::{Agent, AgentEntry, REGISTRY, agent_names, build_agent};
 pub use error::AgentError;

@@ -6,6 +6,7 @@ mod render;
 pub mod reproduce;
 pub mod run;
 mod scenes;
+mod train;
 mod tune;
 
 use clap::{Parser, Subcommand};
@@ -45,6 +46,8 @@ enum Command {
     Tune(tune::TuneArgs),
     /// List the registered agents.
     Agents,
+    /// Train a learned component (pose-regression): weights, loss.png, metrics.json.
+    Train(train::TrainArgs),
 }
 
 pub fn run(cli: Cli) -> Result<(), CliError> {
@@ -54,6 +57,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Flow(a) => render::run_flow(&a),
         Command::Episode(a) => render::run_episode(&a),
         Command::Run(a) => run::run(&a),
+        Command::Train(a) => train::run(&a),
         Command::Reproduce(a) => reproduce::run(&a),
         Command::FlowBench(a) => flow_bench::run(&a),
         Command::Tune(a) => tune::run(&a),
