@@ -3,6 +3,8 @@
 //! loss `|dt * sum_k L v_k - F(I_t, I*)|^2` (the exact 6x6 quadratic form),
 //! warm-starting weights and optimiser state, then execute one velocity.
 
+use std::borrow::Cow;
+
 use nalgebra::Vector6;
 use serde::{Deserialize, Serialize};
 
@@ -33,6 +35,16 @@ pub enum LossMetric {
     /// shift looks like a pan on a far wall), where gradient descent stalls
     /// centimetres from the goal; this metric has no weak direction.
     Twist,
+}
+
+impl LossMetric {
+    /// The quadratic form to minimise under this metric (borrowed for `Flow`).
+    pub fn form(self, flow_form: &FlowQuadraticForm) -> Cow<'_, FlowQuadraticForm> {
+        match self {
+            LossMetric::Flow => Cow::Borrowed(flow_form),
+            LossMetric::Twist => Cow::Owned(flow_form.in_twist_metric()),
+        }
+    }
 }
 
 /// Settings of the MPC optimisation.
@@ -182,14 +194,8 @@ impl<N: ControlNetwork> MpcOptimizer<N> {
             LossScaling::Mean => form.pixel_count.max(1) as f64,
             LossScaling::Sum => 1.0,
         };
-        let twist_form;
-        let form = match config.loss_metric {
-            LossMetric::Flow => form,
-            LossMetric::Twist => {
-                twist_form = form.in_twist_metric();
-                &twist_form
-            }
-        };
+        let form = config.loss_metric.form(form);
+        let form = form.as_ref();
         let scale = config.velocity_scale;
         // The smoothness term in the main loss's units (curvature per s^2).
         let smooth_w = config.smoothness * form.h.trace() / 6.0 / norm * dt_s * dt_s;

@@ -115,14 +115,8 @@ impl CemMpc {
     pub fn optimise(&mut self, form: &FlowQuadraticForm, dt_s: f64) -> Vec<[f64; 6]> {
         let c = &self.config;
         let t = c.horizon;
-        let twist_form;
-        let form = match c.loss_metric {
-            LossMetric::Flow => form,
-            LossMetric::Twist => {
-                twist_form = form.in_twist_metric();
-                &twist_form
-            }
-        };
+        let form = c.loss_metric.form(form);
+        let form = form.as_ref();
         let mut mean = if c.warm_start {
             let mut m = self.mean[1.min(t - 1)..].to_vec();
             m.resize(t, [0.0; 6]);
