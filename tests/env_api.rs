@@ -75,12 +75,18 @@ fn non_finite_command_is_an_error_and_changes_nothing() {
 #[test]
 fn limits_saturate_and_are_reported() {
     let mut env = make_env(small_config());
-    env.reset(0);
+    let (obs, _) = env.reset(0);
+    assert_eq!(
+        obs.executed, None,
+        "nothing was executed before the first step"
+    );
     let s = env
         .step(&Twist::from_array([5.0, 0.0, 0.0, 0.0, 0.0, -3.0]))
         .unwrap();
     assert!(s.info.saturated);
     assert_eq!(s.info.limited.to_array(), [1.0, 0.0, 0.0, 0.0, 0.0, -1.0]);
+    // The agent is told the motion the actuator made, not what it asked for.
+    assert_eq!(s.observation.executed, Some(s.info.limited));
     let moved = s.info.displacement_m;
     assert!(
         (moved - 1.0 / 240.0).abs() < 1e-4,

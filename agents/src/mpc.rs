@@ -304,7 +304,7 @@ impl<N: ControlNetwork> MpcAgent<N> {
 
     /// One MPC step.
     pub fn act(&mut self, obs: &mpcvs_env::Observation) -> Result<mpcvs_env::Twist, AgentError> {
-        let p = self.perception.perceive(obs, self.last_command.as_ref())?;
+        let p = self.perception.perceive(obs)?;
         let scale = self.config.velocity_scale;
         let previous: Velocity = match &self.last_command {
             Some(t) => {

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::AgentError;
 use crate::depth::{DepthConfig, DepthEstimate, DepthKind, flow_depth, heuristic_depth};
 use crate::interaction::FlowQuadraticForm;
-use crate::perception::{DisConfig, DisFlow, FlowEstimator};
+use crate::perception::{DisConfig, DisFlow, FlowEstimator, fuse_by_residual, grey_image};
 
 /// Which flow an agent servoes on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -33,6 +33,10 @@ impl FlowKind {
     }
 }
 
+/// Default of [`PerceptionConfig::reanchor_every_steps`]: a cold call costs
+/// about ten warm ones, so this roughly doubles the mean flow time per step.
+pub const DEFAULT_REANCHOR_EVERY_STEPS: usize = 10;
+
 /// Perception settings shared by the flow-based agents.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -43,6 +47,10 @@ pub struct PerceptionConfig {
     pub dis: DisConfig,
     /// Warm-start `dis` from the previous estimate moved by the executed motion.
     pub warm_start: bool,
+    /// Every this many steps a warm-started `dis` also runs cold and keeps,
+    /// per pixel, whichever estimate explains the images better; 0 never.
+    /// Re-anchoring stops a warm-started loop settling on its own error.
+    pub reanchor_every_steps: usize,
 }
 
 impl Default for PerceptionConfig {
@@ -52,6 +60,7 @@ impl Default for PerceptionConfig {
             depth: DepthConfig::default(),
             dis: DisConfig::default(),
             warm_start: true,
+            reanchor_every_steps: DEFAULT_REANCHOR_EVERY_STEPS,
         }
     }
 }
@@ -112,13 +121,10 @@ impl Perception {
         self.previous_depth = None;
     }
 
-    /// Perceive `observation`; `executed` is the twist commanded since the
-    /// previous observation (None on the first step).
-    pub fn perceive(
-        &mut self,
-        obs: &Observation,
-        executed: Option<&Twist>,
-    ) -> Result<Percept, AgentError> {
+    /// Perceive `obs`. The motion since the previous observation is the
+    /// executed (actuator-limited) twist the observation reports.
+    pub fn perceive(&mut self, obs: &Observation) -> Result<Percept, AgentError> {
+        let executed = obs.executed.as_ref();
         let k = obs.intrinsics;
         let depth = self.depth(obs, executed, &k)?;
         let flow_to_goal = match self.config.flow {
@@ -129,13 +135,25 @@ impl Perception {
                 // F(I_t, I*) ~ F(I_t, I_{t-1}) + F(I_{t-1}, I*): the previous
                 // estimate moved by the motion the model predicts.
                 let warm = match (&self.previous, executed, self.config.warm_start) {
-                    (Some(prev), Some(v), true) => Some(add_flows(
-                        &prev.flow_to_goal,
+                    (Some(prev), Some(v), true) => Some(compose_flows(
                         &predicted_flow(&depth, v, -obs.dt_s, &k),
+                        &prev.flow_to_goal,
                     )),
                     _ => None,
                 };
-                self.estimate(&obs.rgb, &obs.goal_rgb, warm.as_ref())?
+                let estimate = self.estimate(&obs.rgb, &obs.goal_rgb, warm.as_ref())?;
+                let every = self.config.reanchor_every_steps;
+                if warm.is_some() && every > 0 && obs.step.is_multiple_of(every) {
+                    let cold = self.estimate(&obs.rgb, &obs.goal_rgb, None)?;
+                    let grey = |img| {
+                        grey_image(img).map_err(|e| AgentError::Input(format!("flow fusion: {e}")))
+                    };
+                    fuse_by_residual(&grey(&obs.rgb)?, &grey(&obs.goal_rgb)?, &[&estimate, &cold])
+                        .map_err(|e| AgentError::Input(format!("flow fusion: {e}")))?
+                        .flow
+                } else {
+                    estimate
+                }
             }
         };
         let form = FlowQuadraticForm::from_flow(
@@ -280,22 +298,42 @@ pub fn predicted_flow(
     }
 }
 
-/// `a + b` per pixel, valid where both are.
-fn add_flows(a: &FlowField, b: &FlowField) -> FlowField {
-    FlowField {
-        width: a.width,
-        height: a.height,
-        flow_px: a
-            .flow_px
-            .iter()
-            .zip(b.flow_px.iter())
-            .map(|(p, q)| [p[0] + q[0], p[1] + q[1]])
-            .collect(),
-        valid: a
-            .valid
-            .iter()
-            .zip(b.valid.iter())
-            .map(|(p, q)| *p && *q)
-            .collect(),
+/// `F(I_t, I*)` from `F(I_t, I_{t-1})` (`step`) and `F(I_{t-1}, I*)`
+/// (`previous`): `step(x) + previous(x + step(x))`, bilinear. Valid where
+/// `step` is and all four taps of `previous` are. Sampling `previous` at the
+/// moved pixel matters: the flow to a far goal varies by a fraction of a
+/// pixel per pixel, and by far more at depth edges.
+fn compose_flows(step: &FlowField, previous: &FlowField) -> FlowField {
+    let (w, h) = (step.width as usize, step.height as usize);
+    let mut out = step.clone();
+    for (i, (f, valid)) in out.flow_px.iter_mut().zip(out.valid.iter_mut()).enumerate() {
+        if !*valid {
+            continue;
+        }
+        let (sx, sy) = ((i % w) as f32 + f[0], (i / w) as f32 + f[1]);
+        let (x0, y0) = (sx.floor(), sy.floor());
+        if !(x0 >= 0.0 && y0 >= 0.0 && (x0 as usize) + 1 < w && (y0 as usize) + 1 < h) {
+            *valid = false;
+            continue;
+        }
+        let (ax, ay) = (sx - x0, sy - y0);
+        let j = y0 as usize * w + x0 as usize;
+        let taps = [
+            (j, (1.0 - ax) * (1.0 - ay)),
+            (j + 1, ax * (1.0 - ay)),
+            (j + w, (1.0 - ax) * ay),
+            (j + w + 1, ax * ay),
+        ];
+        if taps.iter().any(|&(t, _)| !previous.valid[t]) {
+            *valid = false;
+            continue;
+        }
+        for c in 0..2 {
+            f[c] += taps
+                .iter()
+                .map(|&(t, weight)| weight * previous.flow_px[t][c])
+                .sum::<f32>();
+        }
     }
+    out
 }

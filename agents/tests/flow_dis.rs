@@ -178,3 +178,36 @@ fn bit_identical_across_thread_counts() {
             .collect::<Vec<_>>()
     );
 }
+
+/// Warm-starting from its own last estimate, as a servo loop does every step,
+/// must not drift: DIS is no fixed point (densification blurs flow edges a
+/// little each call), which once made a loop's estimate decay from 5 to 40 px
+/// in 100 steps. A wide-baseline room pair, the hard case.
+#[test]
+fn repeated_warm_starts_do_not_drift() {
+    use mpcvs_env::episodes::builtin_episode;
+    use mpcvs_env::{Renderer, exact_flow};
+
+    let k = k();
+    let ep = builtin_episode("train-bedroom-03", 0, &k).unwrap();
+    let r = Renderer::new(&ep.scene).unwrap();
+    let pb = ep.episode.poses.world_from_goal;
+    // Halfway to the goal: a pair the cold estimate gets mostly right.
+    let pa = ep.episode.poses.world_from_initial.lerp_slerp(&pb, 0.5);
+    let (fa, fb) = (r.render(&pa, &k), r.render(&pb, &k));
+    let truth = exact_flow(&fa.depth, &pa, &fb.depth, &pb, &k).unwrap();
+    let mut dis = DisFlow::new(DisConfig::default()).unwrap();
+    let cold = dis.estimate(&fa.rgb, &fb.rgb, None).unwrap().flow;
+    let e_cold = flow_error(&cold, &truth).unwrap();
+    let mut est = cold;
+    for _ in 0..6 {
+        est = dis.estimate(&fa.rgb, &fb.rgb, Some(&est)).unwrap().flow;
+    }
+    let e = flow_error(&est, &truth).unwrap();
+    assert!(
+        // Measured 1.86 -> 2.10 px (before fusion: 2.42 px, coverage -1%).
+        e.mean_epe_masked_px <= e_cold.mean_epe_masked_px * 1.15,
+        "drifted: {e_cold:?} -> {e:?}"
+    );
+    assert!(e.coverage >= e_cold.coverage - 0.02, "{e_cold:?} -> {e:?}");
+}

@@ -126,6 +126,11 @@ pub struct Observation {
     pub dt_s: f64,
     /// Steps taken so far in this episode.
     pub step: usize,
+    /// The previous command as the actuator executed it: clamped to the
+    /// limits, without the actuation noise (which a robot cannot know). None
+    /// right after reset. Flow depth and warm starts need this, not the raw
+    /// command: a saturated command overstates the motion.
+    pub executed: Option<Twist>,
     pub privileged: Privileged,
 }
 
@@ -244,7 +249,7 @@ impl Env {
         self.rng = StdRng::seed_from_u64(seed);
         self.step = 0;
         self.done = false;
-        let (observation, photometric) = self.observe();
+        let (observation, photometric) = self.observe(None);
         let pose = self.body.pose();
         let (t_error_m, r_error_deg) = pose_error(&pose, &self.poses.world_from_goal);
         let info = Info {
@@ -291,7 +296,7 @@ impl Env {
         let before = self.body.pose();
         let outcome = self.body.step(&applied, self.config.dt_s)?;
         self.step += 1;
-        let (observation, photometric) = self.observe();
+        let (observation, photometric) = self.observe(Some(limited));
         let pose = outcome.world_from_camera;
         let (t_error_m, r_error_deg) = pose_error(&pose, &self.poses.world_from_goal);
         let terminated = photometric < self.config.convergence_threshold;
@@ -328,7 +333,7 @@ impl Env {
         })
     }
 
-    fn observe(&self) -> (Observation, f64) {
+    fn observe(&self, executed: Option<Twist>) -> (Observation, f64) {
         let pose = self.body.pose();
         let k = &self.config.intrinsics;
         let frame = self.renderer.render(&pose, k);
@@ -353,6 +358,7 @@ impl Env {
                 intrinsics: *k,
                 dt_s: self.config.dt_s,
                 step: self.step,
+                executed,
                 privileged: Privileged {
                     depth: frame.depth,
                     goal_depth: Arc::clone(&self.goal_depth),

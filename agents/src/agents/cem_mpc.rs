@@ -71,7 +71,6 @@ pub struct CemMpc {
     perception: Perception,
     rng: StdRng,
     mean: Vec<[f64; 6]>,
-    last_command: Option<Twist>,
 }
 
 impl CemMpc {
@@ -107,7 +106,6 @@ impl CemMpc {
             perception,
             rng: StdRng::seed_from_u64(0),
             mean: vec![[0.0; 6]; horizon],
-            last_command: None,
         })
     }
 
@@ -171,11 +169,10 @@ impl Agent for CemMpc {
         self.perception.reset();
         self.rng = StdRng::seed_from_u64(seed);
         self.mean = vec![[0.0; 6]; self.config.horizon];
-        self.last_command = None;
     }
 
     fn act(&mut self, obs: &Observation) -> Result<Twist, AgentError> {
-        let p = self.perception.perceive(obs, self.last_command.as_ref())?;
+        let p = self.perception.perceive(obs)?;
         let mean = self.optimise(&p.form, obs.dt_s);
         let first = mean.first().copied().unwrap_or([0.0; 6]);
         let scale = self.config.velocity_scale;
@@ -183,7 +180,6 @@ impl Agent for CemMpc {
             Twist::from_array(std::array::from_fn(|a| first[a] * scale[a])),
             NAME,
         )?;
-        self.last_command = Some(t);
         Ok(t)
     }
 

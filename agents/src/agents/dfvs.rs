@@ -42,7 +42,6 @@ impl Default for DfvsConfig {
 pub struct Dfvs {
     config: DfvsConfig,
     perception: Perception,
-    last_command: Option<Twist>,
 }
 
 impl Dfvs {
@@ -60,11 +59,7 @@ impl Dfvs {
             });
         }
         let perception = Perception::new(config.perception.clone())?;
-        Ok(Dfvs {
-            config,
-            perception,
-            last_command: None,
-        })
+        Ok(Dfvs { config, perception })
     }
 }
 
@@ -90,18 +85,16 @@ impl Agent for Dfvs {
 
     fn reset(&mut self, _seed: u64) {
         self.perception.reset();
-        self.last_command = None;
     }
 
     fn act(&mut self, obs: &Observation) -> Result<Twist, AgentError> {
-        let p = self.perception.perceive(obs, self.last_command.as_ref())?;
+        let p = self.perception.perceive(obs)?;
         let s = damped_solve(&p.form.h, &p.form.g, self.config.mu)?;
         let v = s * self.config.lambda_per_s;
         let t = finite_command(
             Twist::from_array([v[0], v[1], v[2], v[3], v[4], v[5]]),
             NAME,
         )?;
-        self.last_command = Some(t);
         Ok(t)
     }
 

@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use super::densify::{self, DensifyParams};
 use super::features::{self, FeatureParams};
+use super::fuse::{fuse_by_residual, grey_image};
 use super::pyramid::{
     FlowImage, GreyImage, Level, Pyramid, ROWS_PER_CHUNK, Tap, fast_floor, upsample_flow,
 };
@@ -371,7 +372,7 @@ impl DisFlow {
         b: &RgbImage,
     ) -> Result<Vec<MatchPair>, PerceptionError> {
         check_inputs(a, b, None)?;
-        let (ga, gb) = (grey_of(a)?, grey_of(b)?);
+        let (ga, gb) = (grey_image(a)?, grey_image(b)?);
         let cfg = &self.config;
         let (pa, pb) = (
             Pyramid::build(&ga, 1, cfg.min_level_side_px),
@@ -390,21 +391,6 @@ impl DisFlow {
     pub fn last_stats(&self) -> &DisStats {
         &self.stats
     }
-}
-
-fn grey_of(img: &RgbImage) -> Result<GreyImage, PerceptionError> {
-    let expected = 3 * img.width as usize * img.height as usize;
-    if img.rgb.len() != expected {
-        return Err(PerceptionError::BadBuffer {
-            len: img.rgb.len(),
-            expected,
-        });
-    }
-    Ok(GreyImage {
-        width: img.width as usize,
-        height: img.height as usize,
-        data: img.grey(),
-    })
 }
 
 fn check_inputs(
@@ -1087,6 +1073,22 @@ fn validity(a: &Level, b: &Level, flow: &FlowImage, cfg: &DisConfig) -> GreyImag
     }
 }
 
+/// A level flow image as a (all-valid) flow field, for [`fuse_by_residual`].
+fn field_of(flow: &FlowImage) -> FlowField {
+    FlowField {
+        width: flow.width() as u32,
+        height: flow.height() as u32,
+        flow_px: flow
+            .u
+            .data
+            .iter()
+            .zip(&flow.v.data)
+            .map(|(&u, &v)| [u, v])
+            .collect(),
+        valid: vec![true; flow.u.data.len()],
+    }
+}
+
 /// Full-resolution validity and confidence: the level's photometric
 /// confidence (bilinear), zeroed where the full-resolution target leaves image b.
 fn expand_validity(
@@ -1130,7 +1132,7 @@ impl FlowEstimator for DisFlow {
         check_inputs(a, b, warm_start)?;
         let cfg = &self.config;
         let t = Instant::now();
-        let (ga, gb) = (grey_of(a)?, grey_of(b)?);
+        let (ga, gb) = (grey_image(a)?, grey_image(b)?);
         // A warm call never looks above its start level.
         let levels = match warm_start {
             Some(_) => cfg.pyramid_levels.min(cfg.warm_start_level + 1),
@@ -1168,11 +1170,14 @@ impl FlowEstimator for DisFlow {
         };
         let t = Instant::now();
         let mut seed = None;
+        let mut warm_prior = None;
         let (start, mut flow) = match warm_start {
             Some(warm) => {
                 let l = cfg.warm_start_level.min(coarsest);
                 stats.warm = true;
-                (l, warm_to_level(warm, l))
+                let prior = warm_to_level(warm, l);
+                warm_prior = Some(prior.clone());
+                (l, prior)
             }
             None => {
                 let l = cfg.feature_start_level.min(coarsest);
@@ -1265,12 +1270,65 @@ impl FlowEstimator for DisFlow {
             }
         }
         let t = Instant::now();
-        let conf_level = validity(&pa.levels[finest], &pb.levels[finest], &flow, cfg);
-        for l in (0..finest).rev() {
-            let lvl = &pa.levels[l].image;
-            flow = upsample_flow(&flow, lvl.width, lvl.height);
-        }
-        let (valid, confidence) = expand_validity(&conf_level, finest, &flow, cfg);
+        let upsample_to_full = |mut f: FlowImage| {
+            for l in (0..finest).rev() {
+                let lvl = &pa.levels[l].image;
+                f = upsample_flow(&f, lvl.width, lvl.height);
+            }
+            f
+        };
+        let (flow, valid, confidence) = match (warm_start, warm_prior) {
+            // Only the update goes through the coarse level: the warm start
+            // keeps its full-resolution detail. Upsampling the whole field
+            // instead blurs it a little on every call, and a servo loop that
+            // warm-starts each step from the last estimate drifts away.
+            (Some(warm), Some(prior)) if finest == start => {
+                // DIS is no fixed point: per pixel of the level, keep the
+                // prior wherever it explains the images at least as well as
+                // the refinement (fuse.rs), so a call cannot undo what the
+                // images already decided.
+                let (la, lb) = (&pa.levels[finest].image, &pb.levels[finest].image);
+                let fused = fuse_by_residual(la, lb, &[&field_of(&prior), &field_of(&flow)])?;
+                let sigma = cfg.residual_threshold_grey.max(f32::EPSILON);
+                let conf = GreyImage {
+                    width: la.width,
+                    height: la.height,
+                    data: fused
+                        .mean_residual_grey
+                        .iter()
+                        .map(|r| 1.0 / (1.0 + (r / sigma).powi(2)))
+                        .collect(),
+                };
+                let mut delta = FlowImage::zeros(la.width, la.height);
+                for (i, f) in fused.flow.flow_px.iter().enumerate() {
+                    delta.u.data[i] = f[0] - prior.u.data[i];
+                    delta.v.data[i] = f[1] - prior.v.data[i];
+                }
+                let mut out = upsample_to_full(delta);
+                let (w, scale) = (a.width as usize, (1u32 << finest) as f32);
+                for (i, (&ok, f)) in warm.valid.iter().zip(&warm.flow_px).enumerate() {
+                    // Holes of the warm start take the level's prior there
+                    // (its normalised-convolution fill), upsampled.
+                    let base = if ok {
+                        *f
+                    } else {
+                        let x = ((i % w) as f32 + 0.5) / scale - 0.5;
+                        let y = ((i / w) as f32 + 0.5) / scale - 0.5;
+                        [scale * prior.u.sample(x, y), scale * prior.v.sample(x, y)]
+                    };
+                    out.u.data[i] += base[0];
+                    out.v.data[i] += base[1];
+                }
+                let (valid, confidence) = expand_validity(&conf, finest, &out, cfg);
+                (out, valid, confidence)
+            }
+            _ => {
+                let conf = validity(&pa.levels[finest], &pb.levels[finest], &flow, cfg);
+                let flow = upsample_to_full(flow);
+                let (valid, confidence) = expand_validity(&conf, finest, &flow, cfg);
+                (flow, valid, confidence)
+            }
+        };
         stats.validity_ms = ms_since(t);
         let flow_px = flow
             .u

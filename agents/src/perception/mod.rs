@@ -11,6 +11,7 @@ mod densify;
 mod dis;
 pub mod eval;
 mod features;
+pub mod fuse;
 pub mod pyramid;
 mod search;
 pub mod synthetic;
@@ -18,6 +19,7 @@ mod variational;
 
 pub use dis::{DisConfig, DisFlow, DisStats};
 pub use eval::{FlowErrorStats, flow_error};
+pub use fuse::{FusedFlow, fuse_by_residual, grey_image};
 pub use mpcvs_env::FlowField;
 
 use mpcvs_env::RgbImage;
@@ -64,6 +66,9 @@ pub enum PerceptionError {
     /// A warm start with a NaN or infinite value at a valid pixel.
     #[error("warm start has a non-finite value at pixel {index}")]
     NonFiniteWarmStart { index: usize },
+    /// Fusion was asked to choose among no hypotheses.
+    #[error("no flow hypothesis to fuse")]
+    NoHypothesis,
     /// A configuration value out of its range.
     #[error("invalid configuration `{field}`: {message}")]
     Config { field: String, message: String },
