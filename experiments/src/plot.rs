@@ -45,6 +45,9 @@ pub struct Chart {
     pub log_y: bool,
     /// Same units per pixel on both axes (for trajectories).
     pub equal_aspect: bool,
+    /// A fixed y range instead of the data's (e.g. 0..1 for rates, which
+    /// would otherwise be drawn on an arbitrary unit range when constant).
+    pub y_range: Option<(f64, f64)>,
     pub series: Vec<Series>,
     pub width_px: u32,
     pub height_px: u32,
@@ -58,6 +61,7 @@ impl Chart {
             y_label: y_label.into(),
             log_y: false,
             equal_aspect: false,
+            y_range: None,
             series: Vec::new(),
             width_px: 640,
             height_px: 420,
@@ -133,6 +137,9 @@ pub fn render(chart: &Chart) -> RgbImage {
     }
     if !x_lo.is_finite() {
         (x_lo, x_hi, y_lo, y_hi) = (0.0, 1.0, 0.0, 1.0);
+    }
+    if let Some((lo, hi)) = chart.y_range.filter(|r| r.0.is_finite() && r.1 > r.0) {
+        (y_lo, y_hi) = (ty(lo), ty(hi));
     }
     if x_hi - x_lo < 1e-12 {
         x_hi = x_lo + 1.0;

@@ -141,6 +141,7 @@ pub fn run(args: &NoiseSweepArgs) -> Result<(), CliError> {
     let bytes = w.into_inner().map_err(|e| CliError::Usage(e.to_string()))?;
     write_atomic(&args.out.join("noise.csv"), &bytes)?;
     let mut rate = Chart::new("CONVERGENCE RATE VS NOISE", "sigma", "rate");
+    rate.y_range = Some((0.0, 1.0));
     let mut iters = Chart::new("MEAN ITERATIONS VS NOISE", "sigma", "iterations");
     for (k, label) in labels.iter().enumerate() {
         let sel: Vec<&NoiseRow> = rows.iter().filter(|r| &r.agent == label).collect();
