@@ -51,6 +51,8 @@ fn default_agents() -> BTreeMap<String, AgentRun> {
     m.insert("dfvs".into(), run("dfvs", "lambda_per_s = 30.0"));
     m.insert("dfvs-paper".into(), run("dfvs", "lambda_per_s = 1.0"));
     m.insert("photovs".into(), run("photovs", ""));
+    // Loads the committed weights; never retrained by the benchmark.
+    m.insert("pose-regression".into(), run("pose-regression", ""));
     m
 }
 
