@@ -1,5 +1,6 @@
 //! Training views rendered from the built-in TRAINING scenes, grouped in
 //! clusters around a goal pose, and the (current, goal) pairs drawn from them.
+//! `mpcvs train` adds clusters of single textured planes ([`super::planes`]).
 //!
 //! # Procedure
 //! For each scene and episode index, the benchmark's own sampler
@@ -212,7 +213,7 @@ pub fn sample_offset(goal_from_initial: &Isometry3<f64>, rng: &mut StdRng) -> Is
 }
 
 /// Render a view if it is valid (clearance and coverage), resampled.
-fn render_view(
+pub(crate) fn render_view(
     renderer: &Renderer,
     clearance: &Clearance,
     world_from_camera: Isometry3<f64>,

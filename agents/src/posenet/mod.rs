@@ -21,6 +21,7 @@
 
 pub mod data;
 pub mod model;
+pub mod planes;
 pub mod train;
 
 use burn::tensor::{Device, Tensor, TensorData};

@@ -10,8 +10,13 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::{Args, ValueEnum};
+use mpcvs_agents::posenet::cpu_device;
 use mpcvs_agents::posenet::data::{RenderPlan, render_clusters, training_scene_names};
-use mpcvs_agents::posenet::train::{BudgetClock, CurvePoint, TrainConfig, TrainReport, train};
+use mpcvs_agents::posenet::planes::{PlanePlan, render_plane_clusters};
+use mpcvs_agents::posenet::train::{
+    BudgetClock, CurvePoint, MagnitudeBin, PoseErrors, TrainConfig, TrainReport, evaluate,
+    evaluate_by_magnitude, train,
+};
 use mpcvs_agents::posenet::{INPUT_HEIGHT, INPUT_WIDTH, ROTATION_SCALE_RAD, TRANSLATION_SCALE_M};
 use mpcvs_env::Intrinsics;
 use mpcvs_env::camera::DEFAULT_HFOV_DEG;
@@ -22,8 +27,10 @@ use crate::error::CliError;
 
 /// Views per cluster: the goal, the episode's initial pose and 14 more.
 const VIEWS_PER_CLUSTER: usize = 16;
+/// Goal clusters per training plane.
+const PLANE_CLUSTERS: usize = 5;
 /// CPU seconds of the budget kept for the final evaluation and writing files.
-const FINAL_RESERVE_S: f64 = 45.0;
+const FINAL_RESERVE_S: f64 = 60.0;
 /// CPU-time cap of the whole command, minutes (the project's budget).
 const MAX_MINUTES: f64 = 30.0;
 
@@ -48,6 +55,10 @@ pub struct TrainArgs {
     /// goal (training also pairs any two views of a cluster).
     #[arg(long, default_value_t = 6000)]
     pairs: usize,
+    /// Textured planes added to the training rooms (5 goal clusters each), so
+    /// that the network also learns near-planar views; 0: rooms only.
+    #[arg(long, default_value_t = 40)]
+    planes: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// The last N training scenes are held out for validation.
@@ -73,6 +84,8 @@ struct Metrics<'a> {
     train_scenes: &'a [String],
     validation_scenes: &'a [String],
     train_clusters: usize,
+    /// Of which plane clusters (see `posenet::planes`).
+    train_plane_clusters: usize,
     train_views: usize,
     train_goal_pairs: usize,
     train_pairs_available: usize,
@@ -93,6 +106,9 @@ struct Metrics<'a> {
     val_translation_error_m: f64,
     val_rotation_error_deg: f64,
     report: &'a TrainReport,
+    /// Held-out planes (other seeds): all goal pairs, and by true translation.
+    plane_validation: PoseErrors,
+    plane_validation_by_magnitude: Vec<MagnitudeBin>,
     loss_png: &'static str,
 }
 
@@ -144,6 +160,29 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     };
     let val_data = render_clusters(val_names, &val_plan, &mut log)
         .map_err(|e| CliError::Usage(e.to_string()))?;
+    let mut train_data = train_data;
+    let plane_plan = PlanePlan {
+        planes: args.planes,
+        clusters_per_plane: PLANE_CLUSTERS,
+        views_per_cluster: VIEWS_PER_CLUSTER,
+        render_intrinsics: render_k,
+        seed: args.seed,
+    };
+    let train_planes =
+        render_plane_clusters(&plane_plan, &mut log).map_err(|e| CliError::Usage(e.to_string()))?;
+    let train_plane_clusters = train_planes.clusters.len();
+    train_data.clusters.extend(train_planes.clusters);
+    // Held-out planes: other textures and goals (another seed), evaluated
+    // apart so the room validation stays comparable across runs.
+    let val_planes = render_plane_clusters(
+        &PlanePlan {
+            planes: args.planes.div_ceil(5),
+            seed: args.seed ^ 0x0000_0000_5EED_0002,
+            ..plane_plan.clone()
+        },
+        &mut log,
+    )
+    .map_err(|e| CliError::Usage(e.to_string()))?;
     let render_seconds = clock.elapsed();
     let render_wall_seconds = start.elapsed().as_secs_f64();
     println!(
@@ -168,6 +207,13 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     };
     let (model, report) = train(&train_data, &val_data, &config, &mut log)
         .map_err(|e| CliError::Usage(e.to_string()))?;
+    let plane_pairs = val_planes.goal_pairs();
+    let device = cpu_device();
+    let plane_validation = evaluate(&model, &val_planes, &plane_pairs, &device)
+        .map_err(|e| CliError::Usage(e.to_string()))?;
+    let plane_validation_by_magnitude =
+        evaluate_by_magnitude(&model, &val_planes, &plane_pairs, &device)
+            .map_err(|e| CliError::Usage(e.to_string()))?;
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
     let weights = args.out.join("model.bpk");
     model
@@ -190,6 +236,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         train_scenes: train_names,
         validation_scenes: val_names,
         train_clusters: train_data.clusters.len(),
+        train_plane_clusters,
         train_views: train_data.view_count(),
         train_goal_pairs: train_data.goal_pairs().len(),
         train_pairs_available: train_data.pair_count(),
@@ -213,6 +260,8 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         val_translation_error_m: report.validation.mean_translation_error_m,
         val_rotation_error_deg: report.validation.mean_rotation_error_deg,
         report: &report,
+        plane_validation: plane_validation.clone(),
+        plane_validation_by_magnitude: plane_validation_by_magnitude.clone(),
         loss_png: "x: CPU time of the training loop (ticks every minute); y: log10 of the scale-aware \
                    loss (grid per decade, labelled 1e-k); blue: training loss (EMA), orange: validation loss",
     };
@@ -242,6 +291,26 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
             b.errors.mean_rotation_error_deg,
             b.errors.median_relative_translation_error,
             b.errors.median_relative_rotation_error,
+        );
+    }
+    println!(
+        "plane validation: {:.3} m, {:.2} deg mean error ({} pairs; identity {:.3} m, {:.2} deg)",
+        plane_validation.mean_translation_error_m,
+        plane_validation.mean_rotation_error_deg,
+        plane_validation.pairs,
+        plane_validation.mean_true_translation_m,
+        plane_validation.mean_true_rotation_deg,
+    );
+    for b in &plane_validation_by_magnitude {
+        println!(
+            "  plane val {:.2}-{:.2} m: {:4} pairs, true {:.3} m {:5.2} deg, error {:.3} m {:5.2} deg",
+            b.min_translation_m,
+            b.max_translation_m,
+            b.errors.pairs,
+            b.errors.mean_true_translation_m,
+            b.errors.mean_true_rotation_deg,
+            b.errors.mean_translation_error_m,
+            b.errors.mean_rotation_error_deg,
         );
     }
     println!(

@@ -839,7 +839,7 @@ pub(crate) fn hsv(h: f32, s: f32, v: f32) -> Col {
 }
 
 /// HSV to an 8-bit sRGB colour.
-pub(crate) fn hsv8(h: f32, s: f32, v: f32) -> Rgb {
+pub fn hsv8(h: f32, s: f32, v: f32) -> Rgb {
     let c = hsv(h, s, v);
     [
         (c[0].clamp(0.0, 1.0) * 255.0 + 0.5) as u8,
