@@ -121,10 +121,11 @@ fn flow_and_photometric_agents_converge_on_the_easy_episode() {
 
 /// The learned agent is judged by the pose, not the photometric test: it
 /// must at least halve both errors (it loads the committed weights; the
-/// plane is no training scene).
+/// plane is no training scene, and no training plane has its texture).
 #[test]
-#[ignore = "FAILS with the committed weights (trained on rooms only): 0.1 m / 5 deg -> 1.05 m / 23 deg; \
-            on a bare painted plane the estimates are ~5x too small and partly of the wrong sign; run with --ignored"]
+#[ignore = "FAILS with the committed weights (rooms + textured planes): 0.1 m / 5 deg -> 0.086 m / 2.8 deg \
+            (rooms only: 1.05 m / 23 deg); the residual pairs x-translation with y-rotation (and y with x), \
+            which move a plane's image alike, and the photometric test stops the run there; run with --ignored"]
 fn pose_regression_halves_the_error_on_the_easy_episode() {
     let (t0, r0) = {
         let p = easy_poses();

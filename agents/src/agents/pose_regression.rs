@@ -285,7 +285,7 @@ mod tests {
     /// Acceptance: from 0.1 m and 5 deg off the goal in a held-out training
     /// scene (validation split of the training run), the committed network at
     /// least halves both the translation and the rotation error (measured:
-    /// 0.022 m, 0.36 deg). Loads the committed weights; about 5 s.
+    /// 0.023 m, 0.30 deg). Loads the committed weights; about 5 s.
     #[test]
     fn committed_weights_halve_the_error_of_an_easy_episode() {
         use mpcvs_env::episodes::builtin_episode;
