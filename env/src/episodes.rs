@@ -209,7 +209,8 @@ pub fn camera_rotation(yaw_rad: f64, pitch_rad: f64, roll_rad: f64) -> UnitQuate
     base * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll_rad)
 }
 
-fn unit_vector(rng: &mut StdRng) -> Vector3<f64> {
+/// A direction uniform on the unit sphere (rejection sampling in the cube).
+pub fn unit_vector(rng: &mut StdRng) -> Vector3<f64> {
     loop {
         let v = Vector3::new(
             rng.random_range(-1.0..1.0),

@@ -22,7 +22,7 @@
 //! views of one cluster form a training pair, so a cluster of `n` views gives
 //! `n^2` pairs for `n` renders.
 
-use mpcvs_env::episodes::{Clearance, builtin_magnitudes, sample_episode};
+use mpcvs_env::episodes::{Clearance, builtin_magnitudes, sample_episode, unit_vector};
 use mpcvs_env::se3::{exp_twist, log_isometry};
 use mpcvs_env::{Intrinsics, Renderer};
 use mpcvs_scenes::builtin::{self, Split};
@@ -177,20 +177,6 @@ pub struct RenderPlan {
     /// Intrinsics the episode sampler checks overlap at (the benchmark's).
     pub sampler_intrinsics: Intrinsics,
     pub seed: u64,
-}
-
-fn unit_vector(rng: &mut StdRng) -> Vector3<f64> {
-    loop {
-        let v = Vector3::new(
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-        );
-        let n = v.norm();
-        if n > 1e-3 && n <= 1.0 {
-            return v / n;
-        }
-    }
 }
 
 /// `lo * (hi / lo)^u`: log-uniform for uniform `u` in [0, 1].

@@ -20,7 +20,7 @@
 //! [`super::data::sample_offset`], kept if they clear and fill (see
 //! [`super::data`]).
 
-use mpcvs_env::episodes::{Clearance, camera_rotation};
+use mpcvs_env::episodes::{Clearance, camera_rotation, unit_vector};
 use mpcvs_env::{Intrinsics, Renderer};
 use mpcvs_scenes::procgen::textures::{
     Motif, PaintingStyle, ProceduralTexture, Rgb, TextureKind, hsv8,
@@ -194,20 +194,6 @@ pub fn plane_scene(rng: &mut StdRng, width_m: f64, height_m: f64) -> Scene {
 
 fn log_uniform(rng: &mut StdRng, (lo, hi): (f64, f64)) -> f64 {
     lo * (hi / lo).powf(rng.random_range(0.0..=1.0))
-}
-
-fn unit_vector(rng: &mut StdRng) -> Vector3<f64> {
-    loop {
-        let v = Vector3::new(
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-        );
-        let n = v.norm();
-        if n > 1e-3 && n <= 1.0 {
-            return v / n;
-        }
-    }
 }
 
 /// Render the plane clusters of `plan`; `progress` receives one line per plane.
