@@ -100,7 +100,7 @@ impl PairData {
             .sum()
     }
 
-    /// Draw a random training pair (see [`GOAL_ANCHOR_PROBABILITY`]).
+    /// Draw a random training pair (see `GOAL_ANCHOR_PROBABILITY`).
     pub fn sample(&self, rng: &mut StdRng) -> Option<Pair> {
         let usable: Vec<usize> = (0..self.clusters.len())
             .filter(|&i| self.clusters[i].views.len() >= 2)

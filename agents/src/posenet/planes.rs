@@ -10,7 +10,7 @@
 //!
 //! # Procedure
 //! Each plane is a quad at `x = 0` facing `-x` (world z up), about
-//! [`PLANE_SPAN_PER_DISTANCE`] times as wide as its typical viewing distance,
+//! `PLANE_SPAN_PER_DISTANCE` times as wide as its typical viewing distance,
 //! so that it fills the views but its texture's features stay view-sized,
 //! with a texture of one of the training rooms' kinds
 //! (random colours, style and seed) at a few millimetres per texel. Each
