@@ -154,24 +154,20 @@ pub fn push_pair_input(current: &[u8], goal: &[u8], out: &mut Vec<f32>) {
         .sqrt()
         .max(MIN_PIXEL_SPREAD)
         / SPREAD_UNITS;
-    for c in 0..IMAGE_CHANNELS {
-        let range = c * plane..(c + 1) * plane;
-        out.extend(
-            current[range.clone()]
-                .iter()
-                .zip(goal[range].iter())
-                .map(|(&a, &b)| DIFF_GAIN * (f32::from(b) - f32::from(a)) / spread),
-        );
-    }
-    for c in 0..IMAGE_CHANNELS {
-        let range = c * plane..(c + 1) * plane;
-        out.extend(
-            current[range.clone()]
-                .iter()
-                .zip(goal[range].iter())
-                .map(|(&a, &b)| (0.5 * (f32::from(a) + f32::from(b)) - mean[c]) / spread),
-        );
-    }
+    // Difference channels first, then mean channels.
+    let mut push = |value: &dyn Fn(usize, f32, f32) -> f32| {
+        for c in 0..IMAGE_CHANNELS {
+            let range = c * plane..(c + 1) * plane;
+            out.extend(
+                current[range.clone()]
+                    .iter()
+                    .zip(goal[range].iter())
+                    .map(|(&a, &b)| value(c, f32::from(a), f32::from(b))),
+            );
+        }
+    };
+    push(&|_, a, b| DIFF_GAIN * (b - a) / spread);
+    push(&|c, a, b| (0.5 * (a + b) - mean[c]) / spread);
 }
 
 /// A batch tensor `[n, 6, H, W]` from `n` concatenated pair inputs.

@@ -279,20 +279,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         report.validation_near_goal.mean_translation_error_m,
         report.validation_near_goal.mean_rotation_error_deg,
     );
-    for b in &report.validation_by_magnitude {
-        println!(
-            "  val {:.2}-{:.2} m: {:4} pairs, true {:.3} m {:5.2} deg, error {:.3} m {:5.2} deg (median relative {:.2} / {:.2})",
-            b.min_translation_m,
-            b.max_translation_m,
-            b.errors.pairs,
-            b.errors.mean_true_translation_m,
-            b.errors.mean_true_rotation_deg,
-            b.errors.mean_translation_error_m,
-            b.errors.mean_rotation_error_deg,
-            b.errors.median_relative_translation_error,
-            b.errors.median_relative_rotation_error,
-        );
-    }
+    print_bins("val", &report.validation_by_magnitude);
     println!(
         "plane validation: {:.3} m, {:.2} deg mean error ({} pairs; identity {:.3} m, {:.2} deg)",
         plane_validation.mean_translation_error_m,
@@ -301,18 +288,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         plane_validation.mean_true_translation_m,
         plane_validation.mean_true_rotation_deg,
     );
-    for b in &plane_validation_by_magnitude {
-        println!(
-            "  plane val {:.2}-{:.2} m: {:4} pairs, true {:.3} m {:5.2} deg, error {:.3} m {:5.2} deg",
-            b.min_translation_m,
-            b.max_translation_m,
-            b.errors.pairs,
-            b.errors.mean_true_translation_m,
-            b.errors.mean_true_rotation_deg,
-            b.errors.mean_translation_error_m,
-            b.errors.mean_rotation_error_deg,
-        );
-    }
+    print_bins("plane val", &plane_validation_by_magnitude);
     println!(
         "wrote {}, {}, {} in {cpu_seconds:.0} s CPU, {wall_seconds:.0} s wall",
         weights.display(),
@@ -470,4 +446,23 @@ fn write_loss_png(path: &Path, curve: &[CurvePoint]) -> Result<(), CliError> {
     c.img
         .save_with_format(path, image::ImageFormat::Png)
         .map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))
+}
+
+/// One line per magnitude bin of a validation report.
+fn print_bins(label: &str, bins: &[mpcvs_agents::posenet::train::MagnitudeBin]) {
+    for b in bins {
+        let e = &b.errors;
+        println!(
+            "  {label} {:.2}-{:.2} m: {:4} pairs, true {:.3} m {:5.2} deg, error {:.3} m {:5.2} deg (median relative {:.2} / {:.2})",
+            b.min_translation_m,
+            b.max_translation_m,
+            e.pairs,
+            e.mean_true_translation_m,
+            e.mean_true_rotation_deg,
+            e.mean_translation_error_m,
+            e.mean_rotation_error_deg,
+            e.median_relative_translation_error,
+            e.median_relative_rotation_error,
+        );
+    }
 }
