@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 use crate::AgentError;
 use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
 use crate::posenet::{
-    IMAGE_LEN, OUTPUT_LEN, PoseNet, batch_tensor, cpu_device, decode_twist, push_pair_input,
+    INPUT_LEN, OUTPUT_LEN, PoseNet, batch_tensor, cpu_device, decode_twist, push_pair_input,
     resample_rgb,
 };
 
@@ -183,7 +183,7 @@ impl PoseRegression {
             }
         };
         let current = resample_rgb(&obs.rgb).map_err(|e| AgentError::Input(e.to_string()))?;
-        let mut input = Vec::with_capacity(2 * IMAGE_LEN);
+        let mut input = Vec::with_capacity(INPUT_LEN);
         push_pair_input(&current, &goal, &mut input);
         let y = self.model.forward(batch_tensor(input, 1, &self.device));
         let values = y

@@ -5,8 +5,23 @@
 //! The current and goal RGB images are area-resampled to [`INPUT_WIDTH`] x
 //! [`INPUT_HEIGHT`] and normalised together (per-channel mean and one spread
 //! over BOTH images, so brightness and contrast do not matter and the
-//! normalisation is symmetric in the two). The network sees 6 channels: the
-//! difference `goal - current` (3) and the mean `(goal + current) / 2` (3).
+//! normalisation is symmetric in the two). The network sees 11 channels, 5
+//! odd (they change sign when the two images swap) and 6 even:
+//! - odd: the difference `d = goal - current` (3 colours), and its products
+//!   with the mean image's gradient summed over the colours, `sum d gx` and
+//!   `sum d gy` (2);
+//! - even: the mean `m = (goal + current) / 2` (3), and the gradient's
+//!   second moments `sum gx^2`, `sum gy^2`, `sum gx gy` (3).
+//!
+//! The products are the terms of the Lucas-Kanade normal equations
+//! (`d ~ -grad m . u` for a small image motion `u`): summed over a window they
+//! give the local image motion. A ReLU network learns such multiplicative
+//! terms slowly from `d` and `m` alone; with them given, the pattern of image
+//! motion over the view (which tells a rotation from a translation in front
+//! of a plane: the same shift at the centre, twice it at the edges for a
+//! rotation at 90 deg) is within reach of the convolutions. The gradient is
+//! divided by its RMS over the pair (an even normaliser), so every channel is
+//! still invariant to brightness and contrast.
 //!
 //! The 6 outputs are the twist `xi = log(current_from_goal)` (body frame,
 //! linear in metres divided by [`TRANSLATION_SCALE_M`], angular in radians
@@ -37,8 +52,15 @@ pub const INPUT_WIDTH: usize = 128;
 pub const INPUT_HEIGHT: usize = 96;
 /// Channels per image (RGB).
 pub const IMAGE_CHANNELS: usize = 3;
-/// Channels of the network input: difference and mean of the two images.
-pub const INPUT_CHANNELS: usize = 2 * IMAGE_CHANNELS;
+/// Input channels odd in the swap of the two images: the difference (3) and
+/// its products with the gradient (2).
+pub const ODD_CHANNELS: usize = IMAGE_CHANNELS + 2;
+/// Input channels even in the swap: the mean (3) and the gradient's moments (3).
+pub const EVEN_CHANNELS: usize = IMAGE_CHANNELS + 3;
+/// Channels of the network input (module docs).
+pub const INPUT_CHANNELS: usize = ODD_CHANNELS + EVEN_CHANNELS;
+/// Values in one pair's network input.
+pub const INPUT_LEN: usize = INPUT_CHANNELS * INPUT_WIDTH * INPUT_HEIGHT;
 /// Values in one resampled image.
 pub const IMAGE_LEN: usize = IMAGE_CHANNELS * INPUT_WIDTH * INPUT_HEIGHT;
 /// Outputs: translation (3) and rotation vector (3).
@@ -55,6 +77,9 @@ const SPREAD_UNITS: f32 = 1.0;
 /// The difference channels are scaled up by this: near the goal they are
 /// small, and they are all that tells one small displacement from another.
 const DIFF_GAIN: f32 = 2.0;
+/// Floor of the gradient RMS the gradient is divided by (spread units per
+/// pixel): a flat pair's gradient is not amplified into noise.
+const GRADIENT_FLOOR: f32 = 1e-3;
 
 /// Why a pose network could not be built, loaded, saved or run.
 #[derive(Debug, thiserror::Error)]
@@ -127,8 +152,8 @@ pub fn resample_rgb(image: &RgbImage) -> Result<Vec<u8>, PoseNetError> {
 }
 
 /// Append the network input of one (current, goal) pair of resampled images
-/// to `out`: 3 difference channels `goal - current`, then 3 mean channels,
-/// all divided by the pair's grey-level spread (module docs).
+/// to `out`: the [`ODD_CHANNELS`] then the [`EVEN_CHANNELS`] (module docs),
+/// the images divided by the pair's grey-level spread.
 pub fn push_pair_input(current: &[u8], goal: &[u8], out: &mut Vec<f32>) {
     let plane = current.len() / IMAGE_CHANNELS;
     let n = (2 * plane).max(1) as f32;
@@ -154,20 +179,58 @@ pub fn push_pair_input(current: &[u8], goal: &[u8], out: &mut Vec<f32>) {
         .sqrt()
         .max(MIN_PIXEL_SPREAD)
         / SPREAD_UNITS;
-    // Difference channels first, then mean channels.
-    let mut push = |value: &dyn Fn(usize, f32, f32) -> f32| {
-        for c in 0..IMAGE_CHANNELS {
-            let range = c * plane..(c + 1) * plane;
-            out.extend(
-                current[range.clone()]
-                    .iter()
-                    .zip(goal[range].iter())
-                    .map(|(&a, &b)| value(c, f32::from(a), f32::from(b))),
-            );
-        }
+    let channel = |c: usize, value: &dyn Fn(f32, f32) -> f32| -> Vec<f32> {
+        let range = c * plane..(c + 1) * plane;
+        current[range.clone()]
+            .iter()
+            .zip(goal[range].iter())
+            .map(|(&a, &b)| value(f32::from(a), f32::from(b)))
+            .collect()
     };
-    push(&|_, a, b| DIFF_GAIN * (b - a) / spread);
-    push(&|c, a, b| (0.5 * (a + b) - mean[c]) / spread);
+    let diff: Vec<Vec<f32>> = (0..IMAGE_CHANNELS)
+        .map(|c| channel(c, &|a, b| DIFF_GAIN * (b - a) / spread))
+        .collect();
+    let mean_img: Vec<Vec<f32>> = (0..IMAGE_CHANNELS)
+        .map(|c| channel(c, &|a, b| (0.5 * (a + b) - mean[c]) / spread))
+        .collect();
+    // Central differences of the mean image (one-sided at the borders).
+    let (w, h) = (INPUT_WIDTH, plane / INPUT_WIDTH.max(1));
+    let gradient = |m: &[f32]| -> (Vec<f32>, Vec<f32>) {
+        let mut gx = vec![0.0f32; m.len()];
+        let mut gy = vec![0.0f32; m.len()];
+        for y in 0..h {
+            for x in 0..w {
+                let (x0, x1) = (x.saturating_sub(1), (x + 1).min(w - 1));
+                let (y0, y1) = (y.saturating_sub(1), (y + 1).min(h - 1));
+                gx[y * w + x] = (m[y * w + x1] - m[y * w + x0]) / (x1 - x0).max(1) as f32;
+                gy[y * w + x] = (m[y1 * w + x] - m[y0 * w + x]) / (y1 - y0).max(1) as f32;
+            }
+        }
+        (gx, gy)
+    };
+    let grads: Vec<(Vec<f32>, Vec<f32>)> = mean_img.iter().map(|m| gradient(m)).collect();
+    let energy: f32 = grads
+        .iter()
+        .map(|(gx, gy)| gx.iter().chain(gy.iter()).map(|g| g * g).sum::<f32>())
+        .sum();
+    let g_rms = (energy / plane.max(1) as f32).sqrt().max(GRADIENT_FLOOR);
+    let sum_over_colours = |f: &dyn Fn(usize, usize) -> f32| -> Vec<f32> {
+        (0..plane)
+            .map(|i| (0..IMAGE_CHANNELS).map(|c| f(c, i)).sum::<f32>())
+            .collect()
+    };
+    let g2 = g_rms * g_rms;
+    let d_gx = sum_over_colours(&|c, i| diff[c][i] * grads[c].0[i] / g_rms);
+    let d_gy = sum_over_colours(&|c, i| diff[c][i] * grads[c].1[i] / g_rms);
+    let gxx = sum_over_colours(&|c, i| grads[c].0[i] * grads[c].0[i] / g2);
+    let gyy = sum_over_colours(&|c, i| grads[c].1[i] * grads[c].1[i] / g2);
+    let gxy = sum_over_colours(&|c, i| grads[c].0[i] * grads[c].1[i] / g2);
+    for ch in diff.iter().chain([&d_gx, &d_gy]).chain(mean_img.iter()) {
+        out.extend_from_slice(ch);
+    }
+    for ch in [&gxx, &gyy, &gxy] {
+        out.extend_from_slice(ch);
+    }
 }
 
 /// A batch tensor `[n, 6, H, W]` from `n` concatenated pair inputs.
@@ -256,15 +319,15 @@ mod tests {
     }
 
     #[test]
-    fn the_input_is_odd_in_the_difference_and_even_in_the_mean() {
+    fn the_input_is_odd_in_the_odd_channels_and_even_in_the_others() {
         // Even values, so that halving the contrast below is exact.
         let a: Vec<u8> = (0..IMAGE_LEN).map(|i| (i * 7 % 125 * 2) as u8).collect();
         let b: Vec<u8> = (0..IMAGE_LEN).map(|i| (i * 13 % 121 * 2) as u8).collect();
         let (mut ab, mut ba) = (Vec::new(), Vec::new());
         push_pair_input(&a, &b, &mut ab);
         push_pair_input(&b, &a, &mut ba);
-        let half = ab.len() / 2;
-        assert_eq!(ab.len(), 2 * IMAGE_LEN);
+        let half = ODD_CHANNELS * INPUT_WIDTH * INPUT_HEIGHT;
+        assert_eq!(ab.len(), INPUT_LEN);
         assert!(ab[..half].iter().zip(&ba[..half]).all(|(x, y)| *x == -*y));
         assert_eq!(ab[half..], ba[half..]);
         // Brightness and contrast do not change the input.
@@ -278,6 +341,9 @@ mod tests {
             .map(|(x, y)| (x - y).abs())
             .fold(0.0, f32::max);
         assert!(max_diff < 1e-4, "{max_diff}");
+        // The gradient products are there and not all zero.
+        let products = &ab[IMAGE_CHANNELS * INPUT_WIDTH * INPUT_HEIGHT..half];
+        assert!(products.iter().any(|v| v.abs() > 1e-3));
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! The pose-regression CNN: five strided 3x3/5x5 convolutions with group
 //! normalisation and ReLU, then two fully connected layers.
 //!
-//! The network is odd in the difference channels by construction:
+//! The network is odd in the odd input channels `d` (the difference and its
+//! gradient products, see [`super`]) by construction, `m` being the even ones:
 //! `f(d, m) = h(d, m) - h(-d, m)` for the trunk `h`, so swapping current and
 //! goal negates the predicted twist exactly and identical images predict
 //! exactly zero (the servo's fixed point is the goal, whatever the scene).
@@ -11,7 +12,7 @@
 //! small, and the network behaves the same in training and inference (no
 //! running statistics to switch).
 //!
-//! Shapes for the 128x96 input: 6x96x128 -> 16x48x64 -> 32x24x32 -> 64x12x16
+//! Shapes for the 128x96 input: 11x96x128 -> 16x48x64 -> 32x24x32 -> 64x12x16
 //! -> 96x6x8 -> 128x3x4 -> 1536 -> 256 -> 6 (about 0.59 M parameters, 2.3 MB
 //! in f32). The spatial map is flattened rather than pooled: where things are
 //! in the image is what carries the pose.
@@ -25,7 +26,10 @@ use burn::store::ModuleRecord;
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
-use super::{INPUT_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH, OUTPUT_LEN, PoseNetError};
+use super::{
+    EVEN_CHANNELS, INPUT_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH, ODD_CHANNELS, OUTPUT_LEN,
+    PoseNetError,
+};
 
 /// Output channels of each convolution.
 const CONV_CHANNELS: [usize; 5] = [16, 32, 64, 96, 128];
@@ -109,13 +113,12 @@ impl PoseNet {
         }
     }
 
-    /// `[n, 6, H, W]` pair inputs (difference channels first) to `[n, 6]`
-    /// normalised twists, odd in the difference (module docs).
+    /// `[n, 11, H, W]` pair inputs (odd channels first) to `[n, 6]`
+    /// normalised twists, odd in the odd channels (module docs).
     pub fn forward(&self, input: Tensor<4>) -> Tensor<2> {
         let n = input.dims()[0];
-        let half = INPUT_CHANNELS / 2;
-        let diff = input.clone().narrow(1, 0, half);
-        let mean = input.clone().narrow(1, half, half);
+        let diff = input.clone().narrow(1, 0, ODD_CHANNELS);
+        let mean = input.clone().narrow(1, ODD_CHANNELS, EVEN_CHANNELS);
         let swapped = Tensor::cat(vec![diff.neg(), mean], 1);
         let y = self.trunk(Tensor::cat(vec![input, swapped], 0));
         y.clone().narrow(0, 0, n) - y.narrow(0, n, n)
@@ -195,11 +198,11 @@ mod tests {
             Distribution::Normal(0.0, 1.0),
             &device,
         );
-        let half = INPUT_CHANNELS / 2;
+        let (odd, even) = (ODD_CHANNELS, EVEN_CHANNELS);
         let flipped = Tensor::cat(
             vec![
-                x.clone().narrow(1, 0, half).neg(),
-                x.clone().narrow(1, half, half),
+                x.clone().narrow(1, 0, odd).neg(),
+                x.clone().narrow(1, odd, even),
             ],
             1,
         );
@@ -219,8 +222,8 @@ mod tests {
         );
         let zero_diff = Tensor::cat(
             vec![
-                x.clone().narrow(1, 0, half).zeros_like(),
-                x.narrow(1, half, half),
+                x.clone().narrow(1, 0, odd).zeros_like(),
+                x.narrow(1, odd, even),
             ],
             1,
         );

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use super::data::{Pair, PairData};
 use super::{
-    IMAGE_CHANNELS, IMAGE_LEN, OUTPUT_LEN, PoseNet, PoseNetError, ROTATION_SCALE_RAD,
+    IMAGE_CHANNELS, INPUT_LEN, OUTPUT_LEN, PoseNet, PoseNetError, ROTATION_SCALE_RAD,
     TRANSLATION_SCALE_M, batch_tensor, cpu_device, decode_pose, encode_pose, mirror_image,
     mirror_target, push_pair_input,
 };
@@ -237,7 +237,7 @@ pub fn loss_weights(target: &[f32; OUTPUT_LEN]) -> [f32; OUTPUT_LEN] {
 
 /// Fill a batch of inputs, targets and loss weights for `pairs`.
 fn assemble(data: &PairData, pairs: &[(Pair, Augment)]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let mut inputs = Vec::with_capacity(pairs.len() * 2 * IMAGE_LEN);
+    let mut inputs = Vec::with_capacity(pairs.len() * INPUT_LEN);
     let mut targets = Vec::with_capacity(pairs.len() * OUTPUT_LEN);
     let mut weights = Vec::with_capacity(pairs.len() * OUTPUT_LEN);
     for (p, aug) in pairs {
@@ -275,7 +275,7 @@ pub fn predict_pairs(
     for chunk in pairs.chunks(EVAL_BATCH) {
         let tagged: Vec<(Pair, Augment)> = chunk.iter().map(|&p| (p, IDENTITY_AUGMENT)).collect();
         let (inputs, _, _) = assemble(data, &tagged);
-        let n = inputs.len() / (2 * IMAGE_LEN);
+        let n = inputs.len() / INPUT_LEN;
         let y = model.forward(batch_tensor(inputs, n, device));
         let values = y
             .try_into_data()

@@ -228,7 +228,8 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
                 (16-32-64-96-128), fc 1536-256-6; output the twist log(current_from_goal)",
         input: format!(
             "current and goal RGB area-resampled to {INPUT_WIDTH}x{INPUT_HEIGHT}, normalised \
-             together; channels: difference goal - current (3), mean (3)"
+             together; channels: odd: difference goal - current (3), its products with the \
+             mean's gradient (2); even: mean (3), gradient moments (3)"
         ),
         translation_scale_m: TRANSLATION_SCALE_M,
         rotation_scale_rad: ROTATION_SCALE_RAD,
