@@ -13,8 +13,15 @@ fn flow(c: &mut Criterion) {
     let mut dis = DisFlow::new(DisConfig::default()).expect("default config is valid");
 
     let large = synthetic::room_pair(&k, 1);
+    // A fresh estimator per call: a cold call meets a new goal, so it must not
+    // find the goal's pyramid in the estimator's cache.
     c.bench_function("flow_dis_cold", |bench| {
-        bench.iter(|| dis.estimate(&large.a, &large.b, None).expect("estimate"))
+        bench.iter(|| {
+            DisFlow::new(DisConfig::default())
+                .expect("default config is valid")
+                .estimate(&large.a, &large.b, None)
+                .expect("estimate")
+        })
     });
 
     let scene = Scene::background(2.0, 7).with_square(Point3::new(0.1, 0.1, 1.3), 0.35, 8);
@@ -24,6 +31,8 @@ fn flow(c: &mut Criterion) {
         &pose([0.004, 0.002, 0.003], 0.002, -0.001, 0.001),
         &k,
     );
+    // Every servoing step compares a new frame with the same goal: the
+    // estimator keeps the goal's pyramid from the previous step.
     let prior = small.truth.clone();
     c.bench_function("flow_dis_warm", |bench| {
         bench.iter(|| {

@@ -165,7 +165,10 @@ fn profile_loop() {
     // One call first so allocations and caches are warm.
     dis.estimate(&pair.a, &pair.b, None).unwrap();
     let c = process_cpu_ns();
-    let reps = 10;
+    let reps = std::env::var("FLOW_PROFILE_REPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(10);
     for _ in 0..reps {
         let warm = warm_mode.then_some(&pair.truth);
         dis.estimate(&pair.a, &pair.b, warm).unwrap();

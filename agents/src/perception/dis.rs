@@ -19,6 +19,7 @@
 //! around the seed's prediction, epipolar band) doubled the inliers without
 //! lowering the training EPE.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use mpcvs_env::{FlowField, RgbImage};
@@ -29,7 +30,7 @@ use super::densify::{self, DensifyParams};
 use super::features::{self, FeatureParams};
 use super::fuse::{fuse_by_residual, grey_image};
 use super::pyramid::{
-    FlowImage, GreyImage, Level, Pyramid, ROWS_PER_CHUNK, Tap, fast_floor, upsample_flow,
+    AxisTaps, FlowImage, GreyImage, Level, Pyramid, ROWS_PER_CHUNK, Tap, fast_floor, upsample_flow,
 };
 use super::search;
 use super::variational::{self, Hessians, VariationalParams};
@@ -347,6 +348,63 @@ fn ms_since(t: Instant) -> f64 {
 pub struct DisFlow {
     config: DisConfig,
     stats: DisStats,
+    pyramid_cache: PyramidCache,
+}
+
+/// What a pyramid was built with, besides the image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct PyramidKey {
+    levels: usize,
+    min_side_px: usize,
+    gradient_level: usize,
+}
+
+/// Entries of the b-image pyramid cache: the goal, and one other (the
+/// previous frame of a flow-depth estimate, or a cold call's deeper pyramid).
+const PYRAMID_CACHE_ENTRIES: usize = 2;
+
+/// The last b-image pyramids, keyed by the exact image bytes: a servo loop
+/// compares every frame with the same goal, whose pyramid need not be rebuilt.
+/// A hit returns the very pyramid a rebuild would give, so results do not change.
+#[derive(Clone, Debug, Default)]
+struct PyramidCache {
+    entries: Vec<CachedPyramid>,
+    clock: u64,
+}
+
+#[derive(Clone, Debug)]
+struct CachedPyramid {
+    image: RgbImage,
+    key: PyramidKey,
+    pyramid: Arc<Pyramid>,
+    last_used: u64,
+}
+
+impl PyramidCache {
+    fn lookup(&mut self, image: &RgbImage, key: PyramidKey) -> Option<Arc<Pyramid>> {
+        self.clock += 1;
+        let clock = self.clock;
+        let entry = self
+            .entries
+            .iter_mut()
+            .find(|e| e.key == key && e.image == *image)?;
+        entry.last_used = clock;
+        Some(Arc::clone(&entry.pyramid))
+    }
+
+    fn insert(&mut self, image: &RgbImage, key: PyramidKey, pyramid: Arc<Pyramid>) {
+        let entry = CachedPyramid {
+            image: image.clone(),
+            key,
+            pyramid,
+            last_used: self.clock,
+        };
+        if self.entries.len() < PYRAMID_CACHE_ENTRIES {
+            self.entries.push(entry);
+        } else if let Some(oldest) = self.entries.iter_mut().min_by_key(|e| e.last_used) {
+            *oldest = entry;
+        }
+    }
 }
 
 impl DisFlow {
@@ -356,6 +414,7 @@ impl DisFlow {
         Ok(DisFlow {
             config,
             stats: DisStats::default(),
+            pyramid_cache: PyramidCache::default(),
         })
     }
 
@@ -1101,20 +1160,36 @@ fn expand_validity(
     let (wf, hf) = (w as f32, h as f32);
     let scale = 1.0 / (1u32 << level) as f32;
     let offset = 0.5 * (1.0 - scale);
-    (0..w * h)
-        .into_par_iter()
-        .map(|i| {
-            let (x, y) = ((i % w) as f32, (i / w) as f32);
-            let tx = x + flow.u.data[i];
-            let ty = y + flow.v.data[i];
-            // Pixel-index coordinates: the image spans [-0.5, size - 0.5].
-            let inside = tx >= -0.5 && ty >= -0.5 && tx <= wf - 0.5 && ty <= hf - 0.5;
-            // Full-resolution index x maps to level index x * scale - offset.
-            let c = conf_level.sample(x * scale - offset, y * scale - offset);
-            let conf = if inside { c } else { 0.0 };
-            (inside && conf >= 0.5, conf)
-        })
-        .unzip()
+    // Full-resolution index x maps to level index x * scale - offset; the
+    // axis tables sample exactly as `GreyImage::sample` does.
+    let cols = AxisTaps::new(w, conf_level.width, |x| x as f32 * scale - offset);
+    let rows = AxisTaps::new(h, conf_level.height, |y| y as f32 * scale - offset);
+    let mut valid = vec![false; w * h];
+    let mut confidence = vec![0.0f32; w * h];
+    valid
+        .par_chunks_mut(w * ROWS_PER_CHUNK)
+        .zip(confidence.par_chunks_mut(w * ROWS_PER_CHUNK))
+        .enumerate()
+        .for_each(|(c, (vrows, crows))| {
+            for (ry, (vrow, crow)) in vrows.chunks_mut(w).zip(crows.chunks_mut(w)).enumerate() {
+                let y = c * ROWS_PER_CHUNK + ry;
+                for x in 0..w {
+                    let i = y * w + x;
+                    let tx = x as f32 + flow.u.data[i];
+                    let ty = y as f32 + flow.v.data[i];
+                    // Pixel-index coordinates: the image spans [-0.5, size - 0.5].
+                    let inside = tx >= -0.5 && ty >= -0.5 && tx <= wf - 0.5 && ty <= hf - 0.5;
+                    let conf = if inside {
+                        cols.sample(&rows, conf_level, x, y)
+                    } else {
+                        0.0
+                    };
+                    vrow[x] = inside && conf >= 0.5;
+                    crow[x] = conf;
+                }
+            }
+        });
+    (valid, confidence)
 }
 
 impl FlowEstimator for DisFlow {
@@ -1132,7 +1207,6 @@ impl FlowEstimator for DisFlow {
         check_inputs(a, b, warm_start)?;
         let cfg = &self.config;
         let t = Instant::now();
-        let (ga, gb) = (grey_image(a)?, grey_image(b)?);
         // A warm call never looks above its start level.
         let levels = match warm_start {
             Some(_) => cfg.pyramid_levels.min(cfg.warm_start_level + 1),
@@ -1145,24 +1219,27 @@ impl FlowEstimator for DisFlow {
                 .min(cfg.warm_finest_variational_level),
             None => 0,
         };
-        let (pa, pb) = rayon::join(
-            || {
-                Pyramid::build_with_gradients_from(
-                    &ga,
-                    levels,
-                    cfg.min_level_side_px,
-                    gradient_level,
-                )
-            },
-            || {
-                Pyramid::build_with_gradients_from(
-                    &gb,
-                    levels,
-                    cfg.min_level_side_px,
-                    gradient_level,
-                )
-            },
-        );
+        let ga = grey_image(a)?;
+        let build = |g: &GreyImage| {
+            Pyramid::build_with_gradients_from(g, levels, cfg.min_level_side_px, gradient_level)
+        };
+        let key = PyramidKey {
+            levels,
+            min_side_px: cfg.min_level_side_px,
+            gradient_level,
+        };
+        // Image b is the goal during servoing: the same image every step.
+        let cached = self.pyramid_cache.lookup(b, key);
+        let (pa, pb) = match cached {
+            Some(pb) => (build(&ga), pb),
+            None => {
+                let gb = grey_image(b)?;
+                let (pa, pb) = rayon::join(|| build(&ga), || build(&gb));
+                let pb = Arc::new(pb);
+                self.pyramid_cache.insert(b, key, Arc::clone(&pb));
+                (pa, pb)
+            }
+        };
         let coarsest = pa.levels.len() - 1;
         let mut stats = DisStats {
             pyramid_ms: ms_since(t),
@@ -1369,6 +1446,45 @@ mod tests {
                 assert!(origin <= c && c < origin + 8);
             }
         }
+    }
+
+    /// A servo loop meets the same goal every step: the cached goal pyramid
+    /// must give the very result of a fresh estimator, for warm and cold
+    /// calls, and a different goal must not hit the cache.
+    #[test]
+    fn cached_goal_pyramid_changes_nothing() {
+        let (w, h) = (96u32, 72u32);
+        let image = |shift: f32| RgbImage {
+            width: w,
+            height: h,
+            rgb: (0..w * h)
+                .flat_map(|i| {
+                    let (x, y) = ((i % w) as f32 + shift, (i / w) as f32);
+                    let v = 128.0
+                        + 60.0 * (0.31 * x).sin() * (0.17 * y).cos()
+                        + 40.0 * (0.07 * x + 0.23 * y).sin();
+                    let v = v.clamp(0.0, 255.0) as u8;
+                    [v, v, v]
+                })
+                .collect(),
+        };
+        let (a, goal, other) = (image(0.0), image(2.5), image(-1.5));
+        let fresh = |b: &RgbImage, warm: Option<&FlowField>| {
+            let mut dis = DisFlow::new(DisConfig::default()).expect("valid");
+            dis.estimate(&a, b, warm).expect("estimate")
+        };
+        let mut dis = DisFlow::new(DisConfig::default()).expect("valid");
+        let cold = dis.estimate(&a, &goal, None).expect("estimate");
+        assert_eq!(cold, fresh(&goal, None));
+        for _ in 0..2 {
+            let warm = dis.estimate(&a, &goal, Some(&cold.flow)).expect("estimate");
+            assert_eq!(warm, fresh(&goal, Some(&cold.flow)));
+        }
+        let moved = dis
+            .estimate(&a, &other, Some(&cold.flow))
+            .expect("estimate");
+        assert_eq!(moved, fresh(&other, Some(&cold.flow)));
+        assert_ne!(moved.flow, cold.flow);
     }
 
     #[test]

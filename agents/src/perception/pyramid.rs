@@ -296,9 +296,60 @@ pub(crate) fn fast_floor(v: f32) -> f32 {
     if t > v { t - 1.0 } else { t }
 }
 
+/// One axis of a bilinear resampling: for each output index, the source
+/// index, the step to its neighbour (0 at the last one) and the fraction.
+/// Built with exactly the clamping and truncation of [`Tap::new`], so a
+/// sample through two of these equals `Tap::new(..).apply(..)` bit for bit
+/// while the per-pixel work drops to four loads and three lerps.
+pub(crate) struct AxisTaps {
+    index: Vec<usize>,
+    step: Vec<usize>,
+    frac: Vec<f32>,
+}
+
+impl AxisTaps {
+    /// Taps of the positions `position(i)` for `i` in `0..n` over a source
+    /// axis of `len` samples.
+    pub(crate) fn new(n: usize, len: usize, position: impl Fn(usize) -> f32) -> AxisTaps {
+        let mut taps = AxisTaps {
+            index: Vec::with_capacity(n),
+            step: Vec::with_capacity(n),
+            frac: Vec::with_capacity(n),
+        };
+        for i in 0..n {
+            let c = position(i).clamp(0.0, (len - 1) as f32);
+            let k = c as usize;
+            taps.index.push(k);
+            taps.step.push(usize::from(k + 1 < len));
+            taps.frac.push(c - k as f32);
+        }
+        taps
+    }
+
+    /// Bilinear sample of `img` at column tap `x` of `self` and row tap `y`
+    /// of `rows`, as [`Tap::apply`] computes it.
+    #[inline]
+    pub(crate) fn sample(&self, rows: &AxisTaps, img: &GreyImage, x: usize, y: usize) -> f32 {
+        let w = img.width;
+        let (xi, sx, fx) = (self.index[x], self.step[x], self.frac[x]);
+        let (yi, sy, fy) = (rows.index[y], rows.step[y] * w, rows.frac[y]);
+        let d = &img.data;
+        let i00 = yi * w + xi;
+        let a = d[i00];
+        let b = d[i00 + sx];
+        let c = d[i00 + sy];
+        let e = d[i00 + sy + sx];
+        let top = a + fx * (b - a);
+        let bottom = c + fx * (e - c);
+        top + fy * (bottom - top)
+    }
+}
+
 /// Upsample a flow field by two (values doubled), to `(width, height)`.
 pub fn upsample_flow(flow: &FlowImage, width: usize, height: usize) -> FlowImage {
     let mut out = FlowImage::zeros(width, height);
+    let cols = AxisTaps::new(width, flow.width(), |x| (x as f32 - 0.5) * 0.5);
+    let rows = AxisTaps::new(height, flow.height(), |y| (y as f32 - 0.5) * 0.5);
     out.u
         .data
         .par_chunks_mut(width * ROWS_PER_CHUNK)
@@ -306,13 +357,10 @@ pub fn upsample_flow(flow: &FlowImage, width: usize, height: usize) -> FlowImage
         .enumerate()
         .for_each(|(c, (ou, ov))| {
             for (ry, (ru, rv)) in ou.chunks_mut(width).zip(ov.chunks_mut(width)).enumerate() {
-                let y = (c * ROWS_PER_CHUNK + ry) as f32;
-                let yc = (y - 0.5) * 0.5;
+                let y = c * ROWS_PER_CHUNK + ry;
                 for x in 0..width {
-                    let xc = (x as f32 - 0.5) * 0.5;
-                    let tap = Tap::new(flow.width(), flow.height(), xc, yc);
-                    ru[x] = 2.0 * tap.apply(&flow.u);
-                    rv[x] = 2.0 * tap.apply(&flow.v);
+                    ru[x] = 2.0 * cols.sample(&rows, &flow.u, x, y);
+                    rv[x] = 2.0 * cols.sample(&rows, &flow.v, x, y);
                 }
             }
         });
@@ -361,6 +409,32 @@ impl FlowImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn axis_taps_sample_exactly_as_tap() {
+        let (w, h) = (13, 9);
+        let img = GreyImage {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .map(|i| ((i * 7919) % 251) as f32 * 0.37)
+                .collect(),
+        };
+        // Positions inside, between and beyond the image, as the upsampler
+        // and the validity expansion use them.
+        let (nx, ny) = (2 * w + 3, 2 * h + 3);
+        let px = |x: usize| (x as f32 - 1.5) * 0.5;
+        let py = |y: usize| y as f32 * 0.5 - 0.75;
+        let cols = AxisTaps::new(nx, w, px);
+        let rows = AxisTaps::new(ny, h, py);
+        for y in 0..ny {
+            for x in 0..nx {
+                let expected = Tap::new(w, h, px(x), py(y)).apply(&img);
+                let got = cols.sample(&rows, &img, x, y);
+                assert_eq!(got.to_bits(), expected.to_bits(), "({x}, {y})");
+            }
+        }
+    }
 
     #[test]
     fn downsample_keeps_a_linear_ramp_aligned() {
