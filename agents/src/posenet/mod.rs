@@ -179,58 +179,67 @@ pub fn push_pair_input(current: &[u8], goal: &[u8], out: &mut Vec<f32>) {
         .sqrt()
         .max(MIN_PIXEL_SPREAD)
         / SPREAD_UNITS;
-    let channel = |c: usize, value: &dyn Fn(f32, f32) -> f32| -> Vec<f32> {
+    // Written in place: `out` grows by one input, the channels are filled in
+    // (no per-pair allocation; this runs for every sample of every batch).
+    let base = out.len();
+    out.resize(base + INPUT_CHANNELS * plane, 0.0);
+    let (odd, even) = out[base..].split_at_mut(ODD_CHANNELS * plane);
+    let (diff, products) = odd.split_at_mut(IMAGE_CHANNELS * plane);
+    let (mean_img, moments) = even.split_at_mut(IMAGE_CHANNELS * plane);
+    for c in 0..IMAGE_CHANNELS {
         let range = c * plane..(c + 1) * plane;
-        current[range.clone()]
+        let pixels = current[range.clone()]
             .iter()
-            .zip(goal[range].iter())
-            .map(|(&a, &b)| value(f32::from(a), f32::from(b)))
-            .collect()
-    };
-    let diff: Vec<Vec<f32>> = (0..IMAGE_CHANNELS)
-        .map(|c| channel(c, &|a, b| DIFF_GAIN * (b - a) / spread))
-        .collect();
-    let mean_img: Vec<Vec<f32>> = (0..IMAGE_CHANNELS)
-        .map(|c| channel(c, &|a, b| (0.5 * (a + b) - mean[c]) / spread))
-        .collect();
-    // Central differences of the mean image (one-sided at the borders).
-    let (w, h) = (INPUT_WIDTH, plane / INPUT_WIDTH.max(1));
-    let gradient = |m: &[f32]| -> (Vec<f32>, Vec<f32>) {
-        let mut gx = vec![0.0f32; m.len()];
-        let mut gy = vec![0.0f32; m.len()];
-        for y in 0..h {
-            for x in 0..w {
-                let (x0, x1) = (x.saturating_sub(1), (x + 1).min(w - 1));
-                let (y0, y1) = (y.saturating_sub(1), (y + 1).min(h - 1));
-                gx[y * w + x] = (m[y * w + x1] - m[y * w + x0]) / (x1 - x0).max(1) as f32;
-                gy[y * w + x] = (m[y1 * w + x] - m[y0 * w + x]) / (y1 - y0).max(1) as f32;
-            }
+            .zip(goal[range.clone()].iter());
+        for ((d, m), (&a, &b)) in diff[range.clone()]
+            .iter_mut()
+            .zip(mean_img[range].iter_mut())
+            .zip(pixels)
+        {
+            let (a, b) = (f32::from(a), f32::from(b));
+            *d = DIFF_GAIN * (b - a) / spread;
+            *m = (0.5 * (a + b) - mean[c]) / spread;
         }
-        (gx, gy)
-    };
-    let grads: Vec<(Vec<f32>, Vec<f32>)> = mean_img.iter().map(|m| gradient(m)).collect();
-    let energy: f32 = grads
-        .iter()
-        .map(|(gx, gy)| gx.iter().chain(gy.iter()).map(|g| g * g).sum::<f32>())
-        .sum();
+    }
+    // Central differences of the mean image (one-sided at the borders),
+    // summed over the colours into the products and moments, which are
+    // divided by the gradient's RMS (its first or second power) at the end.
+    let (w, h) = (INPUT_WIDTH, plane / INPUT_WIDTH.max(1));
+    let (d_gx, d_gy) = products.split_at_mut(plane);
+    let (gxx, rest) = moments.split_at_mut(plane);
+    let (gyy, gxy) = rest.split_at_mut(plane);
+    let mut energy = 0.0f32;
+    for y in 0..h {
+        let (y0, y1) = (y.saturating_sub(1), (y + 1).min(h - 1));
+        let dy = (y1 - y0).max(1) as f32;
+        for x in 0..w {
+            let (x0, x1) = (x.saturating_sub(1), (x + 1).min(w - 1));
+            let dx = (x1 - x0).max(1) as f32;
+            let i = y * w + x;
+            let mut acc = [0.0f32; 5];
+            for c in 0..IMAGE_CHANNELS {
+                let m = &mean_img[c * plane..(c + 1) * plane];
+                let gx = (m[y * w + x1] - m[y * w + x0]) / dx;
+                let gy = (m[y1 * w + x] - m[y0 * w + x]) / dy;
+                let d = diff[c * plane + i];
+                acc[0] += d * gx;
+                acc[1] += d * gy;
+                acc[2] += gx * gx;
+                acc[3] += gy * gy;
+                acc[4] += gx * gy;
+            }
+            energy += acc[2] + acc[3];
+            d_gx[i] = acc[0];
+            d_gy[i] = acc[1];
+            gxx[i] = acc[2];
+            gyy[i] = acc[3];
+            gxy[i] = acc[4];
+        }
+    }
     let g_rms = (energy / plane.max(1) as f32).sqrt().max(GRADIENT_FLOOR);
-    let sum_over_colours = |f: &dyn Fn(usize, usize) -> f32| -> Vec<f32> {
-        (0..plane)
-            .map(|i| (0..IMAGE_CHANNELS).map(|c| f(c, i)).sum::<f32>())
-            .collect()
-    };
     let g2 = g_rms * g_rms;
-    let d_gx = sum_over_colours(&|c, i| diff[c][i] * grads[c].0[i] / g_rms);
-    let d_gy = sum_over_colours(&|c, i| diff[c][i] * grads[c].1[i] / g_rms);
-    let gxx = sum_over_colours(&|c, i| grads[c].0[i] * grads[c].0[i] / g2);
-    let gyy = sum_over_colours(&|c, i| grads[c].1[i] * grads[c].1[i] / g2);
-    let gxy = sum_over_colours(&|c, i| grads[c].0[i] * grads[c].1[i] / g2);
-    for ch in diff.iter().chain([&d_gx, &d_gy]).chain(mean_img.iter()) {
-        out.extend_from_slice(ch);
-    }
-    for ch in [&gxx, &gyy, &gxy] {
-        out.extend_from_slice(ch);
-    }
+    products.iter_mut().for_each(|v| *v /= g_rms);
+    moments.iter_mut().for_each(|v| *v /= g2);
 }
 
 /// A batch tensor `[n, 6, H, W]` from `n` concatenated pair inputs.
@@ -344,6 +353,115 @@ mod tests {
         // The gradient products are there and not all zero.
         let products = &ab[IMAGE_CHANNELS * INPUT_WIDTH * INPUT_HEIGHT..half];
         assert!(products.iter().any(|v| v.abs() > 1e-3));
+    }
+
+    /// The first (allocating) implementation of [`push_pair_input`], kept
+    /// as the reference the in-place one must match.
+    fn reference_pair_input(current: &[u8], goal: &[u8], out: &mut Vec<f32>) {
+        let plane = current.len() / IMAGE_CHANNELS;
+        let n = (2 * plane).max(1) as f32;
+        let mut mean = [0.0f32; IMAGE_CHANNELS];
+        let mut var = 0.0f32;
+        for c in 0..IMAGE_CHANNELS {
+            let range = c * plane..(c + 1) * plane;
+            let sum: u64 = current[range.clone()]
+                .iter()
+                .chain(goal[range].iter())
+                .map(|&v| u64::from(v))
+                .sum();
+            mean[c] = sum as f32 / n;
+        }
+        for c in 0..IMAGE_CHANNELS {
+            let range = c * plane..(c + 1) * plane;
+            for &v in current[range.clone()].iter().chain(goal[range].iter()) {
+                let d = f32::from(v) - mean[c];
+                var += d * d;
+            }
+        }
+        let spread = (var / (IMAGE_CHANNELS as f32 * n))
+            .sqrt()
+            .max(MIN_PIXEL_SPREAD)
+            / SPREAD_UNITS;
+        let channel = |c: usize, value: &dyn Fn(f32, f32) -> f32| -> Vec<f32> {
+            let range = c * plane..(c + 1) * plane;
+            current[range.clone()]
+                .iter()
+                .zip(goal[range].iter())
+                .map(|(&a, &b)| value(f32::from(a), f32::from(b)))
+                .collect()
+        };
+        let diff: Vec<Vec<f32>> = (0..IMAGE_CHANNELS)
+            .map(|c| channel(c, &|a, b| DIFF_GAIN * (b - a) / spread))
+            .collect();
+        let mean_img: Vec<Vec<f32>> = (0..IMAGE_CHANNELS)
+            .map(|c| channel(c, &|a, b| (0.5 * (a + b) - mean[c]) / spread))
+            .collect();
+        // Central differences of the mean image (one-sided at the borders).
+        let (w, h) = (INPUT_WIDTH, plane / INPUT_WIDTH.max(1));
+        let gradient = |m: &[f32]| -> (Vec<f32>, Vec<f32>) {
+            let mut gx = vec![0.0f32; m.len()];
+            let mut gy = vec![0.0f32; m.len()];
+            for y in 0..h {
+                for x in 0..w {
+                    let (x0, x1) = (x.saturating_sub(1), (x + 1).min(w - 1));
+                    let (y0, y1) = (y.saturating_sub(1), (y + 1).min(h - 1));
+                    gx[y * w + x] = (m[y * w + x1] - m[y * w + x0]) / (x1 - x0).max(1) as f32;
+                    gy[y * w + x] = (m[y1 * w + x] - m[y0 * w + x]) / (y1 - y0).max(1) as f32;
+                }
+            }
+            (gx, gy)
+        };
+        let grads: Vec<(Vec<f32>, Vec<f32>)> = mean_img.iter().map(|m| gradient(m)).collect();
+        let energy: f32 = grads
+            .iter()
+            .map(|(gx, gy)| gx.iter().chain(gy.iter()).map(|g| g * g).sum::<f32>())
+            .sum();
+        let g_rms = (energy / plane.max(1) as f32).sqrt().max(GRADIENT_FLOOR);
+        let sum_over_colours = |f: &dyn Fn(usize, usize) -> f32| -> Vec<f32> {
+            (0..plane)
+                .map(|i| (0..IMAGE_CHANNELS).map(|c| f(c, i)).sum::<f32>())
+                .collect()
+        };
+        let g2 = g_rms * g_rms;
+        let d_gx = sum_over_colours(&|c, i| diff[c][i] * grads[c].0[i] / g_rms);
+        let d_gy = sum_over_colours(&|c, i| diff[c][i] * grads[c].1[i] / g_rms);
+        let gxx = sum_over_colours(&|c, i| grads[c].0[i] * grads[c].0[i] / g2);
+        let gyy = sum_over_colours(&|c, i| grads[c].1[i] * grads[c].1[i] / g2);
+        let gxy = sum_over_colours(&|c, i| grads[c].0[i] * grads[c].1[i] / g2);
+        for ch in diff.iter().chain([&d_gx, &d_gy]).chain(mean_img.iter()) {
+            out.extend_from_slice(ch);
+        }
+        for ch in [&gxx, &gyy, &gxy] {
+            out.extend_from_slice(ch);
+        }
+    }
+
+    #[test]
+    fn the_in_place_input_matches_the_reference_implementation() {
+        // A smooth pattern plus pseudo-random texture, shifted between the two.
+        let texture = |i: usize, shift: usize| -> u8 {
+            let (x, y) = ((i % INPUT_WIDTH + shift) as f32, (i / INPUT_WIDTH) as f32);
+            let v = 120.0 + 60.0 * (0.11 * x).sin() * (0.07 * y).cos();
+            (v + ((i * 2_654_435_761) >> 13) as f32 % 40.0) as u8
+        };
+        let a: Vec<u8> = (0..IMAGE_LEN).map(|i| texture(i, 0)).collect();
+        let b: Vec<u8> = (0..IMAGE_LEN).map(|i| texture(i, 2)).collect();
+        for (current, goal) in [(&a, &b), (&b, &a), (&a, &a)] {
+            let (mut fast, mut slow) = (vec![1.5], vec![1.5]);
+            push_pair_input(current, goal, &mut fast);
+            reference_pair_input(current, goal, &mut slow);
+            assert_eq!(fast.len(), 1 + INPUT_LEN);
+            assert_eq!(fast.len(), slow.len());
+            let scale = slow.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            let worst = fast
+                .iter()
+                .zip(&slow)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0f32, f32::max);
+            // Equal up to f32 rounding: the gradient energy is summed in
+            // another order, which moves its RMS in the sixth digit.
+            assert!(worst <= 1e-4 * scale, "{worst} of {scale}");
+        }
     }
 
     #[test]
