@@ -353,6 +353,17 @@ pub(crate) struct Epipolar {
 }
 
 impl Epipolar {
+    /// A geometry from its matrix in the normalised coordinates of this module.
+    #[cfg(test)]
+    pub(crate) fn from_matrix(f: Matrix3<f64>, centre: [f64; 2]) -> Self {
+        Epipolar { f, centre }
+    }
+
+    /// The matrix (normalised coordinates), the normalisation centre and scale (px).
+    pub(crate) fn parts(&self) -> (Matrix3<f64>, [f64; 2], f64) {
+        (self.f, self.centre, NORMALISATION_PX)
+    }
+
     /// The epipolar line in b of the a-position `p` (full-resolution px): the
     /// point of the line closest to `q` and the line's unit direction.
     pub(crate) fn line(&self, p: [f64; 2], q: [f64; 2]) -> Option<([f64; 2], [f64; 2])> {

@@ -27,6 +27,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::densify::{self, DensifyParams};
+use super::epiplane;
 use super::features::{self, FeatureParams};
 use super::fuse::{fuse_by_residual, grey_image};
 use super::pyramid::{
@@ -177,6 +178,21 @@ pub struct DisConfig {
     /// not only from the epipolar inliers. Default false: on training pairs
     /// the outliers won too often.
     pub search_all_matches: bool,
+    /// Refine cold calls with block planes aligned under the epipolar
+    /// geometry (`epiplane.rs`). Default true: on the training initial-goal
+    /// pairs it lowered the mean EPE from 19.5 to 18.0 px and Fl-all from
+    /// 40.0 to 37.7%, for about 30 ms.
+    pub epiplane: bool,
+    /// Finest level of the plane stage. Default 2.
+    pub epiplane_level: usize,
+    /// Coarsest level of the plane stage (it runs on every level between). Default 2.
+    pub epiplane_coarsest_level: usize,
+    /// Block side of the plane stage (px of its level). Default 16.
+    pub epiplane_block_px: usize,
+    /// Gauss-Newton iterations per block and start. Default 10.
+    pub epiplane_iterations: usize,
+    /// Mean residual gain (grey) a plane needs to replace a pixel's flow. Default 0.5.
+    pub epiplane_min_gain_grey: f32,
     /// Level at which a warm-started call starts the pyramid. Default 1.
     pub warm_start_level: usize,
     /// Photometric residual (grey levels 0..255, 5x5 box-averaged) at which
@@ -234,6 +250,12 @@ impl Default for DisConfig {
             epipolar_min_motion_px: 8.0,
             search_affine: true,
             search_all_matches: false,
+            epiplane: true,
+            epiplane_level: 2,
+            epiplane_coarsest_level: 2,
+            epiplane_block_px: 16,
+            epiplane_iterations: 10,
+            epiplane_min_gain_grey: 0.5,
             warm_start_level: 1,
             residual_threshold_grey: 20.0,
         }
@@ -1330,6 +1352,27 @@ impl FlowEstimator for DisFlow {
             {
                 let t = Instant::now();
                 flow = search_stage(la, lb, l, &flow, &sd.matches, &sd.models, cfg);
+                stats.search_ms += ms_since(t);
+            }
+            // Like the line search, only where the motion makes the
+            // fundamental matrix well conditioned.
+            if let Some(ep) = seed
+                .as_ref()
+                .filter(|sd| sd.median_motion_px >= cfg.epipolar_min_motion_px)
+                .and_then(|sd| sd.epipolar.as_ref())
+                .filter(|_| {
+                    cfg.epiplane && l >= cfg.epiplane_level && l <= cfg.epiplane_coarsest_level
+                })
+            {
+                let t = Instant::now();
+                let params = epiplane::EpiplaneParams {
+                    block_px: cfg.epiplane_block_px,
+                    iterations: cfg.epiplane_iterations,
+                    min_gain_grey: cfg.epiplane_min_gain_grey,
+                };
+                if let Some(f) = epiplane::refine(la, lb, l, &flow, ep, &params) {
+                    flow = f;
+                }
                 stats.search_ms += ms_since(t);
             }
             if l >= cfg.finest_patch_level {

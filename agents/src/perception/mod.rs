@@ -9,6 +9,7 @@
 
 mod densify;
 mod dis;
+mod epiplane;
 pub mod eval;
 mod features;
 pub mod fuse;

@@ -1,0 +1,580 @@
+//! Piecewise-planar refinement under the epipolar geometry (cold calls).
+//!
+//! With the fundamental matrix `F` of a rigid scene, the match of an
+//! a-position `p` lies on its epipolar line and can be written
+//! `q ~ H p + rho e'`, with `e'` the epipole in b and `H` a homography
+//! compatible with `F`. Over a scene plane the projective parallax `rho` is
+//! affine in `p`, so a plane is three numbers `v`, `rho(p) = v . (p, 1)`, and
+//! the flow it induces carries the plane's whole perspective distortion.
+//!
+//! The image is cut into overlapping blocks; each block's plane is fitted to
+//! the seed flow, then aligned directly to the images by Gauss-Newton on the
+//! three parameters (robust weights, block means removed), also starting from
+//! its neighbours' planes. A floor close to the camera, whose flow changes by
+//! tens of pixels across a block and defeats translational patches, is one
+//! plane here. Each pixel then keeps whichever of the planes of the blocks
+//! around it, or the incoming flow, explains a small window best, so the
+//! stage cannot make a pixel's photometric fit worse than its input.
+
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+
+use super::densify::Epipolar;
+use super::fuse::box_sum;
+use super::pyramid::{FlowImage, Level};
+
+/// Homogeneous coordinates below this are at infinity.
+const MIN_W: f32 = 1e-9;
+/// Huber threshold of the alignment residuals (grey levels).
+const HUBER_GREY: f32 = 10.0;
+/// Levenberg damping of the 3x3 normal equations, relative to their trace.
+const DAMPING: f32 = 1e-4;
+/// A block needs this fraction of its pixels to land inside b.
+const MIN_INSIDE_FRACTION: f32 = 0.6;
+/// Radius of the per-pixel selection window (px of the level).
+const SELECT_RADIUS_PX: usize = 2;
+/// Moves whose flow change stays below this stop the Gauss-Newton loop (px of the level).
+const CONVERGED_PX: f32 = 0.01;
+
+/// Parameters of the plane stage.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct EpiplaneParams {
+    /// Block side (px of the level); blocks overlap by half.
+    pub block_px: usize,
+    /// Gauss-Newton iterations per start.
+    pub iterations: usize,
+    /// A candidate plane must lower the selection window's mean absolute
+    /// residual by this much (grey) to replace the incoming flow.
+    pub min_gain_grey: f32,
+}
+
+/// The plane family of an epipolar geometry in full-resolution px.
+pub(crate) struct Family {
+    h: Matrix3<f32>,
+    e: Vector3<f32>,
+    centre: [f32; 2],
+    inv_norm: f32,
+    norm: f32,
+}
+
+impl Family {
+    pub(crate) fn of(ep: &Epipolar) -> Option<Family> {
+        let (f, centre, norm) = ep.parts();
+        // e' spans the null space of F^T.
+        let svd = f.transpose().svd(false, true);
+        let v_t = svd.v_t?;
+        let (k, _) = svd
+            .singular_values
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(b.1))?;
+        let e = v_t.row(k).transpose().normalize();
+        let ex = Matrix3::new(0.0, -e[2], e[1], e[2], 0.0, -e[0], -e[1], e[0], 0.0);
+        let h = ex * f + e * e.transpose();
+        let scale = h.norm();
+        if !(scale.is_finite() && scale > 0.0 && e.iter().all(|v| v.is_finite())) {
+            return None;
+        }
+        let h = h / scale;
+        Some(Family {
+            h: h.cast::<f32>(),
+            e: e.cast::<f32>(),
+            centre: [centre[0] as f32, centre[1] as f32],
+            inv_norm: (1.0 / norm) as f32,
+            norm: norm as f32,
+        })
+    }
+
+    /// Normalised homogeneous coordinates of a full-resolution position.
+    fn normalised(&self, p: [f32; 2]) -> Vector3<f32> {
+        Vector3::new(
+            (p[0] - self.centre[0]) * self.inv_norm,
+            (p[1] - self.centre[1]) * self.inv_norm,
+            1.0,
+        )
+    }
+
+    /// The parallax of the point of `p`'s epipolar line nearest (in the
+    /// homogeneous sense) to the b-position `q`.
+    fn rho_of(&self, pn: &Vector3<f32>, q: [f32; 2]) -> Option<f32> {
+        let qn = self.normalised(q);
+        let hp = self.h * pn;
+        let a = qn.cross(&hp);
+        let b = qn.cross(&self.e);
+        let den = b.norm_squared();
+        (den > MIN_W).then(|| -a.dot(&b) / den)
+    }
+
+    /// Full-resolution b-position of parallax `rho` given `hp = H p`, and its
+    /// derivative with respect to `rho`.
+    #[inline]
+    fn project(&self, hp: &[f32; 3], rho: f32) -> Option<([f32; 2], [f32; 2])> {
+        let x = hp[0] + rho * self.e[0];
+        let y = hp[1] + rho * self.e[1];
+        let w = hp[2] + rho * self.e[2];
+        if w.abs() < MIN_W {
+            return None;
+        }
+        let iw = 1.0 / w;
+        let q = [
+            x * iw * self.norm + self.centre[0],
+            y * iw * self.norm + self.centre[1],
+        ];
+        let dq = [
+            (self.e[0] * w - x * self.e[2]) * iw * iw * self.norm,
+            (self.e[1] * w - y * self.e[2]) * iw * iw * self.norm,
+        ];
+        Some((q, dq))
+    }
+}
+
+/// Per-pixel geometry of one level: normalised coordinates and `H p`.
+struct LevelGeometry {
+    w: usize,
+    scale: f32,
+    offset: f32,
+    pn: Vec<[f32; 2]>,
+    hp: Vec<[f32; 3]>,
+}
+
+impl LevelGeometry {
+    fn of(fam: &Family, w: usize, h: usize, level: usize) -> Self {
+        let scale = (1u32 << level) as f32;
+        let offset = 0.5 * (scale - 1.0);
+        let mut pn = Vec::with_capacity(w * h);
+        let mut hp = Vec::with_capacity(w * h);
+        for y in 0..h {
+            for x in 0..w {
+                let p = fam.normalised([scale * x as f32 + offset, scale * y as f32 + offset]);
+                let q = fam.h * p;
+                pn.push([p[0], p[1]]);
+                hp.push([q[0], q[1], q[2]]);
+            }
+        }
+        LevelGeometry {
+            w,
+            scale,
+            offset,
+            pn,
+            hp,
+        }
+    }
+
+    /// Level b-position of pixel `i` under plane `v`, and its derivative
+    /// with respect to the parallax (px of the level).
+    #[inline]
+    fn target(&self, fam: &Family, i: usize, v: &[f32; 3]) -> Option<([f32; 2], [f32; 2])> {
+        let p = self.pn[i];
+        let rho = v[0] * p[0] + v[1] * p[1] + v[2];
+        let (q, dq) = fam.project(&self.hp[i], rho)?;
+        Some((
+            [
+                (q[0] - self.offset) / self.scale,
+                (q[1] - self.offset) / self.scale,
+            ],
+            [dq[0] / self.scale, dq[1] / self.scale],
+        ))
+    }
+}
+
+/// A block of the level: its pixel range.
+#[derive(Clone, Copy)]
+struct Block {
+    x0: usize,
+    y0: usize,
+    x1: usize,
+    y1: usize,
+}
+
+/// A block plane's level b-targets and selection-window mean residuals,
+/// row-major over the block.
+struct BlockFit {
+    targets: Vec<[f32; 2]>,
+    means: Vec<f32>,
+}
+
+/// Origins of blocks of side `size` at half-size stride covering `len`.
+fn block_origins(len: usize, size: usize) -> Vec<usize> {
+    let stride = (size / 2).max(1);
+    let last = len.saturating_sub(size);
+    let mut o: Vec<usize> = (0..=last).step_by(stride).collect();
+    if o.last() != Some(&last) {
+        o.push(last);
+    }
+    o
+}
+
+/// Least-squares plane through the parallaxes of the block's pixels.
+fn fit_plane(geo: &LevelGeometry, rho: &[f32], blk: &Block) -> Option<[f32; 3]> {
+    let mut ata = Matrix3::<f32>::zeros();
+    let mut atb = Vector3::<f32>::zeros();
+    for y in blk.y0..blk.y1 {
+        for x in blk.x0..blk.x1 {
+            let i = y * geo.w + x;
+            let p = geo.pn[i];
+            let r = Vector3::new(p[0], p[1], 1.0);
+            ata += r * r.transpose();
+            atb += r * rho[i];
+        }
+    }
+    let v = ata.lu().solve(&atb)?;
+    v.iter().all(|c| c.is_finite()).then(|| [v[0], v[1], v[2]])
+}
+
+/// Robust mean absolute residual of a block under plane `v` (block means
+/// removed), or `None` when too little of it lands in b.
+fn block_cost(
+    a: &Level,
+    b: &Level,
+    fam: &Family,
+    geo: &LevelGeometry,
+    blk: &Block,
+    v: &[f32; 3],
+) -> Option<f32> {
+    let (bw, bh) = ((b.image.width - 1) as f32, (b.image.height - 1) as f32);
+    let (mut n, mut sa, mut sb) = (0.0f32, 0.0f32, 0.0f32);
+    let mut pairs = Vec::with_capacity((blk.x1 - blk.x0) * (blk.y1 - blk.y0));
+    for y in blk.y0..blk.y1 {
+        for x in blk.x0..blk.x1 {
+            let i = y * geo.w + x;
+            let Some((q, _)) = geo.target(fam, i, v) else {
+                continue;
+            };
+            if !(q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= bw && q[1] <= bh) {
+                continue;
+            }
+            let va = a.image.data[i];
+            let vb = b.image.sample(q[0], q[1]);
+            n += 1.0;
+            sa += va;
+            sb += vb;
+            pairs.push((va, vb));
+        }
+    }
+    let total = ((blk.x1 - blk.x0) * (blk.y1 - blk.y0)) as f32;
+    if n < MIN_INSIDE_FRACTION * total {
+        return None;
+    }
+    let bias = (sb - sa) / n;
+    Some(
+        pairs
+            .iter()
+            .map(|(va, vb)| (vb - va - bias).abs().min(2.0 * HUBER_GREY))
+            .sum::<f32>()
+            / n,
+    )
+}
+
+/// Gauss-Newton alignment of the block's plane, from `v`.
+fn align_block(
+    a: &Level,
+    b: &Level,
+    fam: &Family,
+    geo: &LevelGeometry,
+    blk: &Block,
+    mut v: [f32; 3],
+    iterations: usize,
+) -> [f32; 3] {
+    let (bw, bh) = ((b.image.width - 1) as f32, (b.image.height - 1) as f32);
+    for _ in 0..iterations {
+        // Residuals with the block's mean difference removed (shading).
+        let (mut n, mut sa, mut sb) = (0.0f32, 0.0f32, 0.0f32);
+        let mut samples = Vec::with_capacity((blk.x1 - blk.x0) * (blk.y1 - blk.y0));
+        for y in blk.y0..blk.y1 {
+            for x in blk.x0..blk.x1 {
+                let i = y * geo.w + x;
+                let Some((q, dq)) = geo.target(fam, i, &v) else {
+                    continue;
+                };
+                if !(q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= bw && q[1] <= bh) {
+                    continue;
+                }
+                let vb = b.image.sample(q[0], q[1]);
+                let gx = b.grad.x.sample(q[0], q[1]);
+                let gy = b.grad.y.sample(q[0], q[1]);
+                let va = a.image.data[i];
+                n += 1.0;
+                sa += va;
+                sb += vb;
+                // d(residual)/d(rho), then d(rho)/dv = (px, py, 1).
+                let g = gx * dq[0] + gy * dq[1];
+                let p = geo.pn[i];
+                samples.push((vb - va, g, p, dq));
+            }
+        }
+        let total = ((blk.x1 - blk.x0) * (blk.y1 - blk.y0)) as f32;
+        if n < MIN_INSIDE_FRACTION * total {
+            break;
+        }
+        let bias = (sb - sa) / n;
+        let mut ata = Matrix3::<f32>::zeros();
+        let mut atb = Vector3::<f32>::zeros();
+        let mut max_dq = 0.0f32;
+        for (r, g, p, dq) in &samples {
+            let r = r - bias;
+            let wgt = if r.abs() <= HUBER_GREY {
+                1.0
+            } else {
+                HUBER_GREY / r.abs()
+            };
+            let j = Vector3::new(g * p[0], g * p[1], *g);
+            ata += wgt * j * j.transpose();
+            atb += wgt * j * r;
+            max_dq = max_dq.max(dq[0].abs() + dq[1].abs());
+        }
+        let damping = DAMPING * ata.trace().max(f32::MIN_POSITIVE);
+        for k in 0..3 {
+            ata[(k, k)] += damping;
+        }
+        let Some(step) = ata.lu().solve(&atb) else {
+            break;
+        };
+        if !step.iter().all(|s| s.is_finite()) {
+            break;
+        }
+        v = [v[0] - step[0], v[1] - step[1], v[2] - step[2]];
+        // The largest parallax change over the block, as a flow change.
+        let drho = step[0].abs() + step[1].abs() + step[2].abs();
+        if drho * max_dq < CONVERGED_PX {
+            break;
+        }
+    }
+    v
+}
+
+/// Refine `flow` (px of `level`) with block planes aligned to the images.
+/// Returns `None` (leave the flow as it is) when the geometry is degenerate.
+pub(crate) fn refine(
+    a: &Level,
+    b: &Level,
+    level: usize,
+    flow: &FlowImage,
+    epipolar: &Epipolar,
+    params: &EpiplaneParams,
+) -> Option<FlowImage> {
+    let fam = Family::of(epipolar)?;
+    let (w, h) = (a.image.width, a.image.height);
+    let size = params.block_px.min(w).min(h);
+    if size < 4 || b.grad.x.data.len() != w * h {
+        return None;
+    }
+    let geo = LevelGeometry::of(&fam, w, h, level);
+    let rho: Vec<f32> = (0..w * h)
+        .map(|i| {
+            let q = [
+                geo.scale * ((i % w) as f32 + flow.u.data[i]) + geo.offset,
+                geo.scale * ((i / w) as f32 + flow.v.data[i]) + geo.offset,
+            ];
+            let p = geo.pn[i];
+            fam.rho_of(&Vector3::new(p[0], p[1], 1.0), q).unwrap_or(0.0)
+        })
+        .collect();
+    let (xs, ys) = (block_origins(w, size), block_origins(h, size));
+    let blocks: Vec<Block> = ys
+        .iter()
+        .flat_map(|&y0| {
+            xs.iter().map(move |&x0| Block {
+                x0,
+                y0,
+                x1: x0 + size,
+                y1: y0 + size,
+            })
+        })
+        .collect();
+    // Pass 1: each block from its own seed plane.
+    let first: Vec<Option<([f32; 3], f32)>> = blocks
+        .par_iter()
+        .map(|blk| {
+            let v0 = fit_plane(&geo, &rho, blk)?;
+            let v = align_block(a, b, &fam, &geo, blk, v0, params.iterations);
+            let c = block_cost(a, b, &fam, &geo, blk, &v)?;
+            Some((v, c))
+        })
+        .collect();
+    // Pass 2: also from the grid neighbours' planes (a surface whose seed was
+    // wrong in one block but right in the next).
+    let nx = xs.len();
+    let planes: Vec<Option<[f32; 3]>> = (0..blocks.len())
+        .into_par_iter()
+        .map(|k| {
+            let blk = &blocks[k];
+            let mut best = first[k];
+            let (bx, by) = ((k % nx) as isize, (k / nx) as isize);
+            for (dx, dy) in [(-1isize, 0isize), (1, 0), (0, -1), (0, 1)] {
+                let (qx, qy) = (bx + dx, by + dy);
+                if qx < 0 || qy < 0 || qx >= nx as isize || qy >= ys.len() as isize {
+                    continue;
+                }
+                let Some((vn, _)) = first[qy as usize * nx + qx as usize] else {
+                    continue;
+                };
+                // Align only from a neighbour plane that already fits this
+                // block better: most neighbours agree or lose, and each
+                // alignment costs as much as ten cost evaluations.
+                let Some(cn) = block_cost(a, b, &fam, &geo, blk, &vn) else {
+                    continue;
+                };
+                if best.is_some_and(|(_, bc)| cn >= bc) {
+                    continue;
+                }
+                let v = align_block(a, b, &fam, &geo, blk, vn, params.iterations);
+                let (v, c) = match block_cost(a, b, &fam, &geo, blk, &v) {
+                    Some(c) if c < cn => (v, c),
+                    _ => (vn, cn),
+                };
+                if best.is_none_or(|(_, bc)| c < bc) {
+                    best = Some((v, c));
+                }
+            }
+            best.map(|(v, _)| v)
+        })
+        .collect();
+    // Per pixel: the incoming flow or a covering block's plane, whichever
+    // explains the selection window best. Residual images are computed once
+    // (for the incoming flow over the whole level, for each plane over its
+    // block) and box-averaged, so a pixel's choice costs a few lookups.
+    let r = SELECT_RADIUS_PX;
+    let (bw, bh) = ((b.image.width - 1) as f32, (b.image.height - 1) as f32);
+    let residual_at = |i: usize, q: [f32; 2]| -> Option<f32> {
+        (q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= bw && q[1] <= bh)
+            .then(|| (b.image.sample(q[0], q[1]) - a.image.data[i]).abs())
+    };
+    // Window means of a residual image of `rw x rh` (None = no sample).
+    let window_means = |res: &[Option<f32>], rw: usize, rh: usize| -> Vec<f32> {
+        let vals: Vec<f32> = res.iter().map(|v| v.unwrap_or(0.0)).collect();
+        let counts: Vec<f32> = res
+            .iter()
+            .map(|v| f32::from(u8::from(v.is_some())))
+            .collect();
+        let s = box_sum(&vals, rw, rh, r);
+        let n = box_sum(&counts, rw, rh, r);
+        s.iter()
+            .zip(&n)
+            .map(|(s, n)| if *n > 0.5 { s / n } else { f32::INFINITY })
+            .collect()
+    };
+    let own: Vec<Option<f32>> = (0..w * h)
+        .into_par_iter()
+        .map(|i| {
+            let q = [
+                (i % w) as f32 + flow.u.data[i],
+                (i / w) as f32 + flow.v.data[i],
+            ];
+            residual_at(i, q)
+        })
+        .collect();
+    let own_mean = window_means(&own, w, h);
+    // Per block: its plane's targets and window means over the block.
+    let block_fits: Vec<Option<BlockFit>> = blocks
+        .par_iter()
+        .zip(planes.par_iter())
+        .map(|(blk, v)| {
+            let v = (*v)?;
+            let (bw_, bh_) = (blk.x1 - blk.x0, blk.y1 - blk.y0);
+            let mut targets = Vec::with_capacity(bw_ * bh_);
+            let mut res = Vec::with_capacity(bw_ * bh_);
+            for y in blk.y0..blk.y1 {
+                for x in blk.x0..blk.x1 {
+                    let i = y * w + x;
+                    match geo.target(&fam, i, &v) {
+                        Some((q, _)) if q[0].is_finite() && q[1].is_finite() => {
+                            targets.push(q);
+                            res.push(residual_at(i, q));
+                        }
+                        _ => {
+                            targets.push([f32::NAN; 2]);
+                            res.push(None);
+                        }
+                    }
+                }
+            }
+            let means = window_means(&res, bw_, bh_);
+            Some(BlockFit { targets, means })
+        })
+        .collect();
+    let stride = (size / 2).max(1);
+    let mut out = flow.clone();
+    out.u
+        .data
+        .par_iter_mut()
+        .zip(out.v.data.par_iter_mut())
+        .enumerate()
+        .for_each(|(i, (ou, ov))| {
+            let (x, y) = (i % w, i / w);
+            let mut best_cost = own_mean[i] - params.min_gain_grey;
+            let mut best: Option<[f32; 2]> = None;
+            // Blocks whose extent contains the pixel.
+            let (kx0, kx1) = (
+                x.saturating_sub(size - 1) / stride,
+                (x / stride + 1).min(nx - 1),
+            );
+            let (ky0, ky1) = (
+                y.saturating_sub(size - 1) / stride,
+                (y / stride + 1).min(ys.len() - 1),
+            );
+            for ky in ky0..=ky1 {
+                for kx in kx0..=kx1 {
+                    let k = ky * nx + kx;
+                    let blk = &blocks[k];
+                    if x < blk.x0 || x >= blk.x1 || y < blk.y0 || y >= blk.y1 {
+                        continue;
+                    }
+                    let Some(fit) = &block_fits[k] else {
+                        continue;
+                    };
+                    let j = (y - blk.y0) * (blk.x1 - blk.x0) + (x - blk.x0);
+                    if fit.means[j] < best_cost {
+                        best_cost = fit.means[j];
+                        best = Some(fit.targets[j]);
+                    }
+                }
+            }
+            if let Some(q) = best {
+                *ou = q[0] - x as f32;
+                *ov = q[1] - y as f32;
+            }
+        });
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A known rigid motion: the parallax of a true match maps back onto it.
+    #[test]
+    fn parallax_round_trip_matches_the_motion() {
+        use nalgebra::{Rotation3, Vector3 as V3};
+        // Normalised coordinates (centre subtracted, divided by 256) are
+        // calibrated ones for a focal length of 256 px.
+        let (f_px, c) = (256.0f64, [256.0f64, 192.0]);
+        let r = Rotation3::from_euler_angles(0.05, -0.2, 0.1);
+        let t = V3::new(0.3, -0.1, 0.25);
+        let tx = Matrix3::new(0.0, -t[2], t[1], t[2], 0.0, -t[0], -t[1], t[0], 0.0);
+        let ep = Epipolar::from_matrix(tx * r.matrix(), c);
+        let fam = Family::of(&ep).expect("geometry");
+        for (x, y, z) in [(0.3, 0.2, 2.0), (-0.5, 0.4, 1.2), (0.1, -0.3, 4.0)] {
+            let pa = V3::new(x, y, z);
+            let pb = r * pa + t;
+            let p = [f_px * x / z + c[0], f_px * y / z + c[1]];
+            let q = [f_px * pb[0] / pb[2] + c[0], f_px * pb[1] / pb[2] + c[1]];
+            let pn = fam.normalised([p[0] as f32, p[1] as f32]);
+            let rho = fam.rho_of(&pn, [q[0] as f32, q[1] as f32]).expect("rho");
+            let hp = fam.h * pn;
+            let (back, _) = fam.project(&[hp[0], hp[1], hp[2]], rho).expect("finite");
+            assert!(
+                (f64::from(back[0]) - q[0]).abs() < 0.05
+                    && (f64::from(back[1]) - q[1]).abs() < 0.05,
+                "{back:?} vs {q:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn blocks_cover_the_axis() {
+        let o = block_origins(50, 16);
+        assert_eq!(o.first(), Some(&0));
+        assert_eq!(o.last(), Some(&34));
+        assert!(o.windows(2).all(|w| w[1] - w[0] <= 8));
+    }
+}
