@@ -181,7 +181,7 @@ pub struct DisConfig {
     /// Refine cold calls with block planes aligned under the epipolar
     /// geometry (`epiplane.rs`). Default true: on the training initial-goal
     /// pairs it lowered the mean EPE from 19.5 to 18.0 px and Fl-all from
-    /// 40.0 to 37.7%, for about 30 ms.
+    /// 40.0 to 37.7%, for about 25 ms per cold call.
     pub epiplane: bool,
     /// Finest level of the plane stage. Default 2.
     pub epiplane_level: usize,
@@ -518,7 +518,7 @@ fn check_inputs(
 }
 
 /// Patch origins along one axis: every `stride`, plus one flush with the end.
-fn patch_origins(len: usize, size: usize, stride: usize) -> Vec<usize> {
+pub(crate) fn patch_origins(len: usize, size: usize, stride: usize) -> Vec<usize> {
     if len <= size {
         return vec![0];
     }
@@ -531,7 +531,7 @@ fn patch_origins(len: usize, size: usize, stride: usize) -> Vec<usize> {
 }
 
 /// For each coordinate, the half-open range of patch indices covering it.
-fn coverage(origins: &[usize], size: usize, len: usize) -> Vec<(usize, usize)> {
+pub(crate) fn coverage(origins: &[usize], size: usize, len: usize) -> Vec<(usize, usize)> {
     (0..len)
         .map(|c| {
             let lo = origins.partition_point(|&o| o + size <= c);

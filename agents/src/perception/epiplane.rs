@@ -20,6 +20,7 @@ use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use super::densify::Epipolar;
+use super::dis::{coverage, patch_origins};
 use super::fuse::box_sum;
 use super::pyramid::{FlowImage, Level};
 
@@ -95,10 +96,10 @@ impl Family {
     }
 
     /// The parallax of the point of `p`'s epipolar line nearest (in the
-    /// homogeneous sense) to the b-position `q`.
-    fn rho_of(&self, pn: &Vector3<f32>, q: [f32; 2]) -> Option<f32> {
+    /// homogeneous sense) to the b-position `q`, given `hp = H p`.
+    fn rho_of(&self, hp: &[f32; 3], q: [f32; 2]) -> Option<f32> {
         let qn = self.normalised(q);
-        let hp = self.h * pn;
+        let hp = Vector3::new(hp[0], hp[1], hp[2]);
         let a = qn.cross(&hp);
         let b = qn.cross(&self.e);
         let den = b.norm_squared();
@@ -193,17 +194,6 @@ struct BlockFit {
     means: Vec<f32>,
 }
 
-/// Origins of blocks of side `size` at half-size stride covering `len`.
-fn block_origins(len: usize, size: usize) -> Vec<usize> {
-    let stride = (size / 2).max(1);
-    let last = len.saturating_sub(size);
-    let mut o: Vec<usize> = (0..=last).step_by(stride).collect();
-    if o.last() != Some(&last) {
-        o.push(last);
-    }
-    o
-}
-
 /// Least-squares plane through the parallaxes of the block's pixels.
 fn fit_plane(geo: &LevelGeometry, rho: &[f32], blk: &Block) -> Option<[f32; 3]> {
     let mut ata = Matrix3::<f32>::zeros();
@@ -221,6 +211,64 @@ fn fit_plane(geo: &LevelGeometry, rho: &[f32], blk: &Block) -> Option<[f32; 3]> 
     v.iter().all(|c| c.is_finite()).then(|| [v[0], v[1], v[2]])
 }
 
+/// Whether a level b-position lies inside b.
+#[inline]
+fn in_view(b: &Level, q: [f32; 2]) -> bool {
+    let (bw, bh) = ((b.image.width - 1) as f32, (b.image.height - 1) as f32);
+    q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= bw && q[1] <= bh
+}
+
+/// One pixel of a block that plane `v` maps inside b.
+struct BlockSample {
+    /// Pixel index of the level.
+    i: usize,
+    /// Its b-position and that position's derivative in the parallax (px of the level).
+    q: [f32; 2],
+    dq: [f32; 2],
+    /// `b(q) - a(p)`, grey.
+    diff: f32,
+}
+
+/// The block's in-view samples under plane `v`, into `out` (cleared), and
+/// their mean difference (the shading offset the residuals remove), or
+/// `None` when too little of the block lands in b.
+fn sample_block(
+    a: &Level,
+    b: &Level,
+    fam: &Family,
+    geo: &LevelGeometry,
+    blk: &Block,
+    v: &[f32; 3],
+    out: &mut Vec<BlockSample>,
+) -> Option<f32> {
+    out.clear();
+    let (mut n, mut sa, mut sb) = (0.0f32, 0.0f32, 0.0f32);
+    for y in blk.y0..blk.y1 {
+        for x in blk.x0..blk.x1 {
+            let i = y * geo.w + x;
+            let Some((q, dq)) = geo.target(fam, i, v) else {
+                continue;
+            };
+            if !in_view(b, q) {
+                continue;
+            }
+            let va = a.image.data[i];
+            let vb = b.image.sample(q[0], q[1]);
+            n += 1.0;
+            sa += va;
+            sb += vb;
+            out.push(BlockSample {
+                i,
+                q,
+                dq,
+                diff: vb - va,
+            });
+        }
+    }
+    let total = ((blk.x1 - blk.x0) * (blk.y1 - blk.y0)) as f32;
+    (n >= MIN_INSIDE_FRACTION * total).then(|| (sb - sa) / n)
+}
+
 /// Robust mean absolute residual of a block under plane `v` (block means
 /// removed), or `None` when too little of it lands in b.
 fn block_cost(
@@ -230,42 +278,20 @@ fn block_cost(
     geo: &LevelGeometry,
     blk: &Block,
     v: &[f32; 3],
+    buf: &mut Vec<BlockSample>,
 ) -> Option<f32> {
-    let (bw, bh) = ((b.image.width - 1) as f32, (b.image.height - 1) as f32);
-    let (mut n, mut sa, mut sb) = (0.0f32, 0.0f32, 0.0f32);
-    let mut pairs = Vec::with_capacity((blk.x1 - blk.x0) * (blk.y1 - blk.y0));
-    for y in blk.y0..blk.y1 {
-        for x in blk.x0..blk.x1 {
-            let i = y * geo.w + x;
-            let Some((q, _)) = geo.target(fam, i, v) else {
-                continue;
-            };
-            if !(q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= bw && q[1] <= bh) {
-                continue;
-            }
-            let va = a.image.data[i];
-            let vb = b.image.sample(q[0], q[1]);
-            n += 1.0;
-            sa += va;
-            sb += vb;
-            pairs.push((va, vb));
-        }
-    }
-    let total = ((blk.x1 - blk.x0) * (blk.y1 - blk.y0)) as f32;
-    if n < MIN_INSIDE_FRACTION * total {
-        return None;
-    }
-    let bias = (sb - sa) / n;
+    let bias = sample_block(a, b, fam, geo, blk, v, buf)?;
+    let n = buf.len() as f32;
     Some(
-        pairs
-            .iter()
-            .map(|(va, vb)| (vb - va - bias).abs().min(2.0 * HUBER_GREY))
+        buf.iter()
+            .map(|s| (s.diff - bias).abs().min(2.0 * HUBER_GREY))
             .sum::<f32>()
             / n,
     )
 }
 
 /// Gauss-Newton alignment of the block's plane, from `v`.
+#[allow(clippy::too_many_arguments)]
 fn align_block(
     a: &Level,
     b: &Level,
@@ -274,50 +300,28 @@ fn align_block(
     blk: &Block,
     mut v: [f32; 3],
     iterations: usize,
+    buf: &mut Vec<BlockSample>,
 ) -> [f32; 3] {
-    let (bw, bh) = ((b.image.width - 1) as f32, (b.image.height - 1) as f32);
     for _ in 0..iterations {
         // Residuals with the block's mean difference removed (shading).
-        let (mut n, mut sa, mut sb) = (0.0f32, 0.0f32, 0.0f32);
-        let mut samples = Vec::with_capacity((blk.x1 - blk.x0) * (blk.y1 - blk.y0));
-        for y in blk.y0..blk.y1 {
-            for x in blk.x0..blk.x1 {
-                let i = y * geo.w + x;
-                let Some((q, dq)) = geo.target(fam, i, &v) else {
-                    continue;
-                };
-                if !(q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= bw && q[1] <= bh) {
-                    continue;
-                }
-                let vb = b.image.sample(q[0], q[1]);
-                let gx = b.grad.x.sample(q[0], q[1]);
-                let gy = b.grad.y.sample(q[0], q[1]);
-                let va = a.image.data[i];
-                n += 1.0;
-                sa += va;
-                sb += vb;
-                // d(residual)/d(rho), then d(rho)/dv = (px, py, 1).
-                let g = gx * dq[0] + gy * dq[1];
-                let p = geo.pn[i];
-                samples.push((vb - va, g, p, dq));
-            }
-        }
-        let total = ((blk.x1 - blk.x0) * (blk.y1 - blk.y0)) as f32;
-        if n < MIN_INSIDE_FRACTION * total {
+        let Some(bias) = sample_block(a, b, fam, geo, blk, &v, buf) else {
             break;
-        }
-        let bias = (sb - sa) / n;
+        };
         let mut ata = Matrix3::<f32>::zeros();
         let mut atb = Vector3::<f32>::zeros();
         let mut max_dq = 0.0f32;
-        for (r, g, p, dq) in &samples {
-            let r = r - bias;
+        for smp in buf.iter() {
+            let (q, dq) = (smp.q, smp.dq);
+            // d(residual)/d(rho), then d(rho)/dv = (px, py, 1).
+            let g = b.grad.x.sample(q[0], q[1]) * dq[0] + b.grad.y.sample(q[0], q[1]) * dq[1];
+            let p = geo.pn[smp.i];
+            let r = smp.diff - bias;
             let wgt = if r.abs() <= HUBER_GREY {
                 1.0
             } else {
                 HUBER_GREY / r.abs()
             };
-            let j = Vector3::new(g * p[0], g * p[1], *g);
+            let j = Vector3::new(g * p[0], g * p[1], g);
             ata += wgt * j * j.transpose();
             atb += wgt * j * r;
             max_dq = max_dq.max(dq[0].abs() + dq[1].abs());
@@ -365,11 +369,14 @@ pub(crate) fn refine(
                 geo.scale * ((i % w) as f32 + flow.u.data[i]) + geo.offset,
                 geo.scale * ((i / w) as f32 + flow.v.data[i]) + geo.offset,
             ];
-            let p = geo.pn[i];
-            fam.rho_of(&Vector3::new(p[0], p[1], 1.0), q).unwrap_or(0.0)
+            fam.rho_of(&geo.hp[i], q).unwrap_or(0.0)
         })
         .collect();
-    let (xs, ys) = (block_origins(w, size), block_origins(h, size));
+    let stride = (size / 2).max(1);
+    let (xs, ys) = (
+        patch_origins(w, size, stride),
+        patch_origins(h, size, stride),
+    );
     let blocks: Vec<Block> = ys
         .iter()
         .flat_map(|&y0| {
@@ -385,9 +392,10 @@ pub(crate) fn refine(
     let first: Vec<Option<([f32; 3], f32)>> = blocks
         .par_iter()
         .map(|blk| {
+            let mut buf = Vec::with_capacity(size * size);
             let v0 = fit_plane(&geo, &rho, blk)?;
-            let v = align_block(a, b, &fam, &geo, blk, v0, params.iterations);
-            let c = block_cost(a, b, &fam, &geo, blk, &v)?;
+            let v = align_block(a, b, &fam, &geo, blk, v0, params.iterations, &mut buf);
+            let c = block_cost(a, b, &fam, &geo, blk, &v, &mut buf)?;
             Some((v, c))
         })
         .collect();
@@ -398,6 +406,7 @@ pub(crate) fn refine(
         .into_par_iter()
         .map(|k| {
             let blk = &blocks[k];
+            let mut buf = Vec::with_capacity(size * size);
             let mut best = first[k];
             let (bx, by) = ((k % nx) as isize, (k / nx) as isize);
             for (dx, dy) in [(-1isize, 0isize), (1, 0), (0, -1), (0, 1)] {
@@ -411,14 +420,14 @@ pub(crate) fn refine(
                 // Align only from a neighbour plane that already fits this
                 // block better: most neighbours agree or lose, and each
                 // alignment costs as much as ten cost evaluations.
-                let Some(cn) = block_cost(a, b, &fam, &geo, blk, &vn) else {
+                let Some(cn) = block_cost(a, b, &fam, &geo, blk, &vn, &mut buf) else {
                     continue;
                 };
                 if best.is_some_and(|(_, bc)| cn >= bc) {
                     continue;
                 }
-                let v = align_block(a, b, &fam, &geo, blk, vn, params.iterations);
-                let (v, c) = match block_cost(a, b, &fam, &geo, blk, &v) {
+                let v = align_block(a, b, &fam, &geo, blk, vn, params.iterations, &mut buf);
+                let (v, c) = match block_cost(a, b, &fam, &geo, blk, &v, &mut buf) {
                     Some(c) if c < cn => (v, c),
                     _ => (vn, cn),
                 };
@@ -434,10 +443,8 @@ pub(crate) fn refine(
     // (for the incoming flow over the whole level, for each plane over its
     // block) and box-averaged, so a pixel's choice costs a few lookups.
     let r = SELECT_RADIUS_PX;
-    let (bw, bh) = ((b.image.width - 1) as f32, (b.image.height - 1) as f32);
     let residual_at = |i: usize, q: [f32; 2]| -> Option<f32> {
-        (q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= bw && q[1] <= bh)
-            .then(|| (b.image.sample(q[0], q[1]) - a.image.data[i]).abs())
+        in_view(b, q).then(|| (b.image.sample(q[0], q[1]) - a.image.data[i]).abs())
     };
     // Window means of a residual image of `rw x rh` (None = no sample).
     let window_means = |res: &[Option<f32>], rw: usize, rh: usize| -> Vec<f32> {
@@ -492,7 +499,7 @@ pub(crate) fn refine(
             Some(BlockFit { targets, means })
         })
         .collect();
-    let stride = (size / 2).max(1);
+    let (cover_x, cover_y) = (coverage(&xs, size, w), coverage(&ys, size, h));
     let mut out = flow.clone();
     out.u
         .data
@@ -503,25 +510,13 @@ pub(crate) fn refine(
             let (x, y) = (i % w, i / w);
             let mut best_cost = own_mean[i] - params.min_gain_grey;
             let mut best: Option<[f32; 2]> = None;
-            // Blocks whose extent contains the pixel.
-            let (kx0, kx1) = (
-                x.saturating_sub(size - 1) / stride,
-                (x / stride + 1).min(nx - 1),
-            );
-            let (ky0, ky1) = (
-                y.saturating_sub(size - 1) / stride,
-                (y / stride + 1).min(ys.len() - 1),
-            );
-            for ky in ky0..=ky1 {
-                for kx in kx0..=kx1 {
+            for ky in cover_y[y].0..cover_y[y].1 {
+                for kx in cover_x[x].0..cover_x[x].1 {
                     let k = ky * nx + kx;
-                    let blk = &blocks[k];
-                    if x < blk.x0 || x >= blk.x1 || y < blk.y0 || y >= blk.y1 {
-                        continue;
-                    }
                     let Some(fit) = &block_fits[k] else {
                         continue;
                     };
+                    let blk = &blocks[k];
                     let j = (y - blk.y0) * (blk.x1 - blk.x0) + (x - blk.x0);
                     if fit.means[j] < best_cost {
                         best_cost = fit.means[j];
@@ -558,10 +553,10 @@ mod tests {
             let pb = r * pa + t;
             let p = [f_px * x / z + c[0], f_px * y / z + c[1]];
             let q = [f_px * pb[0] / pb[2] + c[0], f_px * pb[1] / pb[2] + c[1]];
-            let pn = fam.normalised([p[0] as f32, p[1] as f32]);
-            let rho = fam.rho_of(&pn, [q[0] as f32, q[1] as f32]).expect("rho");
-            let hp = fam.h * pn;
-            let (back, _) = fam.project(&[hp[0], hp[1], hp[2]], rho).expect("finite");
+            let hp = fam.h * fam.normalised([p[0] as f32, p[1] as f32]);
+            let hp = [hp[0], hp[1], hp[2]];
+            let rho = fam.rho_of(&hp, [q[0] as f32, q[1] as f32]).expect("rho");
+            let (back, _) = fam.project(&hp, rho).expect("finite");
             assert!(
                 (f64::from(back[0]) - q[0]).abs() < 0.05
                     && (f64::from(back[1]) - q[1]).abs() < 0.05,
@@ -571,8 +566,8 @@ mod tests {
     }
 
     #[test]
-    fn blocks_cover_the_axis() {
-        let o = block_origins(50, 16);
+    fn half_overlapping_blocks_cover_the_axis() {
+        let o = patch_origins(50, 16, 8);
         assert_eq!(o.first(), Some(&0));
         assert_eq!(o.last(), Some(&34));
         assert!(o.windows(2).all(|w| w[1] - w[0] <= 8));
