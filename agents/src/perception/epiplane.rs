@@ -218,6 +218,15 @@ fn in_view(b: &Level, q: [f32; 2]) -> bool {
     q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= bw && q[1] <= bh
 }
 
+/// The two level images and the geometry every block is aligned under.
+#[derive(Clone, Copy)]
+struct Scene<'a> {
+    a: &'a Level,
+    b: &'a Level,
+    fam: &'a Family,
+    geo: &'a LevelGeometry,
+}
+
 /// One pixel of a block that plane `v` maps inside b.
 struct BlockSample {
     /// Pixel index of the level.
@@ -232,15 +241,8 @@ struct BlockSample {
 /// The block's in-view samples under plane `v`, into `out` (cleared), and
 /// their mean difference (the shading offset the residuals remove), or
 /// `None` when too little of the block lands in b.
-fn sample_block(
-    a: &Level,
-    b: &Level,
-    fam: &Family,
-    geo: &LevelGeometry,
-    blk: &Block,
-    v: &[f32; 3],
-    out: &mut Vec<BlockSample>,
-) -> Option<f32> {
+fn sample_block(cx: &Scene, blk: &Block, v: &[f32; 3], out: &mut Vec<BlockSample>) -> Option<f32> {
+    let Scene { a, b, fam, geo } = *cx;
     out.clear();
     let (mut n, mut sa, mut sb) = (0.0f32, 0.0f32, 0.0f32);
     for y in blk.y0..blk.y1 {
@@ -271,16 +273,8 @@ fn sample_block(
 
 /// Robust mean absolute residual of a block under plane `v` (block means
 /// removed), or `None` when too little of it lands in b.
-fn block_cost(
-    a: &Level,
-    b: &Level,
-    fam: &Family,
-    geo: &LevelGeometry,
-    blk: &Block,
-    v: &[f32; 3],
-    buf: &mut Vec<BlockSample>,
-) -> Option<f32> {
-    let bias = sample_block(a, b, fam, geo, blk, v, buf)?;
+fn block_cost(cx: &Scene, blk: &Block, v: &[f32; 3], buf: &mut Vec<BlockSample>) -> Option<f32> {
+    let bias = sample_block(cx, blk, v, buf)?;
     let n = buf.len() as f32;
     Some(
         buf.iter()
@@ -291,20 +285,17 @@ fn block_cost(
 }
 
 /// Gauss-Newton alignment of the block's plane, from `v`.
-#[allow(clippy::too_many_arguments)]
 fn align_block(
-    a: &Level,
-    b: &Level,
-    fam: &Family,
-    geo: &LevelGeometry,
+    cx: &Scene,
     blk: &Block,
     mut v: [f32; 3],
     iterations: usize,
     buf: &mut Vec<BlockSample>,
 ) -> [f32; 3] {
+    let (b, geo) = (cx.b, cx.geo);
     for _ in 0..iterations {
         // Residuals with the block's mean difference removed (shading).
-        let Some(bias) = sample_block(a, b, fam, geo, blk, &v, buf) else {
+        let Some(bias) = sample_block(cx, blk, &v, buf) else {
             break;
         };
         let mut ata = Matrix3::<f32>::zeros();
@@ -388,14 +379,20 @@ pub(crate) fn refine(
             })
         })
         .collect();
+    let cx = Scene {
+        a,
+        b,
+        fam: &fam,
+        geo: &geo,
+    };
     // Pass 1: each block from its own seed plane.
     let first: Vec<Option<([f32; 3], f32)>> = blocks
         .par_iter()
         .map(|blk| {
             let mut buf = Vec::with_capacity(size * size);
             let v0 = fit_plane(&geo, &rho, blk)?;
-            let v = align_block(a, b, &fam, &geo, blk, v0, params.iterations, &mut buf);
-            let c = block_cost(a, b, &fam, &geo, blk, &v, &mut buf)?;
+            let v = align_block(&cx, blk, v0, params.iterations, &mut buf);
+            let c = block_cost(&cx, blk, &v, &mut buf)?;
             Some((v, c))
         })
         .collect();
@@ -420,14 +417,14 @@ pub(crate) fn refine(
                 // Align only from a neighbour plane that already fits this
                 // block better: most neighbours agree or lose, and each
                 // alignment costs as much as ten cost evaluations.
-                let Some(cn) = block_cost(a, b, &fam, &geo, blk, &vn, &mut buf) else {
+                let Some(cn) = block_cost(&cx, blk, &vn, &mut buf) else {
                     continue;
                 };
                 if best.is_some_and(|(_, bc)| cn >= bc) {
                     continue;
                 }
-                let v = align_block(a, b, &fam, &geo, blk, vn, params.iterations, &mut buf);
-                let (v, c) = match block_cost(a, b, &fam, &geo, blk, &v, &mut buf) {
+                let v = align_block(&cx, blk, vn, params.iterations, &mut buf);
+                let (v, c) = match block_cost(&cx, blk, &v, &mut buf) {
                     Some(c) if c < cn => (v, c),
                     _ => (vn, cn),
                 };
