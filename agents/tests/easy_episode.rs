@@ -122,13 +122,8 @@ fn flow_and_photometric_agents_converge_on_the_easy_episode() {
 /// The learned agent is judged by the pose, not the photometric test: it
 /// must at least halve both errors (it loads the committed weights; the
 /// plane is no training scene, and no training plane has its texture).
+/// Measured: 0.1 m / 5 deg -> 0.0437 m / 1.29 deg, converged after 945 steps.
 #[test]
-#[ignore = "FAILS with the committed weights (rooms + textured planes): 0.1 m / 5 deg -> 0.086 m / 2.8 deg \
-            (rooms only: 1.05 m / 23 deg). The net reads a plane's sideways image shift as translation: \
-            its linearisation at the goal maps y-rotation to x-translation (0.92 m/rad) and barely to \
-            y-rotation (0.07), slowest eigenvalue 0.03, so the servo slides into the tx/wy valley where \
-            E < 500 stops it. A perfect estimate would reach E < 500 at 18% of the way (the bar is \
-            reachable); run with --ignored"]
 fn pose_regression_halves_the_error_on_the_easy_episode() {
     let (t0, r0) = {
         let p = easy_poses();

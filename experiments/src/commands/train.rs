@@ -53,7 +53,7 @@ pub struct TrainArgs {
     minutes: f64,
     /// Training pairs to render: off-goal views, each paired with its cluster's
     /// goal (training also pairs any two views of a cluster).
-    #[arg(long, default_value_t = 6000)]
+    #[arg(long, default_value_t = 8100)]
     pairs: usize,
     /// Textured planes added to the training rooms (5 goal clusters each), so
     /// that the network also learns near-planar views; 0: rooms only.
