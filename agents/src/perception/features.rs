@@ -6,7 +6,7 @@
 
 use rayon::prelude::*;
 
-use super::pyramid::{GreyImage, ROWS_PER_CHUNK, fast_floor};
+use super::pyramid::{GreyImage, ROWS_PER_CHUNK};
 
 /// Scales sampled per octave (the DoG extrema are searched on these).
 const INTERVALS: usize = 3;
@@ -366,12 +366,11 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
     let (cx, cy) = (b.x.round() as isize, b.y.round() as isize);
     let window_sigma_sq = 2.0 * half_cells * half_cells;
     let bin_per_rad = CELL_BINS as f32 / std::f32::consts::TAU;
-    let mut hist = [0.0f32; DESCRIPTOR_LEN];
-    let mut add = |ix: isize, iy: isize, io: usize, w: f32| {
-        if ix >= 0 && iy >= 0 && (ix as usize) < CELLS && (iy as usize) < CELLS {
-            hist[(iy as usize * CELLS + ix as usize) * CELL_BINS + io % CELL_BINS] += w;
-        }
-    };
+    // Cells padded by one on every side: a pixel's trilinear spread may reach
+    // one cell beyond the grid, and landing in the padding (dropped at the
+    // end) costs less than a bounds test on each of its eight adds.
+    const PADDED: usize = CELLS + 2;
+    let mut padded = [0.0f32; PADDED * PADDED * CELL_BINS];
     // The window depends on the distance to the blob only, so it separates
     // into a row factor and a column factor (in cells).
     let window = |f: f32| (-(f / cell_px).powi(2) / window_sigma_sq).exp();
@@ -381,17 +380,36 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
     let wy: Vec<f32> = (-radius..=radius)
         .map(|d| window((cy + d) as f32 - b.y))
         .collect();
+    // Pixels count while their grid coordinates lie in (-1, CELLS): inside a
+    // square of half-side `reach` in the rotated frame.
+    let reach = (half_cells + 0.5) * cell_px;
+    // Three passes, so that the middle one (the arithmetic) has no branches
+    // and vectorises: gather the window's pixels, place each in the
+    // (cell, cell, orientation) grid, then spread it over its eight bins.
+    let mut grid_x = Vec::with_capacity(WINDOW_CAPACITY);
+    let mut grid_y = Vec::with_capacity(WINDOW_CAPACITY);
+    let mut weight = Vec::with_capacity(WINDOW_CAPACITY);
+    let mut angle = Vec::with_capacity(WINDOW_CAPACITY);
     for dy in -radius..=radius {
         let y = cy + dy;
         if y < 1 || y >= p.height as isize - 1 {
             continue;
         }
-        for dx in -radius..=radius {
+        let fy = y as f32 - b.y;
+        // The columns of this row inside the square, widened by a pixel so
+        // that rounding never drops one: the exact test below still decides.
+        let (lo, hi) = square_row_span(c, s, fy, reach);
+        let (x_lo, x_hi) = ((b.x + lo).floor() - 1.0, (b.x + hi).ceil() + 1.0);
+        // Clamped in f32 before the cast: an unbounded or empty row has
+        // infinite ends.
+        let first = (x_lo - cx as f32).max(-radius as f32) as isize;
+        let last = (x_hi - cx as f32).min(radius as f32) as isize;
+        for dx in first..=last {
             let x = cx + dx;
             if x < 1 || x >= p.width as isize - 1 {
                 continue;
             }
-            let (fx, fy) = (x as f32 - b.x, y as f32 - b.y);
+            let fx = x as f32 - b.x;
             // Keypoint frame, in cells.
             let rx = (c * fx + s * fy) / cell_px;
             let ry = (-s * fx + c * fy) / cell_px;
@@ -400,28 +418,58 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
                 continue;
             }
             let i = y as usize * p.width + x as usize;
-            let wgt = p.mag[i] * wy[(dy + radius) as usize] * wx[(dx + radius) as usize];
-            // Both angles are within (-pi, pi] (theta within [0, 2 pi)), so
-            // two conditional turns replace a costly rem_euclid.
-            let mut rel = p.angle[i] - theta;
-            if rel < 0.0 {
-                rel += std::f32::consts::TAU;
-            }
-            if rel < 0.0 {
-                rel += std::f32::consts::TAU;
-            }
-            let rel = (rel * bin_per_rad).min(CELL_BINS as f32 - f32::EPSILON);
-            let (x0, y0, o0) = (fast_floor(gx), fast_floor(gy), fast_floor(rel));
-            let (ax, ay, ao) = (gx - x0, gy - y0, rel - o0);
-            let (x0, y0, o0) = (x0 as isize, y0 as isize, o0 as usize);
-            for (ix, wx) in [(x0, 1.0 - ax), (x0 + 1, ax)] {
-                for (iy, wy) in [(y0, 1.0 - ay), (y0 + 1, ay)] {
-                    let w_xy = wgt * wx * wy;
-                    add(ix, iy, o0, w_xy * (1.0 - ao));
-                    add(ix, iy, o0 + 1, w_xy * ao);
-                }
+            grid_x.push(gx);
+            grid_y.push(gy);
+            weight.push(p.mag[i] * wy[(dy + radius) as usize] * wx[(dx + radius) as usize]);
+            angle.push(p.angle[i]);
+        }
+    }
+    let n = grid_x.len();
+    let mut cells = vec![0u32; n];
+    let mut orient = vec![0u32; n];
+    let (mut fx, mut fy, mut fo) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
+    for k in 0..n {
+        // Both angles are within (-pi, pi] (theta within [0, 2 pi)), so
+        // two conditional turns replace a costly rem_euclid.
+        let mut rel = angle[k] - theta;
+        rel += if rel < 0.0 {
+            std::f32::consts::TAU
+        } else {
+            0.0
+        };
+        rel += if rel < 0.0 {
+            std::f32::consts::TAU
+        } else {
+            0.0
+        };
+        let rel = (rel * bin_per_rad).min(CELL_BINS as f32 - f32::EPSILON);
+        let (gx, gy) = (grid_x[k], grid_y[k]);
+        let (x0, y0, o0) = (floor_small(gx), floor_small(gy), floor_small(rel));
+        fx[k] = gx - x0;
+        fy[k] = gy - y0;
+        fo[k] = rel - o0;
+        // gx, gy > -1, so the padded cell indices are >= 0.
+        cells[k] = ((y0 + 1.0) as u32 * PADDED as u32 + (x0 + 1.0) as u32) * CELL_BINS as u32;
+        orient[k] = o0 as u32;
+    }
+    for k in 0..n {
+        let (ax, ay, ao, wgt) = (fx[k], fy[k], fo[k], weight[k]);
+        let o0 = orient[k] as usize;
+        let o1 = if o0 + 1 == CELL_BINS { 0 } else { o0 + 1 };
+        let base = cells[k] as usize;
+        for (dxc, wx) in [(0, 1.0 - ax), (1, ax)] {
+            for (dyc, wy) in [(0, 1.0 - ay), (PADDED, ay)] {
+                let w_xy = wgt * wx * wy;
+                let cell = base + (dyc + dxc) * CELL_BINS;
+                padded[cell + o0] += w_xy * (1.0 - ao);
+                padded[cell + o1] += w_xy * ao;
             }
         }
+    }
+    let mut hist = [0.0f32; DESCRIPTOR_LEN];
+    for (iy, row) in hist.chunks_exact_mut(CELLS * CELL_BINS).enumerate() {
+        let from = ((iy + 1) * PADDED + 1) * CELL_BINS;
+        row.copy_from_slice(&padded[from..from + CELLS * CELL_BINS]);
     }
     let norm = hist.iter().map(|v| v * v).sum::<f32>().sqrt();
     if norm.is_nan() || norm <= 0.0 {
@@ -435,6 +483,41 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
     }
     hist.iter_mut().for_each(|v| *v /= norm);
     Some(hist)
+}
+
+/// Pixels of a typical descriptor window (a 5-cell square at the largest
+/// octave-0 blur); the buffers grow past it when needed.
+const WINDOW_CAPACITY: usize = 2048;
+
+/// `floor` by truncation to `i32`, for the small non-negative-or-near-zero
+/// grid coordinates of a descriptor (vectorises, unlike the `i64` cast).
+#[inline]
+fn floor_small(v: f32) -> f32 {
+    let t = v as i32 as f32;
+    if t > v { t - 1.0 } else { t }
+}
+
+/// The `fx` interval where `|c fx + s fy| < reach` and `|-s fx + c fy| <
+/// reach` (a square of half-side `reach` rotated by `theta`, `(s, c)` its sine
+/// and cosine), cut by row `fy`; empty rows give `lo > hi`.
+fn square_row_span(c: f32, s: f32, fy: f32, reach: f32) -> (f32, f32) {
+    // |a fx + k| < reach; a vanishing `a` leaves the row unbounded, and the
+    // caller's window radius bounds it instead.
+    let interval = |a: f32, k: f32| {
+        if a.abs() < 1e-6 {
+            if k.abs() < reach {
+                (f32::NEG_INFINITY, f32::INFINITY)
+            } else {
+                (f32::INFINITY, f32::NEG_INFINITY)
+            }
+        } else {
+            let (p, q) = ((-reach - k) / a, (reach - k) / a);
+            (p.min(q), p.max(q))
+        }
+    };
+    let (l1, h1) = interval(c, s * fy);
+    let (l2, h2) = interval(-s, c * fy);
+    (l1.max(l2), h1.min(h2))
 }
 
 /// Detect and describe keypoints of a full-resolution grey image.
@@ -596,6 +679,36 @@ mod tests {
         assert_eq!(k.len() % 2, 1);
         for i in 0..k.len() / 2 {
             assert!((k[i] - k[k.len() - 1 - i]).abs() < 1e-7);
+        }
+    }
+
+    /// The row spans that `describe` loops over keep every pixel of the
+    /// rotated square, at every orientation (axis-aligned ones included).
+    #[test]
+    fn square_row_span_holds_every_pixel_of_the_square() {
+        let (bx, by, reach) = (40.3f32, 27.8f32, 17.5f32);
+        for k in 0..=72 {
+            let theta = k as f32 * std::f32::consts::TAU / 72.0;
+            let (s, c) = theta.sin_cos();
+            for y in 0..60 {
+                let fy = y as f32 - by;
+                let (lo, hi) = square_row_span(c, s, fy, reach);
+                for x in 0..80 {
+                    let fx = x as f32 - bx;
+                    let inside =
+                        (c * fx + s * fy).abs() < reach && (-s * fx + c * fy).abs() < reach;
+                    let kept =
+                        x as f32 >= (bx + lo).floor() - 1.0 && x as f32 <= (bx + hi).ceil() + 1.0;
+                    assert!(!inside || kept, "theta {theta} pixel ({x}, {y}) dropped");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn floor_small_is_floor() {
+        for v in [-0.999f32, -0.5, -0.0, 0.0, 0.25, 1.0, 2.999_999, 7.5] {
+            assert_eq!(floor_small(v), v.floor(), "{v}");
         }
     }
 }

@@ -1,0 +1,69 @@
+//! Per-stage medians of the two flow benchmark calls (the same inputs as
+//! `benches/flow.rs`), to see where a call spends its time before optimising.
+//! Run with `RAYON_NUM_THREADS=1 cargo run --release --example flow_profile -- [REPS] [cold|warm]`
+//! (both calls by default; one of them to profile it alone under `perf`).
+
+use mpcvs_agents::perception::synthetic::{self, Scene, pose, render_pair};
+use mpcvs_agents::perception::{DisConfig, DisFlow, DisStats, FlowEstimator};
+use mpcvs_env::Intrinsics;
+use nalgebra::Point3;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn report(name: &str, stats: &[DisStats]) {
+    let col = |f: fn(&DisStats) -> f64| median(stats.iter().map(f).collect());
+    println!(
+        "{name}: total {:.2} ms | pyramid {:.2} features {:.2} (detect {:.2} match {:.2}) search {:.2} patch {:.2} variational {:.2} validity {:.2}",
+        col(|s| s.total_ms),
+        col(|s| s.pyramid_ms),
+        col(|s| s.features_ms),
+        col(|s| s.detect_ms),
+        col(|s| s.match_ms),
+        col(|s| s.search_ms),
+        col(|s| s.patch_ms),
+        col(|s| s.variational_ms),
+        col(|s| s.validity_ms),
+    );
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let reps: usize = std::env::args()
+        .nth(1)
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(20);
+    let only = std::env::args().nth(2);
+    let run = |name: &str| only.as_deref().is_none_or(|o| o == name);
+    let k = Intrinsics::default();
+    let large = synthetic::room_pair(&k, 1);
+    let mut cold = Vec::new();
+    for _ in 0..if run("cold") { reps } else { 0 } {
+        let mut dis = DisFlow::new(DisConfig::default())?;
+        dis.estimate(&large.a, &large.b, None)?;
+        cold.push(dis.last_stats().clone());
+    }
+    if !cold.is_empty() {
+        report("cold", &cold);
+    }
+
+    let scene = Scene::background(2.0, 7).with_square(Point3::new(0.1, 0.1, 1.3), 0.35, 8);
+    let small = render_pair(
+        &scene,
+        &pose([0.0; 3], 0.0, 0.0, 0.0),
+        &pose([0.004, 0.002, 0.003], 0.002, -0.001, 0.001),
+        &k,
+    );
+    let mut dis = DisFlow::new(DisConfig::default())?;
+    let mut warm = Vec::new();
+    for _ in 0..if run("warm") { reps * 10 } else { 0 } {
+        dis.estimate(&small.a, &small.b, Some(&small.truth))?;
+        warm.push(dis.last_stats().clone());
+    }
+    if !warm.is_empty() {
+        report("warm", &warm);
+    }
+    Ok(())
+}
