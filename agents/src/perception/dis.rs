@@ -1170,6 +1170,94 @@ fn field_of(flow: &FlowImage) -> FlowField {
     }
 }
 
+/// The two planes of a flow image as one field of `[u, v]`.
+fn interleaved(flow: &FlowImage) -> Vec<[f32; 2]> {
+    flow.u
+        .data
+        .iter()
+        .zip(flow.v.data.iter())
+        .map(|(&u, &v)| [u, v])
+        .collect()
+}
+
+/// What a warm call's update adds to at full-resolution pixel `i`: the warm
+/// start, or in its holes the level's prior there (its normalised-convolution
+/// fill), upsampled.
+#[inline]
+fn warm_base(
+    ok: bool,
+    f: &[f32; 2],
+    prior: &FlowImage,
+    i: usize,
+    w: usize,
+    scale: f32,
+) -> [f32; 2] {
+    if ok {
+        *f
+    } else {
+        let x = ((i % w) as f32 + 0.5) / scale - 0.5;
+        let y = ((i / w) as f32 + 0.5) / scale - 0.5;
+        [scale * prior.u.sample(x, y), scale * prior.v.sample(x, y)]
+    }
+}
+
+/// The output of a warm call whose last level is 1: the update `delta`
+/// upsampled as `upsample_flow` does, plus the warm start (`warm_base`), with
+/// validity and confidence as `expand_validity` gives them; the same values,
+/// computed in one pass.
+fn warm_output(
+    delta: &FlowImage,
+    warm: &FlowField,
+    prior: &FlowImage,
+    conf_level: &GreyImage,
+    (w, h): (usize, usize),
+) -> (Vec<[f32; 2]>, Vec<bool>, Vec<f32>) {
+    const LEVEL: usize = 1;
+    let (wf, hf) = (w as f32, h as f32);
+    let up_cols = AxisTaps::new(w, delta.width(), |x| (x as f32 - 0.5) * 0.5);
+    let up_rows = AxisTaps::new(h, delta.height(), |y| (y as f32 - 0.5) * 0.5);
+    let scale = 1.0 / (1u32 << LEVEL) as f32;
+    let offset = 0.5 * (1.0 - scale);
+    let conf_cols = AxisTaps::new(w, conf_level.width, |x| x as f32 * scale - offset);
+    let conf_rows = AxisTaps::new(h, conf_level.height, |y| y as f32 * scale - offset);
+    let prior_scale = (1u32 << LEVEL) as f32;
+    let mut flow_px = vec![[0.0f32; 2]; w * h];
+    let mut valid = vec![false; w * h];
+    let mut confidence = vec![0.0f32; w * h];
+    flow_px
+        .par_chunks_mut(w * ROWS_PER_CHUNK)
+        .zip(valid.par_chunks_mut(w * ROWS_PER_CHUNK))
+        .zip(confidence.par_chunks_mut(w * ROWS_PER_CHUNK))
+        .enumerate()
+        .for_each(|(c, ((frows, vrows), crows))| {
+            let rows = frows
+                .chunks_mut(w)
+                .zip(vrows.chunks_mut(w))
+                .zip(crows.chunks_mut(w));
+            for (ry, ((frow, vrow), crow)) in rows.enumerate() {
+                let y = c * ROWS_PER_CHUNK + ry;
+                for x in 0..w {
+                    let i = y * w + x;
+                    let base = warm_base(warm.valid[i], &warm.flow_px[i], prior, i, w, prior_scale);
+                    let u = 2.0 * up_cols.sample(&up_rows, &delta.u, x, y) + base[0];
+                    let v = 2.0 * up_cols.sample(&up_rows, &delta.v, x, y) + base[1];
+                    frow[x] = [u, v];
+                    let (tx, ty) = (x as f32 + u, y as f32 + v);
+                    // Pixel-index coordinates: the image spans [-0.5, size - 0.5].
+                    let inside = tx >= -0.5 && ty >= -0.5 && tx <= wf - 0.5 && ty <= hf - 0.5;
+                    let conf = if inside {
+                        conf_cols.sample(&conf_rows, conf_level, x, y)
+                    } else {
+                        0.0
+                    };
+                    vrow[x] = inside && conf >= 0.5;
+                    crow[x] = conf;
+                }
+            }
+        });
+    (flow_px, valid, confidence)
+}
+
 /// Full-resolution validity and confidence: the level's photometric
 /// confidence (bilinear), zeroed where the full-resolution target leaves image b.
 fn expand_validity(
@@ -1397,7 +1485,7 @@ impl FlowEstimator for DisFlow {
             }
             f
         };
-        let (flow, valid, confidence) = match (warm_start, warm_prior) {
+        let (flow_px, valid, confidence) = match (warm_start, warm_prior) {
             // Only the update goes through the coarse level: the warm start
             // keeps its full-resolution detail. Upsampling the whole field
             // instead blurs it a little on every call, and a servo loop that
@@ -1424,39 +1512,37 @@ impl FlowEstimator for DisFlow {
                     delta.u.data[i] = f[0] - prior.u.data[i];
                     delta.v.data[i] = f[1] - prior.v.data[i];
                 }
-                let mut out = upsample_to_full(delta);
-                let (w, scale) = (a.width as usize, (1u32 << finest) as f32);
-                for (i, (&ok, f)) in warm.valid.iter().zip(&warm.flow_px).enumerate() {
-                    // Holes of the warm start take the level's prior there
-                    // (its normalised-convolution fill), upsampled.
-                    let base = if ok {
-                        *f
-                    } else {
-                        let x = ((i % w) as f32 + 0.5) / scale - 0.5;
-                        let y = ((i / w) as f32 + 0.5) / scale - 0.5;
-                        [scale * prior.u.sample(x, y), scale * prior.v.sample(x, y)]
-                    };
-                    out.u.data[i] += base[0];
-                    out.v.data[i] += base[1];
+                if finest == 1 {
+                    // One step from the level to full resolution: upsample,
+                    // add the warm start, interleave and test validity in
+                    // one pass, with no full-resolution intermediate.
+                    warm_output(
+                        &delta,
+                        warm,
+                        &prior,
+                        &conf,
+                        (a.width as usize, a.height as usize),
+                    )
+                } else {
+                    let mut out = upsample_to_full(delta);
+                    let (w, scale) = (a.width as usize, (1u32 << finest) as f32);
+                    for (i, (&ok, f)) in warm.valid.iter().zip(&warm.flow_px).enumerate() {
+                        let base = warm_base(ok, f, &prior, i, w, scale);
+                        out.u.data[i] += base[0];
+                        out.v.data[i] += base[1];
+                    }
+                    let (valid, confidence) = expand_validity(&conf, finest, &out, cfg);
+                    (interleaved(&out), valid, confidence)
                 }
-                let (valid, confidence) = expand_validity(&conf, finest, &out, cfg);
-                (out, valid, confidence)
             }
             _ => {
                 let conf = validity(&pa.levels[finest], &pb.levels[finest], &flow, cfg);
                 let flow = upsample_to_full(flow);
                 let (valid, confidence) = expand_validity(&conf, finest, &flow, cfg);
-                (flow, valid, confidence)
+                (interleaved(&flow), valid, confidence)
             }
         };
         stats.validity_ms = ms_since(t);
-        let flow_px = flow
-            .u
-            .data
-            .iter()
-            .zip(flow.v.data.iter())
-            .map(|(&u, &v)| [u, v])
-            .collect();
         stats.total_ms = ms_since(t_total);
         self.stats = stats;
         Ok(FlowEstimate {
