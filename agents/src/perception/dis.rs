@@ -193,6 +193,11 @@ pub struct DisConfig {
     pub epiplane_iterations: usize,
     /// Mean residual gain (grey) a plane needs to replace a pixel's flow. Default 0.5.
     pub epiplane_min_gain_grey: f32,
+    /// Rounds of plane propagation between neighbouring blocks (each round
+    /// moves a plane one block; 1 = neighbours of the first fit only).
+    /// Default 1: on the training initial-goal pairs 4 rounds give 17.39 px
+    /// and 12 give 17.14 px (1: 18.07), for 12 and 30 ms more per cold call.
+    pub epiplane_propagation_rounds: usize,
     /// Level at which a warm-started call starts the pyramid. Default 1.
     pub warm_start_level: usize,
     /// Photometric residual (grey levels 0..255, 5x5 box-averaged) at which
@@ -256,6 +261,7 @@ impl Default for DisConfig {
             epiplane_block_px: 16,
             epiplane_iterations: 10,
             epiplane_min_gain_grey: 0.5,
+            epiplane_propagation_rounds: 1,
             warm_start_level: 1,
             residual_threshold_grey: 20.0,
         }
@@ -1457,6 +1463,7 @@ impl FlowEstimator for DisFlow {
                     block_px: cfg.epiplane_block_px,
                     iterations: cfg.epiplane_iterations,
                     min_gain_grey: cfg.epiplane_min_gain_grey,
+                    propagation_rounds: cfg.epiplane_propagation_rounds,
                 };
                 if let Some(f) = epiplane::refine(la, lb, l, &flow, ep, &params) {
                     flow = f;

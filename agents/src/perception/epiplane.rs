@@ -47,6 +47,9 @@ pub(crate) struct EpiplaneParams {
     /// A candidate plane must lower the selection window's mean absolute
     /// residual by this much (grey) to replace the incoming flow.
     pub min_gain_grey: f32,
+    /// Rounds of plane propagation between grid neighbours: a plane travels
+    /// one block per round (a floor whose seed is right at one end only).
+    pub propagation_rounds: usize,
 }
 
 /// The plane family of an epipolar geometry in full-resolution px.
@@ -396,45 +399,56 @@ pub(crate) fn refine(
             Some((v, c))
         })
         .collect();
-    // Pass 2: also from the grid neighbours' planes (a surface whose seed was
-    // wrong in one block but right in the next).
+    // Then rounds of propagation: each block also tries its grid
+    // neighbours' planes of the previous round (a surface whose seed was wrong
+    // in one block but right in another). Every round reads only the last
+    // one, so the result does not depend on the thread count.
     let nx = xs.len();
-    let planes: Vec<Option<[f32; 3]>> = (0..blocks.len())
-        .into_par_iter()
-        .map(|k| {
-            let blk = &blocks[k];
-            let mut buf = Vec::with_capacity(size * size);
-            let mut best = first[k];
-            let (bx, by) = ((k % nx) as isize, (k / nx) as isize);
-            for (dx, dy) in [(-1isize, 0isize), (1, 0), (0, -1), (0, 1)] {
-                let (qx, qy) = (bx + dx, by + dy);
-                if qx < 0 || qy < 0 || qx >= nx as isize || qy >= ys.len() as isize {
-                    continue;
+    let mut current = first;
+    for _ in 0..params.propagation_rounds.max(1) {
+        let next: Vec<Option<([f32; 3], f32)>> = (0..blocks.len())
+            .into_par_iter()
+            .map(|k| {
+                let blk = &blocks[k];
+                let mut buf = Vec::with_capacity(size * size);
+                let mut best = current[k];
+                let (bx, by) = ((k % nx) as isize, (k / nx) as isize);
+                for (dx, dy) in [(-1isize, 0isize), (1, 0), (0, -1), (0, 1)] {
+                    let (qx, qy) = (bx + dx, by + dy);
+                    if qx < 0 || qy < 0 || qx >= nx as isize || qy >= ys.len() as isize {
+                        continue;
+                    }
+                    let Some((vn, _)) = current[qy as usize * nx + qx as usize] else {
+                        continue;
+                    };
+                    // Align only from a neighbour plane that already fits
+                    // this block better: most neighbours agree or lose, and
+                    // each alignment costs as much as ten cost evaluations.
+                    let Some(cn) = block_cost(&cx, blk, &vn, &mut buf) else {
+                        continue;
+                    };
+                    if best.is_some_and(|(_, bc)| cn >= bc) {
+                        continue;
+                    }
+                    let v = align_block(&cx, blk, vn, params.iterations, &mut buf);
+                    let (v, c) = match block_cost(&cx, blk, &v, &mut buf) {
+                        Some(c) if c < cn => (v, c),
+                        _ => (vn, cn),
+                    };
+                    if best.is_none_or(|(_, bc)| c < bc) {
+                        best = Some((v, c));
+                    }
                 }
-                let Some((vn, _)) = first[qy as usize * nx + qx as usize] else {
-                    continue;
-                };
-                // Align only from a neighbour plane that already fits this
-                // block better: most neighbours agree or lose, and each
-                // alignment costs as much as ten cost evaluations.
-                let Some(cn) = block_cost(&cx, blk, &vn, &mut buf) else {
-                    continue;
-                };
-                if best.is_some_and(|(_, bc)| cn >= bc) {
-                    continue;
-                }
-                let v = align_block(&cx, blk, vn, params.iterations, &mut buf);
-                let (v, c) = match block_cost(&cx, blk, &v, &mut buf) {
-                    Some(c) if c < cn => (v, c),
-                    _ => (vn, cn),
-                };
-                if best.is_none_or(|(_, bc)| c < bc) {
-                    best = Some((v, c));
-                }
-            }
-            best.map(|(v, _)| v)
-        })
-        .collect();
+                best
+            })
+            .collect();
+        let changed = next != current;
+        current = next;
+        if !changed {
+            break;
+        }
+    }
+    let planes: Vec<Option<[f32; 3]>> = current.iter().map(|p| p.map(|(v, _)| v)).collect();
     // Per pixel: the incoming flow or a covering block's plane, whichever
     // explains the selection window best. Residual images are computed once
     // (for the incoming flow over the whole level, for each plane over its
