@@ -31,7 +31,8 @@ use super::epiplane;
 use super::features::{self, FeatureParams};
 use super::fuse::{fuse_by_residual, grey_image};
 use super::pyramid::{
-    AxisTaps, FlowImage, GreyImage, Level, Pyramid, ROWS_PER_CHUNK, Tap, fast_floor, upsample_flow,
+    AxisTaps, DOWNSAMPLE_TAPS, FlowImage, GreyImage, Level, Pyramid, ROWS_PER_CHUNK, Tap,
+    fast_floor, upsample_flow,
 };
 use super::search;
 use super::variational::{self, Hessians, VariationalParams};
@@ -841,21 +842,60 @@ fn blend_patches(
     out
 }
 
+/// The horizontal half of [`GreyImage::downsample`] applied to the warm
+/// start's `u`, `v` and weight planes (invalid pixels: zero flow, zero weight)
+/// in one pass over the field, with the same arithmetic, so that no
+/// full-resolution plane is built.
+fn halve_warm_columns(warm: &FlowField) -> [GreyImage; 3] {
+    const T: [f32; 4] = DOWNSAMPLE_TAPS;
+    let (fw, fh) = (warm.width as usize, warm.height as usize);
+    let w = fw.div_ceil(2).max(1);
+    let mut out = [0, 1, 2].map(|_| GreyImage::zeros(w, fh));
+    let [ou, ov, ow] = &mut out;
+    for y in 0..fh {
+        let row = y * fw;
+        let at = |i: isize| {
+            let k = row + i.clamp(0, fw as isize - 1) as usize;
+            if warm.valid[k] {
+                let f = warm.flow_px[k];
+                [f[0], f[1], 1.0]
+            } else {
+                [0.0; 3]
+            }
+        };
+        for x in 0..w {
+            let x0 = 2 * x as isize - 1;
+            let (a, b, c, d) = (at(x0), at(x0 + 1), at(x0 + 2), at(x0 + 3));
+            let o = y * w + x;
+            ou.data[o] = T[0] * a[0] + T[1] * b[0] + T[2] * c[0] + T[3] * d[0];
+            ov.data[o] = T[0] * a[1] + T[1] * b[1] + T[2] * c[1] + T[3] * d[1];
+            ow.data[o] = T[0] * a[2] + T[1] * b[2] + T[2] * c[2] + T[3] * d[2];
+        }
+    }
+    out
+}
+
 /// Bring a full-resolution warm start down to `level` by normalised
 /// convolution (invalid pixels carry no weight), filling holes with the mean.
 fn warm_to_level(warm: &FlowField, level: usize) -> FlowImage {
     let (w, h) = (warm.width as usize, warm.height as usize);
-    let mut wu = GreyImage::zeros(w, h);
-    let mut wv = GreyImage::zeros(w, h);
-    let mut ww = GreyImage::zeros(w, h);
-    for i in 0..w * h {
-        if warm.valid[i] {
-            wu.data[i] = warm.flow_px[i][0];
-            wv.data[i] = warm.flow_px[i][1];
-            ww.data[i] = 1.0;
+    // Invalid pixels enter as zero flow with zero weight.
+    let (mut wu, mut wv, mut ww) = if level == 0 {
+        let mut planes = [0, 1, 2].map(|_| GreyImage::zeros(w, h));
+        for i in 0..w * h {
+            if warm.valid[i] {
+                planes[0].data[i] = warm.flow_px[i][0];
+                planes[1].data[i] = warm.flow_px[i][1];
+                planes[2].data[i] = 1.0;
+            }
         }
-    }
-    for _ in 0..level {
+        let [u, v, wt] = planes;
+        (u, v, wt)
+    } else {
+        let [u, v, wt] = halve_warm_columns(warm);
+        (u.halve_rows(), v.halve_rows(), wt.halve_rows())
+    };
+    for _ in 1..level {
         wu = wu.downsample();
         wv = wv.downsample();
         ww = ww.downsample();

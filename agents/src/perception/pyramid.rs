@@ -20,6 +20,9 @@ pub struct GreyImage {
     pub data: Vec<f32>,
 }
 
+/// The `[1 3 3 1] / 8` taps of [`GreyImage::downsample`], per axis.
+pub(crate) const DOWNSAMPLE_TAPS: [f32; 4] = [0.125, 0.375, 0.375, 0.125];
+
 impl GreyImage {
     /// A zero image.
     pub fn zeros(width: usize, height: usize) -> Self {
@@ -89,9 +92,9 @@ impl GreyImage {
     /// Halve the resolution: a `[1 3 3 1] / 8` filter centred between the two
     /// fine pixels each coarse pixel covers (anti-aliasing and decimation in one).
     pub fn downsample(&self) -> GreyImage {
-        const TAPS: [f32; 4] = [0.125, 0.375, 0.375, 0.125];
+        const TAPS: [f32; 4] = DOWNSAMPLE_TAPS;
         let (fw, fh) = (self.width, self.height);
-        let (w, h) = (fw.div_ceil(2).max(1), fh.div_ceil(2).max(1));
+        let w = fw.div_ceil(2).max(1);
         let mut tmp = GreyImage::zeros(w, fh);
         tmp.data
             .par_chunks_mut(w * ROWS_PER_CHUNK)
@@ -108,6 +111,14 @@ impl GreyImage {
                     }
                 }
             });
+        tmp.halve_rows()
+    }
+
+    /// The vertical half of [`GreyImage::downsample`]: `self` holds the
+    /// rows already filtered and decimated along x.
+    pub(crate) fn halve_rows(&self) -> GreyImage {
+        let (w, fh) = (self.width, self.height);
+        let h = fh.div_ceil(2).max(1);
         let mut out_img = GreyImage::zeros(w, h);
         out_img
             .data
@@ -116,9 +127,9 @@ impl GreyImage {
             .for_each(|(c, out)| {
                 for (ry, row_out) in out.chunks_mut(w).enumerate() {
                     let y0 = 2 * (c * ROWS_PER_CHUNK + ry) as isize - 1;
-                    for (k, &t) in TAPS.iter().enumerate() {
+                    for (k, &t) in DOWNSAMPLE_TAPS.iter().enumerate() {
                         let sy = (y0 + k as isize).clamp(0, fh as isize - 1) as usize;
-                        let src = &tmp.data[sy * w..(sy + 1) * w];
+                        let src = &self.data[sy * w..(sy + 1) * w];
                         for (o, &v) in row_out.iter_mut().zip(src.iter()) {
                             *o += t * v;
                         }
