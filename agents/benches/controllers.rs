@@ -1,5 +1,5 @@
 //! Controller steps and one whole episode (criterion; run with
-//! `RAYON_NUM_THREADS=1 cargo bench -p mpcvs-agents --bench controllers`).
+//! `RAYON_NUM_THREADS=1 cargo bench --workspace --bench controllers`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use mpcvs_agents::agents::cem_mpc::{CemConfig, CemMpc};

@@ -1,6 +1,6 @@
 //! Flow benchmarks: a cold call on a large-displacement 512x384 pair (feature
 //! stage included) and a warm-started call on a small-motion pair.
-//! Run with `RAYON_NUM_THREADS=1 cargo bench -p mpcvs-agents --bench flow`.
+//! Run with `RAYON_NUM_THREADS=1 cargo bench --workspace --bench flow`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use mpcvs_agents::perception::synthetic::{self, Scene, pose, render_pair};
