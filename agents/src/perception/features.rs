@@ -454,8 +454,10 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
     }
     for k in 0..n {
         let (ax, ay, ao, wgt) = (fx[k], fy[k], fo[k], weight[k]);
-        let o0 = orient[k] as usize;
-        let o1 = if o0 + 1 == CELL_BINS { 0 } else { o0 + 1 };
+        // `rel` may round up to CELL_BINS itself (8 - EPSILON is 8.0 in f32):
+        // both bins wrap.
+        let o0 = orient[k] as usize % CELL_BINS;
+        let o1 = (orient[k] as usize + 1) % CELL_BINS;
         let base = cells[k] as usize;
         for (dxc, wx) in [(0, 1.0 - ax), (1, ax)] {
             for (dyc, wy) in [(0, 1.0 - ay), (PADDED, ay)] {
@@ -709,6 +711,35 @@ mod tests {
     fn floor_small_is_floor() {
         for v in [-0.999f32, -0.5, -0.0, 0.0, 0.25, 1.0, 2.999_999, 7.5] {
             assert_eq!(floor_small(v), v.floor(), "{v}");
+        }
+    }
+
+    /// An angle just below the keypoint's orientation lands at the top of the
+    /// last bin, which rounds to the bin count itself: it must wrap to bin 0,
+    /// not index past the histogram.
+    #[test]
+    fn describe_wraps_an_angle_at_the_last_bin_edge() {
+        let (w, h) = (64, 64);
+        let polar = Polar {
+            width: w,
+            height: h,
+            mag: vec![1.0; w * h],
+            angle: vec![-1e-8; w * h],
+        };
+        let blob = Blob {
+            x: 32.0,
+            y: 32.0,
+            sigma: 1.6,
+            scale: 1,
+            response: 1.0,
+        };
+        let desc = describe(&polar, &blob, 0.0).expect("a textured window has a descriptor");
+        // Every gradient points the same way: only bins 0 and 1 of each cell.
+        for (i, v) in desc.iter().enumerate() {
+            assert!(v.is_finite());
+            if i % CELL_BINS > 1 {
+                assert_eq!(*v, 0.0, "bin {i}");
+            }
         }
     }
 }
