@@ -2,6 +2,7 @@
 //! `benches/flow.rs`), to see where a call spends its time before optimising.
 //! Run with `RAYON_NUM_THREADS=1 cargo run --release --example flow_profile -- [REPS] [cold|warm]`
 //! (both calls by default; one of them to profile it alone under `perf`).
+//! `FLOW_CONFIG='{"epiplane_iterations": 5}'` overrides default parameters (JSON).
 
 use mpcvs_agents::perception::synthetic::{self, Scene, pose, render_pair};
 use mpcvs_agents::perception::{DisConfig, DisFlow, DisStats, FlowEstimator};
@@ -37,11 +38,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .unwrap_or(20);
     let only = std::env::args().nth(2);
     let run = |name: &str| only.as_deref().is_none_or(|o| o == name);
+    let config: DisConfig = match std::env::var("FLOW_CONFIG") {
+        Ok(json) => serde_json::from_str(&json)?,
+        Err(_) => DisConfig::default(),
+    };
     let k = Intrinsics::default();
     let large = synthetic::room_pair(&k, 1);
     let mut cold = Vec::new();
     for _ in 0..if run("cold") { reps } else { 0 } {
-        let mut dis = DisFlow::new(DisConfig::default())?;
+        let mut dis = DisFlow::new(config.clone())?;
         dis.estimate(&large.a, &large.b, None)?;
         cold.push(dis.last_stats().clone());
     }
@@ -56,7 +61,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &pose([0.004, 0.002, 0.003], 0.002, -0.001, 0.001),
         &k,
     );
-    let mut dis = DisFlow::new(DisConfig::default())?;
+    let mut dis = DisFlow::new(config.clone())?;
     let mut warm = Vec::new();
     for _ in 0..if run("warm") { reps * 10 } else { 0 } {
         dis.estimate(&small.a, &small.b, Some(&small.truth))?;

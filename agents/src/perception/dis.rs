@@ -186,18 +186,23 @@ pub struct DisConfig {
     pub epiplane: bool,
     /// Finest level of the plane stage. Default 2.
     pub epiplane_level: usize,
-    /// Coarsest level of the plane stage (it runs on every level between). Default 2.
+    /// Coarsest level of the plane stage (it runs on every level between).
+    /// Default 3: levels 3 and 2 (see `epiplane_propagation_rounds`).
     pub epiplane_coarsest_level: usize,
-    /// Block side of the plane stage (px of its level). Default 16.
+    /// Block side of the plane stage (px of its level). Default 12.
     pub epiplane_block_px: usize,
-    /// Gauss-Newton iterations per block and start. Default 10.
+    /// Gauss-Newton iterations per block and start. Default 2: with
+    /// propagation, a block mostly starts from a neighbour's aligned plane.
     pub epiplane_iterations: usize,
     /// Mean residual gain (grey) a plane needs to replace a pixel's flow. Default 0.5.
     pub epiplane_min_gain_grey: f32,
     /// Rounds of plane propagation between neighbouring blocks (each round
     /// moves a plane one block; 1 = neighbours of the first fit only).
-    /// Default 1: on the training initial-goal pairs 4 rounds give 17.39 px
-    /// and 12 give 17.14 px (1: 18.07), for 12 and 30 ms more per cold call.
+    /// Default 10. Tuned with the block size, iterations and levels on the
+    /// training initial-goal pairs: 16 px blocks, 10 iterations, 1 round, level
+    /// 2 gave 18.07 px, Fl-all 37.7%; 12 px blocks, 2 iterations, 10 rounds,
+    /// levels 3 and 2 give 15.61 px, 36.4%, for about 3 ms more per cold call
+    /// (levels 2 and 1 reached 15.3 px at some 150 ms more).
     pub epiplane_propagation_rounds: usize,
     /// Level at which a warm-started call starts the pyramid. Default 1.
     pub warm_start_level: usize,
@@ -258,11 +263,11 @@ impl Default for DisConfig {
             search_all_matches: false,
             epiplane: true,
             epiplane_level: 2,
-            epiplane_coarsest_level: 2,
-            epiplane_block_px: 16,
-            epiplane_iterations: 10,
+            epiplane_coarsest_level: 3,
+            epiplane_block_px: 12,
+            epiplane_iterations: 2,
             epiplane_min_gain_grey: 0.5,
-            epiplane_propagation_rounds: 1,
+            epiplane_propagation_rounds: 10,
             warm_start_level: 1,
             residual_threshold_grey: 20.0,
         }
