@@ -187,22 +187,23 @@ pub struct DisConfig {
     /// Finest level of the plane stage. Default 2.
     pub epiplane_level: usize,
     /// Coarsest level of the plane stage (it runs on every level between).
-    /// Default 3: levels 3 and 2 (see `epiplane_propagation_rounds`).
+    /// Default 2 (see `epiplane_propagation_rounds` for 3).
     pub epiplane_coarsest_level: usize,
-    /// Block side of the plane stage (px of its level). Default 12.
+    /// Block side of the plane stage (px of its level). Default 16.
     pub epiplane_block_px: usize,
-    /// Gauss-Newton iterations per block and start. Default 2: with
-    /// propagation, a block mostly starts from a neighbour's aligned plane.
+    /// Gauss-Newton iterations per block and start. Default 10.
     pub epiplane_iterations: usize,
     /// Mean residual gain (grey) a plane needs to replace a pixel's flow. Default 0.5.
     pub epiplane_min_gain_grey: f32,
     /// Rounds of plane propagation between neighbouring blocks (each round
     /// moves a plane one block; 1 = neighbours of the first fit only).
-    /// Default 10. Tuned with the block size, iterations and levels on the
-    /// training initial-goal pairs: 16 px blocks, 10 iterations, 1 round, level
-    /// 2 gave 18.07 px, Fl-all 37.7%; 12 px blocks, 2 iterations, 10 rounds,
-    /// levels 3 and 2 give 15.61 px, 36.4%, for about 3 ms more per cold call
-    /// (levels 2 and 1 reached 15.3 px at some 150 ms more).
+    /// Default 1. On the training initial-goal pairs, 12 px blocks, 2
+    /// iterations, 10 rounds and levels 3 and 2 give 15.61 px, Fl-all 36.4%
+    /// (defaults: 18.07 px, 37.7%) for about 3 ms more per cold call, but
+    /// the image-only servo loop does worse with them: on six training
+    /// episodes (the `-02` scenes) dfvs and mpc-lstm converged on 8 of 12,
+    /// against 10 of 12 with the defaults. A lower mean end-point error on
+    /// initial pairs does not make a better servo loop.
     pub epiplane_propagation_rounds: usize,
     /// Level at which a warm-started call starts the pyramid. Default 1.
     pub warm_start_level: usize,
@@ -263,11 +264,11 @@ impl Default for DisConfig {
             search_all_matches: false,
             epiplane: true,
             epiplane_level: 2,
-            epiplane_coarsest_level: 3,
-            epiplane_block_px: 12,
-            epiplane_iterations: 2,
+            epiplane_coarsest_level: 2,
+            epiplane_block_px: 16,
+            epiplane_iterations: 10,
             epiplane_min_gain_grey: 0.5,
-            epiplane_propagation_rounds: 10,
+            epiplane_propagation_rounds: 1,
             warm_start_level: 1,
             residual_threshold_grey: 20.0,
         }
