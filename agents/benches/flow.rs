@@ -3,10 +3,9 @@
 //! Run with `RAYON_NUM_THREADS=1 cargo bench --workspace --bench flow`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use mpcvs_agents::perception::synthetic::{self, Scene, pose, render_pair};
+use mpcvs_agents::perception::synthetic;
 use mpcvs_agents::perception::{DisConfig, DisFlow, FlowEstimator};
 use mpcvs_env::Intrinsics;
-use nalgebra::Point3;
 
 fn flow(c: &mut Criterion) {
     let k = Intrinsics::default();
@@ -24,13 +23,7 @@ fn flow(c: &mut Criterion) {
         })
     });
 
-    let scene = Scene::background(2.0, 7).with_square(Point3::new(0.1, 0.1, 1.3), 0.35, 8);
-    let small = render_pair(
-        &scene,
-        &pose([0.0; 3], 0.0, 0.0, 0.0),
-        &pose([0.004, 0.002, 0.003], 0.002, -0.001, 0.001),
-        &k,
-    );
+    let small = synthetic::small_motion_pair(&k);
     // Every servoing step compares a new frame with the same goal: the
     // estimator keeps the goal's pyramid from the previous step.
     let prior = small.truth.clone();

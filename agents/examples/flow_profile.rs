@@ -4,10 +4,9 @@
 //! (both calls by default; one of them to profile it alone under `perf`).
 //! `FLOW_CONFIG='{"epiplane_iterations": 5}'` overrides default parameters (JSON).
 
-use mpcvs_agents::perception::synthetic::{self, Scene, pose, render_pair};
+use mpcvs_agents::perception::synthetic;
 use mpcvs_agents::perception::{DisConfig, DisFlow, DisStats, FlowEstimator};
 use mpcvs_env::Intrinsics;
-use nalgebra::Point3;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -54,13 +53,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         report("cold", &cold);
     }
 
-    let scene = Scene::background(2.0, 7).with_square(Point3::new(0.1, 0.1, 1.3), 0.35, 8);
-    let small = render_pair(
-        &scene,
-        &pose([0.0; 3], 0.0, 0.0, 0.0),
-        &pose([0.004, 0.002, 0.003], 0.002, -0.001, 0.001),
-        &k,
-    );
+    let small = synthetic::small_motion_pair(&k);
     let mut dis = DisFlow::new(config.clone())?;
     let mut warm = Vec::new();
     for _ in 0..if run("warm") { reps * 10 } else { 0 } {

@@ -1294,20 +1294,25 @@ fn warm_output(
                     let u = 2.0 * up_cols.sample(&up_rows, &delta.u, x, y) + base[0];
                     let v = 2.0 * up_cols.sample(&up_rows, &delta.v, x, y) + base[1];
                     frow[x] = [u, v];
-                    let (tx, ty) = (x as f32 + u, y as f32 + v);
-                    // Pixel-index coordinates: the image spans [-0.5, size - 0.5].
-                    let inside = tx >= -0.5 && ty >= -0.5 && tx <= wf - 0.5 && ty <= hf - 0.5;
-                    let conf = if inside {
+                    let target = [x as f32 + u, y as f32 + v];
+                    (vrow[x], crow[x]) = validity_at(target, (wf, hf), || {
                         conf_cols.sample(&conf_rows, conf_level, x, y)
-                    } else {
-                        0.0
-                    };
-                    vrow[x] = inside && conf >= 0.5;
-                    crow[x] = conf;
+                    });
                 }
             }
         });
     (flow_px, valid, confidence)
+}
+
+/// Validity and confidence of a full-resolution pixel whose flow lands at
+/// `target`: zero where it leaves image b (pixel-index coordinates, the image
+/// spans [-0.5, size - 0.5]), else the level's confidence there.
+#[inline]
+fn validity_at(target: [f32; 2], (wf, hf): (f32, f32), conf: impl FnOnce() -> f32) -> (bool, f32) {
+    let [tx, ty] = target;
+    let inside = tx >= -0.5 && ty >= -0.5 && tx <= wf - 0.5 && ty <= hf - 0.5;
+    let conf = if inside { conf() } else { 0.0 };
+    (inside && conf >= 0.5, conf)
 }
 
 /// Full-resolution validity and confidence: the level's photometric
@@ -1337,17 +1342,9 @@ fn expand_validity(
                 let y = c * ROWS_PER_CHUNK + ry;
                 for x in 0..w {
                     let i = y * w + x;
-                    let tx = x as f32 + flow.u.data[i];
-                    let ty = y as f32 + flow.v.data[i];
-                    // Pixel-index coordinates: the image spans [-0.5, size - 0.5].
-                    let inside = tx >= -0.5 && ty >= -0.5 && tx <= wf - 0.5 && ty <= hf - 0.5;
-                    let conf = if inside {
-                        cols.sample(&rows, conf_level, x, y)
-                    } else {
-                        0.0
-                    };
-                    vrow[x] = inside && conf >= 0.5;
-                    crow[x] = conf;
+                    let target = [x as f32 + flow.u.data[i], y as f32 + flow.v.data[i]];
+                    (vrow[x], crow[x]) =
+                        validity_at(target, (wf, hf), || cols.sample(&rows, conf_level, x, y));
                 }
             }
         });

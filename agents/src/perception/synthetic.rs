@@ -363,6 +363,18 @@ impl Scene {
     }
 }
 
+/// A small-motion pair (a few mm and mrad, as between servo steps): a
+/// textured square in front of a textured background.
+pub fn small_motion_pair(k: &Intrinsics) -> SyntheticPair {
+    let scene = Scene::background(2.0, 7).with_square(Point3::new(0.1, 0.1, 1.3), 0.35, 8);
+    render_pair(
+        &scene,
+        &pose([0.0; 3], 0.0, 0.0, 0.0),
+        &pose([0.004, 0.002, 0.003], 0.002, -0.001, 0.001),
+        k,
+    )
+}
+
 /// A benchmark-like pair in [`Scene::room`]: the cameras are ~1.66 m and
 /// ~21 deg apart with partial overlap, parallax and occlusions. `seed` varies
 /// the textures and the second pose.

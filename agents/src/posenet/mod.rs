@@ -151,10 +151,15 @@ pub fn resample_rgb(image: &RgbImage) -> Result<Vec<u8>, PoseNetError> {
     Ok(out)
 }
 
-/// Append the network input of one (current, goal) pair of resampled images
-/// to `out`: the [`ODD_CHANNELS`] then the [`EVEN_CHANNELS`] (module docs),
-/// the images divided by the pair's grey-level spread.
-pub fn push_pair_input(current: &[u8], goal: &[u8], out: &mut Vec<f32>) {
+/// A pair's normalisation: each channel's mean over both images, and the
+/// spread the images are divided by (the standard deviation about those
+/// means, floored, in [`SPREAD_UNITS`]).
+struct PairStats {
+    mean: [f32; IMAGE_CHANNELS],
+    spread: f32,
+}
+
+fn pair_stats(current: &[u8], goal: &[u8]) -> PairStats {
     let plane = current.len() / IMAGE_CHANNELS;
     let n = (2 * plane).max(1) as f32;
     let mut mean = [0.0f32; IMAGE_CHANNELS];
@@ -179,6 +184,15 @@ pub fn push_pair_input(current: &[u8], goal: &[u8], out: &mut Vec<f32>) {
         .sqrt()
         .max(MIN_PIXEL_SPREAD)
         / SPREAD_UNITS;
+    PairStats { mean, spread }
+}
+
+/// Append the network input of one (current, goal) pair of resampled images
+/// to `out`: the [`ODD_CHANNELS`] then the [`EVEN_CHANNELS`] (module docs),
+/// the images divided by the pair's grey-level spread.
+pub fn push_pair_input(current: &[u8], goal: &[u8], out: &mut Vec<f32>) {
+    let plane = current.len() / IMAGE_CHANNELS;
+    let PairStats { mean, spread } = pair_stats(current, goal);
     // Written in place: `out` grows by one input, the channels are filled in
     // (no per-pair allocation; this runs for every sample of every batch).
     let base = out.len();
@@ -359,29 +373,7 @@ mod tests {
     /// as the reference the in-place one must match.
     fn reference_pair_input(current: &[u8], goal: &[u8], out: &mut Vec<f32>) {
         let plane = current.len() / IMAGE_CHANNELS;
-        let n = (2 * plane).max(1) as f32;
-        let mut mean = [0.0f32; IMAGE_CHANNELS];
-        let mut var = 0.0f32;
-        for c in 0..IMAGE_CHANNELS {
-            let range = c * plane..(c + 1) * plane;
-            let sum: u64 = current[range.clone()]
-                .iter()
-                .chain(goal[range].iter())
-                .map(|&v| u64::from(v))
-                .sum();
-            mean[c] = sum as f32 / n;
-        }
-        for c in 0..IMAGE_CHANNELS {
-            let range = c * plane..(c + 1) * plane;
-            for &v in current[range.clone()].iter().chain(goal[range].iter()) {
-                let d = f32::from(v) - mean[c];
-                var += d * d;
-            }
-        }
-        let spread = (var / (IMAGE_CHANNELS as f32 * n))
-            .sqrt()
-            .max(MIN_PIXEL_SPREAD)
-            / SPREAD_UNITS;
+        let PairStats { mean, spread } = pair_stats(current, goal);
         let channel = |c: usize, value: &dyn Fn(f32, f32) -> f32| -> Vec<f32> {
             let range = c * plane..(c + 1) * plane;
             current[range.clone()]
