@@ -9,14 +9,19 @@ use mpcvs_env::Intrinsics;
 
 fn flow(c: &mut Criterion) {
     let k = Intrinsics::default();
-    let mut dis = DisFlow::new(DisConfig::default()).expect("default config is valid");
+    // Calibrated, as the servo loop runs it (an essential-matrix cold call).
+    let config = DisConfig {
+        intrinsics: Some(k),
+        ..DisConfig::default()
+    };
+    let mut dis = DisFlow::new(config.clone()).expect("default config is valid");
 
     let large = synthetic::room_pair(&k, 1);
     // A fresh estimator per call: a cold call meets a new goal, so it must not
     // find the goal's pyramid in the estimator's cache.
     c.bench_function("flow_dis_cold", |bench| {
         bench.iter(|| {
-            DisFlow::new(DisConfig::default())
+            DisFlow::new(config.clone())
                 .expect("default config is valid")
                 .estimate(&large.a, &large.b, None)
                 .expect("estimate")

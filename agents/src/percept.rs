@@ -132,6 +132,14 @@ impl Perception {
                 AgentError::Input("exact flow requested but the environment provides none".into())
             })?,
             FlowKind::Dis => {
+                // The camera's calibration makes the cold call's epipolar
+                // geometry an essential matrix (see `DisConfig::intrinsics`).
+                if let Some(dis) = self.dis.as_mut()
+                    && dis.config().intrinsics != Some(k)
+                {
+                    dis.set_intrinsics(Some(k))
+                        .map_err(|e| AgentError::Input(format!("flow estimation: {e}")))?;
+                }
                 // F(I_t, I*) ~ F(I_t, I_{t-1}) + F(I_{t-1}, I*): the previous
                 // estimate moved by the motion the model predicts.
                 let warm = match (&self.previous, executed, self.config.warm_start) {

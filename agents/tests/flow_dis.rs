@@ -109,6 +109,26 @@ fn refuses_bad_inputs() {
         dis.estimate(&a, &a, Some(&small)),
         Err(PerceptionError::WarmStartSize { .. })
     ));
+    // Degenerate intrinsics are refused up front, intrinsics of another
+    // image size at the call.
+    let degenerate = Intrinsics {
+        fx: 0.0,
+        ..Intrinsics::default()
+    };
+    let cfg = |k| DisConfig {
+        intrinsics: Some(k),
+        ..DisConfig::default()
+    };
+    assert!(matches!(
+        DisFlow::new(cfg(degenerate)),
+        Err(PerceptionError::Config { .. })
+    ));
+    assert!(dis.set_intrinsics(Some(degenerate)).is_err());
+    let mut calibrated = DisFlow::new(cfg(Intrinsics::default())).unwrap();
+    assert!(matches!(
+        calibrated.estimate(&a, &a, None),
+        Err(PerceptionError::IntrinsicsSize { .. })
+    ));
 }
 
 #[test]
@@ -147,36 +167,43 @@ fn warm_start_is_cheaper_and_as_accurate() {
 fn bit_identical_across_thread_counts() {
     let k = k();
     let pair = mpcvs_agents::perception::synthetic::large_motion_pair(&k, 11);
-    let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
-            let mut dis = DisFlow::new(DisConfig::default()).unwrap();
-            dis.estimate(&pair.a, &pair.b, None).unwrap()
-        })
-    };
-    let one = run(1);
-    let two = run(2);
-    let bits = |f: &FlowField| -> Vec<u32> {
-        f.flow_px
-            .iter()
-            .flat_map(|p| [p[0].to_bits(), p[1].to_bits()])
-            .collect()
-    };
-    assert_eq!(bits(&one.flow), bits(&two.flow));
-    assert_eq!(one.flow.valid, two.flow.valid);
-    assert_eq!(
-        one.confidence
-            .iter()
-            .map(|c| c.to_bits())
-            .collect::<Vec<_>>(),
-        two.confidence
-            .iter()
-            .map(|c| c.to_bits())
-            .collect::<Vec<_>>()
-    );
+    // Both epipolar paths: fundamental (no intrinsics) and essential.
+    for intrinsics in [None, Some(k)] {
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut dis = DisFlow::new(DisConfig {
+                    intrinsics,
+                    ..DisConfig::default()
+                })
+                .unwrap();
+                dis.estimate(&pair.a, &pair.b, None).unwrap()
+            })
+        };
+        let one = run(1);
+        let two = run(2);
+        let bits = |f: &FlowField| -> Vec<u32> {
+            f.flow_px
+                .iter()
+                .flat_map(|p| [p[0].to_bits(), p[1].to_bits()])
+                .collect()
+        };
+        assert_eq!(bits(&one.flow), bits(&two.flow));
+        assert_eq!(one.flow.valid, two.flow.valid);
+        assert_eq!(
+            one.confidence
+                .iter()
+                .map(|c| c.to_bits())
+                .collect::<Vec<_>>(),
+            two.confidence
+                .iter()
+                .map(|c| c.to_bits())
+                .collect::<Vec<_>>()
+        );
+    }
 }
 
 /// Warm-starting from its own last estimate, as a servo loop does every step,

@@ -37,11 +37,16 @@ fn timed(
 }
 
 /// The default configuration, with overrides from `FLOW_CONFIG` (JSON).
+/// The benchmark camera's intrinsics are set unless `FLOW_UNCALIBRATED` is.
 fn config() -> DisConfig {
-    match std::env::var("FLOW_CONFIG") {
+    let mut cfg: DisConfig = match std::env::var("FLOW_CONFIG") {
         Ok(json) => serde_json::from_str(&json).unwrap(),
         Err(_) => DisConfig::default(),
+    };
+    if std::env::var("FLOW_UNCALIBRATED").is_err() && cfg.intrinsics.is_none() {
+        cfg.intrinsics = Some(Intrinsics::default());
     }
+    cfg
 }
 
 fn brief(s: &mpcvs_agents::perception::DisStats) -> String {

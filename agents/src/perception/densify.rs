@@ -8,6 +8,9 @@
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use rayon::prelude::*;
 
+use mpcvs_env::Intrinsics;
+
+use super::essential;
 use super::features::Match;
 use super::pyramid::{FlowImage, ROWS_PER_CHUNK};
 
@@ -345,6 +348,207 @@ pub(crate) fn epipolar_inliers(
     (best, geometry)
 }
 
+/// Pairs per essential-matrix sample (minimal five-point solve).
+const ESSENTIAL_SAMPLE: usize = 5;
+/// The essential RANSAC runs at least the trials this inlier ratio needs
+/// (687 at 0.4): on the benchmark pairs about 40% of the putative matches
+/// are right.
+const ESSENTIAL_MIN_INLIER_RATIO: f64 = 0.4;
+/// Levenberg-Marquardt steps that refine the essential matrix on its inliers.
+const ESSENTIAL_REFINE_STEPS: usize = 10;
+/// Finite-difference step of the refinement's Jacobian (rad).
+const ESSENTIAL_REFINE_STEP_RAD: f64 = 1e-6;
+/// Initial Levenberg-Marquardt damping of the refinement.
+const ESSENTIAL_REFINE_DAMPING: f64 = 1e-3;
+
+/// Like [`epipolar_inliers`], for a calibrated camera: MSAC over five-point
+/// essential matrices (see `essential.rs`), whose winner is refined on its
+/// inliers on the essential manifold. The geometry is returned as the
+/// fundamental matrix it implies, in this module's coordinates.
+pub(crate) fn essential_inliers(
+    matches: &[Match],
+    width: usize,
+    height: usize,
+    camera: &Intrinsics,
+    params: &DensifyParams,
+) -> (Vec<usize>, Option<Epipolar>) {
+    let all: Vec<usize> = (0..matches.len()).collect();
+    if matches.len() < MIN_FUNDAMENTAL_MATCHES {
+        return (all, None);
+    }
+    let centre = [0.5 * width as f64, 0.5 * height as f64];
+    let norm = |p: [f32; 2]| {
+        [
+            (f64::from(p[0]) - centre[0]) / NORMALISATION_PX,
+            (f64::from(p[1]) - centre[1]) / NORMALISATION_PX,
+        ]
+    };
+    let ray = |p: [f32; 2]| {
+        [
+            (f64::from(p[0]) - camera.cx) / camera.fx,
+            (f64::from(p[1]) - camera.cy) / camera.fy,
+        ]
+    };
+    let pts: Vec<([f64; 2], [f64; 2])> = matches.iter().map(|m| (norm(m.a), norm(m.b))).collect();
+    let rays: Vec<([f64; 2], [f64; 2])> = matches.iter().map(|m| (ray(m.a), ray(m.b))).collect();
+    // Module coordinates -> pixels -> camera rays, so that q^T F p = 0 in module coordinates.
+    let module_to_ray = Matrix3::new(
+        NORMALISATION_PX / camera.fx,
+        0.0,
+        (centre[0] - camera.cx) / camera.fx,
+        0.0,
+        NORMALISATION_PX / camera.fy,
+        (centre[1] - camera.cy) / camera.fy,
+        0.0,
+        0.0,
+        1.0,
+    );
+    let to_module = |e: &Matrix3<f64>| module_to_ray.transpose() * e * module_to_ray;
+    let thr = f64::from(params.fundamental_threshold_px) / NORMALISATION_PX;
+    let thr_sq = thr * thr;
+    let cost_of = |f: &Matrix3<f64>| -> (f64, usize) {
+        pts.iter().fold((0.0, 0), |(c, n), &(p, q)| {
+            let s = sampson_sq(f, p, q);
+            if s < thr_sq {
+                (c + s, n + 1)
+            } else {
+                (c + thr_sq, n)
+            }
+        })
+    };
+    // Adaptive stopping trusts the best model's inlier count, which early
+    // wrong models inflate: never stop before the trials that a true
+    // inlier ratio of ESSENTIAL_MIN_INLIER_RATIO needs.
+    let floor = trials_needed(ESSENTIAL_MIN_INLIER_RATIO, ESSENTIAL_SAMPLE);
+    let mut rng = Rng(RANSAC_SEED ^ FUNDAMENTAL_SEED_SALT);
+    let mut best: Option<(f64, Matrix3<f64>)> = None;
+    let mut needed = params.ransac_iterations;
+    let mut it = 0;
+    while it < needed.min(params.ransac_iterations) {
+        it += 1;
+        let idx: [usize; ESSENTIAL_SAMPLE] = std::array::from_fn(|_| rng.below(pts.len()));
+        let mut sorted = idx;
+        sorted.sort_unstable();
+        if sorted.windows(2).any(|w| w[0] == w[1]) {
+            continue;
+        }
+        let p = idx.map(|i| rays[i].0);
+        let q = idx.map(|i| rays[i].1);
+        for e in essential::five_point(&p, &q) {
+            let (cost, n) = cost_of(&to_module(&e));
+            if best.as_ref().is_none_or(|b| cost < b.0) {
+                best = Some((cost, e));
+                needed = trials_needed(n as f64 / pts.len() as f64, ESSENTIAL_SAMPLE).max(floor);
+            }
+        }
+    }
+    let Some((best_cost, mut best_e)) = best else {
+        return (all, None);
+    };
+    if let Some(e) = refine_essential(&best_e, &pts, &to_module, thr_sq) {
+        let (cost, _) = cost_of(&to_module(&e));
+        if cost < best_cost {
+            best_e = e;
+        }
+    }
+    let f = to_module(&best_e);
+    let inliers: Vec<usize> = (0..pts.len())
+        .filter(|&i| sampson_sq(&f, pts[i].0, pts[i].1) < thr_sq)
+        .collect();
+    if inliers.len() < MIN_FUNDAMENTAL_MATCHES {
+        return (all, None);
+    }
+    (inliers, Some(Epipolar { f, centre }))
+}
+
+/// RANSAC trials that draw one all-inlier sample of `sample` matches with
+/// probability [`RANSAC_CONFIDENCE`] when a fraction `ratio` are inliers.
+fn trials_needed(ratio: f64, sample: usize) -> usize {
+    let p_all = ratio.powi(sample as i32).clamp(1e-9, 1.0 - 1e-12);
+    ((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - p_all).ln()).ceil() as usize
+}
+
+/// Levenberg-Marquardt on the Sampson distances of the inliers of `e`, on
+/// the essential manifold (so the result stays an essential matrix).
+fn refine_essential(
+    e: &Matrix3<f64>,
+    pts: &[([f64; 2], [f64; 2])],
+    to_module: &impl Fn(&Matrix3<f64>) -> Matrix3<f64>,
+    thr_sq: f64,
+) -> Option<Matrix3<f64>> {
+    let f0 = to_module(e);
+    let inl: Vec<([f64; 2], [f64; 2])> = pts
+        .iter()
+        .copied()
+        .filter(|&(p, q)| sampson_sq(&f0, p, q) < thr_sq)
+        .collect();
+    if inl.len() < ESSENTIAL_SAMPLE + 1 {
+        return None;
+    }
+    let residuals = |frame: &essential::EssentialFrame| -> Vec<f64> {
+        let f = to_module(&frame.matrix());
+        inl.iter().map(|&(p, q)| signed_sampson(&f, p, q)).collect()
+    };
+    let mut frame = essential::EssentialFrame::of(e)?;
+    let mut r = residuals(&frame);
+    let mut cost: f64 = r.iter().map(|v| v * v).sum();
+    let mut lambda = ESSENTIAL_REFINE_DAMPING;
+    for _ in 0..ESSENTIAL_REFINE_STEPS {
+        let mut jac = vec![[0.0f64; 6]; inl.len()];
+        for k in 0..6 {
+            let mut d = [0.0; 6];
+            d[k] = ESSENTIAL_REFINE_STEP_RAD;
+            let plus = residuals(&frame.moved(&d));
+            d[k] = -ESSENTIAL_REFINE_STEP_RAD;
+            let minus = residuals(&frame.moved(&d));
+            for (row, (a, b)) in jac.iter_mut().zip(plus.iter().zip(&minus)) {
+                row[k] = (a - b) / (2.0 * ESSENTIAL_REFINE_STEP_RAD);
+            }
+        }
+        let mut jtj = SMatrix::<f64, 6, 6>::zeros();
+        let mut jtr = SVector::<f64, 6>::zeros();
+        for (row, &ri) in jac.iter().zip(&r) {
+            let j = SVector::<f64, 6>::from_column_slice(row);
+            jtj += j * j.transpose();
+            jtr += j * ri;
+        }
+        let mut damped = jtj;
+        for k in 0..6 {
+            damped[(k, k)] += lambda * (jtj[(k, k)] + f64::EPSILON);
+        }
+        // The six parameters over-describe the five degrees of freedom:
+        // the damping keeps the system solvable.
+        let Some(step) = damped.lu().solve(&(-jtr)) else {
+            break;
+        };
+        let delta: [f64; 6] = std::array::from_fn(|k| step[k]);
+        let candidate = frame.moved(&delta);
+        let rc = residuals(&candidate);
+        let c: f64 = rc.iter().map(|v| v * v).sum();
+        if c.is_finite() && c < cost {
+            (frame, r, cost) = (candidate, rc, c);
+            lambda *= 0.1;
+        } else {
+            lambda *= 10.0;
+        }
+    }
+    Some(frame.matrix())
+}
+
+/// Signed Sampson distance (the square root of [`sampson_sq`], with the sign
+/// of the algebraic error), for least squares.
+fn signed_sampson(f: &Matrix3<f64>, p: [f64; 2], q: [f64; 2]) -> f64 {
+    let pv = Vector3::new(p[0], p[1], 1.0);
+    let qv = Vector3::new(q[0], q[1], 1.0);
+    let fp = f * pv;
+    let ftq = f.transpose() * qv;
+    let den = fp[0] * fp[0] + fp[1] * fp[1] + ftq[0] * ftq[0] + ftq[1] * ftq[1];
+    if den <= 0.0 {
+        return 0.0;
+    }
+    qv.dot(&fp) / den.sqrt()
+}
+
 /// A fundamental matrix in the normalised coordinates of this module.
 #[derive(Clone, Debug)]
 pub(crate) struct Epipolar {
@@ -496,5 +700,94 @@ mod tests {
         let t = mm.predict(0, [100.0, 200.0]).unwrap();
         let e = h([100.0, 200.0]);
         assert!((t[0] - f64::from(e[0])).abs() < 0.05 && (t[1] - f64::from(e[1])).abs() < 0.05);
+    }
+
+    /// Matches that lie mostly on one wall, a few off it, plus 40 outliers:
+    /// the eight-point fundamental estimate is near-degenerate here, the
+    /// calibrated one is not. The essential RANSAC must predict the
+    /// epipolar lines of other points off that wall.
+    #[test]
+    fn essential_ransac_fixes_the_motion_of_a_mostly_planar_scene() {
+        use nalgebra::{Rotation3, Unit};
+        let k = Intrinsics::default();
+        let r = Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::new(0.1, 1.0, 0.2)), 0.3);
+        let t = Vector3::new(0.5, 0.1, 0.3);
+        let project = |x: Vector3<f64>| {
+            [
+                (k.fx * x[0] / x[2] + k.cx) as f32,
+                (k.fy * x[1] / x[2] + k.cy) as f32,
+            ]
+        };
+        let matches_of = |points: &[Vector3<f64>]| -> Vec<Match> {
+            points
+                .iter()
+                .map(|x| Match {
+                    a: project(*x),
+                    b: project(r * x + t),
+                })
+                .collect()
+        };
+        // A wall 3 m away, tilted, seen in the upper-left of image a.
+        let wall: Vec<Vector3<f64>> = (0..60)
+            .map(|i| {
+                let (u, v) = ((i % 10) as f64 * 0.12 - 1.0, (i / 10) as f64 * 0.12 - 0.8);
+                Vector3::new(u, v, 3.0 + 0.3 * u)
+            })
+            .collect();
+        let mut matches = matches_of(&wall);
+        // Eight points in front of the wall (a shelf, a lamp).
+        let off_wall: Vec<Vector3<f64>> = (0..8)
+            .map(|i| {
+                Vector3::new(
+                    0.2 * i as f64 - 0.9,
+                    0.1 * (i % 3) as f64 - 0.5,
+                    2.0 + 0.1 * i as f64,
+                )
+            })
+            .collect();
+        matches.extend(matches_of(&off_wall));
+        for i in 0..40 {
+            let a = [(i * 91 % 500) as f32 + 4.0, (i * 17 % 370) as f32 + 6.0];
+            matches.push(Match {
+                a,
+                b: [(i * 13 % 500) as f32, (i * 71 % 380) as f32],
+            });
+        }
+        let params = DensifyParams {
+            ransac_iterations: 1000,
+            ransac_threshold_px: 2.0,
+            max_models: 1,
+            min_inliers: 10,
+            fundamental_threshold_px: 1.0,
+            neighbours: 4,
+            distance_floor_px: 8.0,
+        };
+        let (inliers, geometry) = essential_inliers(&matches, 512, 384, &k, &params);
+        let geometry = geometry.expect("enough matches");
+        // Every wall match, and at most a few outliers that fall on their
+        // epipolar line by chance.
+        assert!((0..68).all(|i| inliers.contains(&i)));
+        assert!(inliers.len() <= 74, "{} inliers", inliers.len());
+        // Points off the wall, at other depths and places.
+        let others: Vec<Vector3<f64>> = (0..30)
+            .map(|i| {
+                Vector3::new(
+                    (i % 6) as f64 * 0.3 - 0.7,
+                    (i / 6) as f64 * 0.25 - 0.4,
+                    1.5 + 0.2 * (i % 7) as f64,
+                )
+            })
+            .collect();
+        for m in matches_of(&others) {
+            let p = [f64::from(m.a[0]), f64::from(m.a[1])];
+            let q = [f64::from(m.b[0]), f64::from(m.b[1])];
+            let (foot, _) = geometry.line(p, q).expect("a line");
+            let miss = ((foot[0] - q[0]).powi(2) + (foot[1] - q[1]).powi(2)).sqrt();
+            // Within the inlier threshold (chance outliers join the refinement).
+            assert!(
+                miss < 1.0,
+                "the true match is {miss} px off its epipolar line"
+            );
+        }
     }
 }

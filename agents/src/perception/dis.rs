@@ -22,7 +22,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use mpcvs_env::{FlowField, RgbImage};
+use mpcvs_env::{FlowField, Intrinsics, RgbImage};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -210,6 +210,14 @@ pub struct DisConfig {
     /// Photometric residual (grey levels 0..255, 5x5 box-averaged) at which
     /// confidence is 0.5; above it a pixel is invalid. Default 20.
     pub residual_threshold_grey: f32,
+    /// The camera's calibration, when known (its size must be the images').
+    /// With it the epipolar geometry of a cold call is an essential matrix
+    /// from five-point MSAC (5 degrees of freedom) instead of a fundamental
+    /// matrix from eight points (7), which is not degenerate when the
+    /// reliable matches lie on one plane. Default `None` (the estimator
+    /// sees only images); the servo loop and `mpcvs flow-bench` pass the
+    /// environment's intrinsics.
+    pub intrinsics: Option<Intrinsics>,
 }
 
 impl Default for DisConfig {
@@ -271,6 +279,7 @@ impl Default for DisConfig {
             epiplane_propagation_rounds: 1,
             warm_start_level: 1,
             residual_threshold_grey: 20.0,
+            intrinsics: None,
         }
     }
 }
@@ -331,6 +340,15 @@ impl DisConfig {
         }
         if !(self.match_ratio > 0.0 && self.match_ratio <= 1.0) {
             return bad("match_ratio", "must be in (0, 1]");
+        }
+        if let Some(k) = &self.intrinsics {
+            let positive = |v: f64| v.is_finite() && v > 0.0;
+            if !(positive(k.fx) && positive(k.fy) && k.cx.is_finite() && k.cy.is_finite()) {
+                return bad(
+                    "intrinsics",
+                    "focal lengths must be finite and positive, the principal point finite",
+                );
+            }
         }
         Ok(())
     }
@@ -479,6 +497,21 @@ impl DisFlow {
             .into_iter()
             .map(|m| (m.a, m.b))
             .collect())
+    }
+
+    /// Use `intrinsics` (or none) from the next call on; see
+    /// [`DisConfig::intrinsics`].
+    pub fn set_intrinsics(
+        &mut self,
+        intrinsics: Option<Intrinsics>,
+    ) -> Result<(), PerceptionError> {
+        let config = DisConfig {
+            intrinsics,
+            ..self.config.clone()
+        };
+        config.validate()?;
+        self.config = config;
+        Ok(())
     }
 
     /// Statistics of the last successful call.
@@ -982,7 +1015,10 @@ fn feature_init(
         distance_floor_px: cfg.densify_distance_floor_px,
     };
     let base = &pa.levels[0].image;
-    let (keep, epipolar) = densify::epipolar_inliers(&putative, base.width, base.height, &dp);
+    let (keep, epipolar) = match &cfg.intrinsics {
+        Some(k) => densify::essential_inliers(&putative, base.width, base.height, k, &dp),
+        None => densify::epipolar_inliers(&putative, base.width, base.height, &dp),
+    };
     let inliers: Vec<_> = keep
         .iter()
         .filter_map(|&i| putative.get(i).copied())
@@ -1365,6 +1401,16 @@ impl FlowEstimator for DisFlow {
         let t_total = Instant::now();
         check_inputs(a, b, warm_start)?;
         let cfg = &self.config;
+        if let Some(k) = &cfg.intrinsics
+            && (k.width != a.width || k.height != a.height)
+        {
+            return Err(PerceptionError::IntrinsicsSize {
+                width: k.width,
+                height: k.height,
+                image_width: a.width,
+                image_height: a.height,
+            });
+        }
         let t = Instant::now();
         // A warm call never looks above its start level.
         let levels = match warm_start {

@@ -10,6 +10,7 @@
 mod densify;
 mod dis;
 mod epiplane;
+mod essential;
 pub mod eval;
 mod features;
 pub mod fuse;
@@ -67,6 +68,16 @@ pub enum PerceptionError {
     /// A warm start with a NaN or infinite value at a valid pixel.
     #[error("warm start has a non-finite value at pixel {index}")]
     NonFiniteWarmStart { index: usize },
+    /// Intrinsics calibrated for another image size.
+    #[error(
+        "intrinsics are for {width}x{height} images, the images are {image_width}x{image_height}"
+    )]
+    IntrinsicsSize {
+        width: u32,
+        height: u32,
+        image_width: u32,
+        image_height: u32,
+    },
     /// Fusion was asked to choose among no hypotheses.
     #[error("no flow hypothesis to fuse")]
     NoHypothesis,

@@ -68,12 +68,16 @@ struct Pair {
     pose_b: Isometry3<f64>,
 }
 
-fn make_estimator(name: &str) -> Result<Option<DisFlow>, CliError> {
+fn make_estimator(name: &str, k: &Intrinsics) -> Result<Option<DisFlow>, CliError> {
     match name {
         "exact" => Ok(None),
-        "dis" => DisFlow::new(DisConfig::default())
-            .map(Some)
-            .map_err(|e| CliError::Usage(format!("dis: {e}"))),
+        // The benchmark camera is calibrated, as a robot's would be.
+        "dis" => DisFlow::new(DisConfig {
+            intrinsics: Some(*k),
+            ..DisConfig::default()
+        })
+        .map(Some)
+        .map_err(|e| CliError::Usage(format!("dis: {e}"))),
         other => Err(CliError::Usage(format!(
             "--estimator: unknown `{other}`; expected one of {}",
             ESTIMATORS.join(", ")
@@ -93,7 +97,7 @@ pub fn estimate_flow(
     let b = renderer.render(pose_b, k);
     let truth = exact_flow(&a.depth, pose_a, &b.depth, pose_b, k)?;
     let t0 = Instant::now();
-    let est = match make_estimator(name)? {
+    let est = match make_estimator(name, k)? {
         None => exact_flow(&a.depth, pose_a, &b.depth, pose_b, k)?,
         Some(mut dis) => {
             dis.estimate(&a.rgb, &b.rgb, None)
@@ -117,7 +121,7 @@ pub fn run(args: &FlowBenchArgs) -> Result<(), CliError> {
     let scenes = args.scenes.clone().unwrap_or_else(test_scenes);
     let estimators: Vec<String> = match &args.estimator {
         Some(e) => {
-            make_estimator(e)?;
+            make_estimator(e, &k)?;
             vec![e.clone()]
         }
         None => ESTIMATORS.iter().map(|s| s.to_string()).collect(),
