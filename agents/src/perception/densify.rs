@@ -26,6 +26,9 @@ const MIN_ABS_DET: f64 = 1e-12;
 const FUNDAMENTAL_SAMPLE: usize = 8;
 /// Below this many matches the epipolar test is not trusted.
 const MIN_FUNDAMENTAL_MATCHES: usize = 16;
+/// Fewer essential-matrix inliers than this are not trusted (five degrees
+/// of freedom need fewer than the fundamental matrix's seven).
+const MIN_ESSENTIAL_INLIERS: usize = 10;
 /// Decorrelates the fundamental sampler from the homography sampler.
 const FUNDAMENTAL_SEED_SALT: u64 = 0xF00D;
 
@@ -455,7 +458,7 @@ pub(crate) fn essential_inliers(
     let inliers: Vec<usize> = (0..pts.len())
         .filter(|&i| sampson_sq(&f, pts[i].0, pts[i].1) < thr_sq)
         .collect();
-    if inliers.len() < MIN_FUNDAMENTAL_MATCHES {
+    if inliers.len() < MIN_ESSENTIAL_INLIERS {
         return (all, None);
     }
     (inliers, Some(Epipolar { f, centre }))
