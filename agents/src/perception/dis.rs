@@ -132,6 +132,15 @@ pub struct DisConfig {
     pub densify_neighbours: usize,
     /// Distance floor of the inverse-distance weights (px). Default 16.
     pub densify_distance_floor_px: f32,
+    /// Edge-aware densification: when positive, the nearest matches of a
+    /// pixel are nearest in geodesic distance on image a, a step costing
+    /// `1 + |grey difference| / densify_edge_grey` times its length; 0 uses
+    /// image-plane distance. Default 0: on the 24 training initial-goal
+    /// pairs 5 grey with `densify_neighbours = 3` gave 13.00 px, Fl-all
+    /// 30.9% (defaults 14.23 px, 31.6%), but the image-only servo loop on
+    /// the six `-02` training episodes converged 10 of 12 (dfvs and
+    /// mpc-lstm both collide in train-kitchen-02), against 12 of 12.
+    pub densify_edge_grey: f32,
     /// Level at which a feature-seeded cold call starts the pyramid. Default 3.
     pub feature_start_level: usize,
     /// Run the dense candidate search on cold calls. Default false: on
@@ -252,6 +261,7 @@ impl Default for DisConfig {
             fundamental_threshold_px: 2.0,
             densify_neighbours: 6,
             densify_distance_floor_px: 16.0,
+            densify_edge_grey: 0.0,
             feature_start_level: 3,
             search: false,
             finest_search_level: 2,
@@ -333,6 +343,7 @@ impl DisConfig {
                 self.full_resolution_max_motion_px,
             ),
             ("feature_contrast_grey", self.feature_contrast_grey),
+            ("densify_edge_grey", self.densify_edge_grey),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(name, "must be finite and non-negative");
@@ -1027,7 +1038,11 @@ fn feature_init(
     stats.models = models.models.len();
     stats.inlier_matches = models.labelled.len();
     let lvl = &pa.levels[level].image;
-    let flow = densify::densify(&models, level, lvl.width, lvl.height, &dp)?;
+    let flow = if cfg.densify_edge_grey > 0.0 {
+        densify::densify_geodesic(&models, level, lvl, cfg.densify_edge_grey, &dp)?
+    } else {
+        densify::densify(&models, level, lvl.width, lvl.height, &dp)?
+    };
     let mut motion: Vec<f32> = inliers
         .iter()
         .map(|m| ((m.b[0] - m.a[0]).powi(2) + (m.b[1] - m.a[1]).powi(2)).sqrt())
