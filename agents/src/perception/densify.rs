@@ -22,6 +22,8 @@ const NORMALISATION_PX: f64 = 256.0;
 const RANSAC_CONFIDENCE: f64 = 0.999;
 /// Degenerate samples: the solved system's determinant below this is rejected.
 const MIN_ABS_DET: f64 = 1e-12;
+/// Pairs per homography sample (linear four-point solve).
+const HOMOGRAPHY_SAMPLE: usize = 4;
 /// Pairs per fundamental-matrix sample (linear eight-point solve).
 const FUNDAMENTAL_SAMPLE: usize = 8;
 /// Below this many matches the epipolar test is not trusted.
@@ -81,6 +83,37 @@ impl MatchModels {
             q[1] / q[2] * NORMALISATION_PX + self.centre[1],
         ])
     }
+
+    /// The flow at the full-resolution a-position `p`, in px of a level
+    /// `scale` times coarser: the predictions of the `near` matches `(squared
+    /// distance, index into labelled)` blended with weights `1 / (d^2 +
+    /// floor_sq)`; `None` when none predicts.
+    fn blend(
+        &self,
+        p: [f64; 2],
+        near: impl IntoIterator<Item = (f64, usize)>,
+        floor_sq: f64,
+        scale: f64,
+    ) -> Option<[f32; 2]> {
+        let (mut su, mut sv, mut sw) = (0.0, 0.0, 0.0);
+        for (d_sq, mi) in near {
+            let t = match self.labelled[mi].1 {
+                Some(m) => match self.predict(m, p) {
+                    Some(t) => t,
+                    None => continue,
+                },
+                None => {
+                    let d = self.displacement[mi];
+                    [p[0] + f64::from(d[0]), p[1] + f64::from(d[1])]
+                }
+            };
+            let wgt = 1.0 / (d_sq + floor_sq);
+            su += wgt * (t[0] - p[0]);
+            sv += wgt * (t[1] - p[1]);
+            sw += wgt;
+        }
+        (sw > 0.0).then(|| [(su / sw / scale) as f32, (sv / sw / scale) as f32])
+    }
 }
 
 struct Rng(u64);
@@ -99,7 +132,7 @@ impl Rng {
 }
 
 /// Least-squares homography (h33 = 1) from normalised point pairs.
-fn solve_homography(pairs: &[([f64; 2], [f64; 2])]) -> Option<Matrix3<f64>> {
+fn solve_homography(pairs: &[PointPair]) -> Option<Matrix3<f64>> {
     if pairs.len() < 4 {
         return None;
     }
@@ -135,13 +168,12 @@ fn transfer_error_sq(h: &Matrix3<f64>, p: [f64; 2], q: [f64; 2]) -> f64 {
     dx * dx + dy * dy
 }
 
-/// Sequential RANSAC: fit a homography, remove its inliers, repeat.
-pub(crate) fn fit_models(
-    matches: &[Match],
-    width: usize,
-    height: usize,
-    params: &DensifyParams,
-) -> MatchModels {
+/// A match `(position in a, position in b)` in f64 coordinates.
+type PointPair = ([f64; 2], [f64; 2]);
+
+/// The image centre and every match in this module's normalised coordinates
+/// (centred, divided by [`NORMALISATION_PX`]), for conditioning.
+fn normalised_pairs(matches: &[Match], width: usize, height: usize) -> ([f64; 2], Vec<PointPair>) {
     let centre = [0.5 * width as f64, 0.5 * height as f64];
     let norm = |p: [f32; 2]| {
         [
@@ -149,27 +181,54 @@ pub(crate) fn fit_models(
             (f64::from(p[1]) - centre[1]) / NORMALISATION_PX,
         ]
     };
-    let pts: Vec<([f64; 2], [f64; 2])> = matches.iter().map(|m| (norm(m.a), norm(m.b))).collect();
+    (
+        centre,
+        matches.iter().map(|m| (norm(m.a), norm(m.b))).collect(),
+    )
+}
+
+/// `N` distinct indices below `n`, or `None` when the draw repeats one
+/// (the caller counts it as a spent trial).
+fn sample_distinct<const N: usize>(rng: &mut Rng, n: usize) -> Option<[usize; N]> {
+    let idx: [usize; N] = std::array::from_fn(|_| rng.below(n));
+    let mut sorted = idx;
+    sorted.sort_unstable();
+    (!sorted.windows(2).any(|w| w[0] == w[1])).then_some(idx)
+}
+
+/// RANSAC trials that draw one all-inlier sample of `sample` matches with
+/// probability [`RANSAC_CONFIDENCE`] when a fraction `ratio` are inliers.
+fn trials_needed(ratio: f64, sample: usize) -> usize {
+    let p_all = ratio.powi(sample as i32).clamp(1e-9, 1.0 - 1e-12);
+    ((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - p_all).ln()).ceil() as usize
+}
+
+/// Sequential RANSAC: fit a homography, remove its inliers, repeat.
+pub(crate) fn fit_models(
+    matches: &[Match],
+    width: usize,
+    height: usize,
+    params: &DensifyParams,
+) -> MatchModels {
+    let (centre, pts) = normalised_pairs(matches, width, height);
     let thr = f64::from(params.ransac_threshold_px) / NORMALISATION_PX;
     let thr_sq = thr * thr;
     let mut remaining: Vec<usize> = (0..pts.len()).collect();
     let mut rng = Rng(RANSAC_SEED);
     let mut models = Vec::new();
     let mut labelled = Vec::new();
-    while models.len() < params.max_models && remaining.len() >= params.min_inliers.max(4) {
+    while models.len() < params.max_models
+        && remaining.len() >= params.min_inliers.max(HOMOGRAPHY_SAMPLE)
+    {
         let mut best: Option<(Matrix3<f64>, usize)> = None;
         let mut needed = params.ransac_iterations;
         let mut it = 0;
         while it < needed.min(params.ransac_iterations) {
             it += 1;
-            let mut idx = [0usize; 4];
-            for slot in &mut idx {
-                *slot = remaining[rng.below(remaining.len())];
-            }
-            if (0..4).any(|i| (i + 1..4).any(|j| idx[i] == idx[j])) {
+            let Some(idx) = sample_distinct::<HOMOGRAPHY_SAMPLE>(&mut rng, remaining.len()) else {
                 continue;
-            }
-            let sample: Vec<_> = idx.iter().map(|&i| pts[i]).collect();
+            };
+            let sample: Vec<_> = idx.iter().map(|&i| pts[remaining[i]]).collect();
             let Some(h) = solve_homography(&sample) else {
                 continue;
             };
@@ -179,9 +238,7 @@ pub(crate) fn fit_models(
                 .count();
             if best.as_ref().is_none_or(|b| count > b.1) {
                 best = Some((h, count));
-                let ratio = count as f64 / remaining.len() as f64;
-                let p_all = ratio.powi(4).clamp(1e-9, 1.0 - 1e-12);
-                needed = ((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - p_all).ln()).ceil() as usize;
+                needed = trials_needed(count as f64 / remaining.len() as f64, HOMOGRAPHY_SAMPLE);
             }
         }
         let Some((mut h, count)) = best else { break };
@@ -230,7 +287,7 @@ pub(crate) fn fit_models(
 
 /// Fundamental matrix (q^T F p = 0, normalised coordinates) of at least 8
 /// pairs: least-squares null vector, then rank 2 enforced.
-fn solve_fundamental(pairs: &[([f64; 2], [f64; 2])]) -> Option<Matrix3<f64>> {
+fn solve_fundamental(pairs: &[PointPair]) -> Option<Matrix3<f64>> {
     if pairs.len() < FUNDAMENTAL_SAMPLE {
         return None;
     }
@@ -263,19 +320,21 @@ fn solve_fundamental(pairs: &[([f64; 2], [f64; 2])]) -> Option<Matrix3<f64>> {
     m.iter().all(|v| v.is_finite()).then_some(m)
 }
 
-/// Squared Sampson distance of a pair to the epipolar geometry.
-fn sampson_sq(f: &Matrix3<f64>, p: [f64; 2], q: [f64; 2]) -> f64 {
+/// The algebraic epipolar error `q^T F p` of a pair and the squared norm of
+/// its gradient, whose ratio is the Sampson distance; `None` when the
+/// gradient vanishes.
+fn sampson_parts(f: &Matrix3<f64>, p: [f64; 2], q: [f64; 2]) -> Option<(f64, f64)> {
     let pv = Vector3::new(p[0], p[1], 1.0);
     let qv = Vector3::new(q[0], q[1], 1.0);
     let fp = f * pv;
     let ftq = f.transpose() * qv;
-    let e = qv.dot(&fp);
     let den = fp[0] * fp[0] + fp[1] * fp[1] + ftq[0] * ftq[0] + ftq[1] * ftq[1];
-    if den <= 0.0 {
-        f64::INFINITY
-    } else {
-        e * e / den
-    }
+    (den > 0.0).then(|| (qv.dot(&fp), den))
+}
+
+/// Squared Sampson distance of a pair to the epipolar geometry.
+fn sampson_sq(f: &Matrix3<f64>, p: [f64; 2], q: [f64; 2]) -> f64 {
+    sampson_parts(f, p, q).map_or(f64::INFINITY, |(e, den)| e * e / den)
 }
 
 /// Indices of the matches consistent with one rigid motion (RANSAC on the
@@ -291,14 +350,7 @@ pub(crate) fn epipolar_inliers(
     if matches.len() < MIN_FUNDAMENTAL_MATCHES {
         return (all, None);
     }
-    let centre = [0.5 * width as f64, 0.5 * height as f64];
-    let norm = |p: [f32; 2]| {
-        [
-            (f64::from(p[0]) - centre[0]) / NORMALISATION_PX,
-            (f64::from(p[1]) - centre[1]) / NORMALISATION_PX,
-        ]
-    };
-    let pts: Vec<([f64; 2], [f64; 2])> = matches.iter().map(|m| (norm(m.a), norm(m.b))).collect();
+    let (centre, pts) = normalised_pairs(matches, width, height);
     let thr = f64::from(params.fundamental_threshold_px) / NORMALISATION_PX;
     let thr_sq = thr * thr;
     let inliers_of = |f: &Matrix3<f64>| -> Vec<usize> {
@@ -312,15 +364,9 @@ pub(crate) fn epipolar_inliers(
     let mut it = 0;
     while it < needed.min(params.ransac_iterations) {
         it += 1;
-        let mut idx = [0usize; FUNDAMENTAL_SAMPLE];
-        for slot in &mut idx {
-            *slot = rng.below(pts.len());
-        }
-        let mut sorted = idx;
-        sorted.sort_unstable();
-        if sorted.windows(2).any(|w| w[0] == w[1]) {
+        let Some(idx) = sample_distinct::<FUNDAMENTAL_SAMPLE>(&mut rng, pts.len()) else {
             continue;
-        }
+        };
         let sample: Vec<_> = idx.iter().map(|&i| pts[i]).collect();
         let Some(f) = solve_fundamental(&sample) else {
             continue;
@@ -328,11 +374,7 @@ pub(crate) fn epipolar_inliers(
         let inl = inliers_of(&f);
         if inl.len() > best.len() {
             best = inl;
-            let ratio = best.len() as f64 / pts.len() as f64;
-            let p_all = ratio
-                .powi(FUNDAMENTAL_SAMPLE as i32)
-                .clamp(1e-9, 1.0 - 1e-12);
-            needed = ((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - p_all).ln()).ceil() as usize;
+            needed = trials_needed(best.len() as f64 / pts.len() as f64, FUNDAMENTAL_SAMPLE);
         }
     }
     // Refit on the inliers once (more points, less noise).
@@ -379,21 +421,14 @@ pub(crate) fn essential_inliers(
     if matches.len() < MIN_FUNDAMENTAL_MATCHES {
         return (all, None);
     }
-    let centre = [0.5 * width as f64, 0.5 * height as f64];
-    let norm = |p: [f32; 2]| {
-        [
-            (f64::from(p[0]) - centre[0]) / NORMALISATION_PX,
-            (f64::from(p[1]) - centre[1]) / NORMALISATION_PX,
-        ]
-    };
+    let (centre, pts) = normalised_pairs(matches, width, height);
     let ray = |p: [f32; 2]| {
         [
             (f64::from(p[0]) - camera.cx) / camera.fx,
             (f64::from(p[1]) - camera.cy) / camera.fy,
         ]
     };
-    let pts: Vec<([f64; 2], [f64; 2])> = matches.iter().map(|m| (norm(m.a), norm(m.b))).collect();
-    let rays: Vec<([f64; 2], [f64; 2])> = matches.iter().map(|m| (ray(m.a), ray(m.b))).collect();
+    let rays: Vec<PointPair> = matches.iter().map(|m| (ray(m.a), ray(m.b))).collect();
     // Module coordinates -> pixels -> camera rays, so that q^T F p = 0 in module coordinates.
     let module_to_ray = Matrix3::new(
         NORMALISATION_PX / camera.fx,
@@ -429,12 +464,9 @@ pub(crate) fn essential_inliers(
     let mut it = 0;
     while it < needed.min(params.ransac_iterations) {
         it += 1;
-        let idx: [usize; ESSENTIAL_SAMPLE] = std::array::from_fn(|_| rng.below(pts.len()));
-        let mut sorted = idx;
-        sorted.sort_unstable();
-        if sorted.windows(2).any(|w| w[0] == w[1]) {
+        let Some(idx) = sample_distinct::<ESSENTIAL_SAMPLE>(&mut rng, pts.len()) else {
             continue;
-        }
+        };
         let p = idx.map(|i| rays[i].0);
         let q = idx.map(|i| rays[i].1);
         for e in essential::five_point(&p, &q) {
@@ -464,23 +496,16 @@ pub(crate) fn essential_inliers(
     (inliers, Some(Epipolar { f, centre }))
 }
 
-/// RANSAC trials that draw one all-inlier sample of `sample` matches with
-/// probability [`RANSAC_CONFIDENCE`] when a fraction `ratio` are inliers.
-fn trials_needed(ratio: f64, sample: usize) -> usize {
-    let p_all = ratio.powi(sample as i32).clamp(1e-9, 1.0 - 1e-12);
-    ((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - p_all).ln()).ceil() as usize
-}
-
 /// Levenberg-Marquardt on the Sampson distances of the inliers of `e`, on
 /// the essential manifold (so the result stays an essential matrix).
 fn refine_essential(
     e: &Matrix3<f64>,
-    pts: &[([f64; 2], [f64; 2])],
+    pts: &[PointPair],
     to_module: &impl Fn(&Matrix3<f64>) -> Matrix3<f64>,
     thr_sq: f64,
 ) -> Option<Matrix3<f64>> {
     let f0 = to_module(e);
-    let inl: Vec<([f64; 2], [f64; 2])> = pts
+    let inl: Vec<PointPair> = pts
         .iter()
         .copied()
         .filter(|&(p, q)| sampson_sq(&f0, p, q) < thr_sq)
@@ -541,15 +566,7 @@ fn refine_essential(
 /// Signed Sampson distance (the square root of [`sampson_sq`], with the sign
 /// of the algebraic error), for least squares.
 fn signed_sampson(f: &Matrix3<f64>, p: [f64; 2], q: [f64; 2]) -> f64 {
-    let pv = Vector3::new(p[0], p[1], 1.0);
-    let qv = Vector3::new(q[0], q[1], 1.0);
-    let fp = f * pv;
-    let ftq = f.transpose() * qv;
-    let den = fp[0] * fp[0] + fp[1] * fp[1] + ftq[0] * ftq[0] + ftq[1] * ftq[1];
-    if den <= 0.0 {
-        return 0.0;
-    }
-    qv.dot(&fp) / den.sqrt()
+    sampson_parts(f, p, q).map_or(0.0, |(e, den)| e / den.sqrt())
 }
 
 /// A fundamental matrix in the normalised coordinates of this module.
@@ -573,7 +590,7 @@ impl Epipolar {
 
     /// The epipolar line in b of the a-position `p` (full-resolution px): the
     /// point of the line closest to `q` and the line's unit direction.
-    pub(crate) fn line(&self, p: [f64; 2], q: [f64; 2]) -> Option<([f64; 2], [f64; 2])> {
+    pub(crate) fn line(&self, p: [f64; 2], q: [f64; 2]) -> Option<PointPair> {
         let norm = |v: [f64; 2]| {
             Vector3::new(
                 (v[0] - self.centre[0]) / NORMALISATION_PX,
@@ -635,26 +652,8 @@ pub(crate) fn densify(
                             nearest.truncate(k);
                         }
                     }
-                    let (mut su, mut sv, mut sw) = (0.0, 0.0, 0.0);
-                    for &(d, mi) in &nearest {
-                        let t = match mm.labelled[mi].1 {
-                            Some(m) => match mm.predict(m, p) {
-                                Some(t) => t,
-                                None => continue,
-                            },
-                            None => {
-                                let d = mm.displacement[mi];
-                                [p[0] + f64::from(d[0]), p[1] + f64::from(d[1])]
-                            }
-                        };
-                        let wgt = 1.0 / (d + floor_sq);
-                        su += wgt * (t[0] - p[0]);
-                        sv += wgt * (t[1] - p[1]);
-                        sw += wgt;
-                    }
-                    if sw > 0.0 {
-                        ru[x] = (su / sw / scale) as f32;
-                        rv[x] = (sv / sw / scale) as f32;
+                    if let Some(f) = mm.blend(p, nearest.iter().copied(), floor_sq, scale) {
+                        (ru[x], rv[x]) = (f[0], f[1]);
                     }
                 }
             }
@@ -767,26 +766,9 @@ pub(crate) fn densify_geodesic(
             scale * (i % width) as f64 + offset,
             scale * (i / width) as f64 + offset,
         ];
-        let (mut su, mut sv, mut sw) = (0.0, 0.0, 0.0);
-        for &(mi, d) in near {
-            let t = match mm.labelled[mi].1 {
-                Some(m) => match mm.predict(m, p) {
-                    Some(t) => t,
-                    None => continue,
-                },
-                None => {
-                    let d = mm.displacement[mi];
-                    [p[0] + f64::from(d[0]), p[1] + f64::from(d[1])]
-                }
-            };
-            let wgt = 1.0 / (d * d + floor_sq);
-            su += wgt * (t[0] - p[0]);
-            sv += wgt * (t[1] - p[1]);
-            sw += wgt;
-        }
-        if sw > 0.0 {
-            flow.u.data[i] = (su / sw / scale) as f32;
-            flow.v.data[i] = (sv / sw / scale) as f32;
+        let near = near.iter().map(|&(mi, d)| (d * d, mi));
+        if let Some(f) = mm.blend(p, near, floor_sq, scale) {
+            (flow.u.data[i], flow.v.data[i]) = (f[0], f[1]);
         }
     }
     Some(flow)

@@ -152,9 +152,10 @@ fn scale(p: &Poly, s: f64) -> Poly {
     p.map(|v| v * s)
 }
 
-/// Determinant of a square complex matrix of size `n` (row-major), by LU
-/// with partial pivoting.
-fn complex_det(m: &mut [[Complex<f64>; 10]; 10], n: usize) -> Complex<f64> {
+/// Determinant of a 10x10 complex matrix (row-major), by LU with partial
+/// pivoting.
+fn complex_det(m: &mut [[Complex<f64>; 10]; 10]) -> Complex<f64> {
+    let n = 10;
     let mut det = Complex::new(1.0, 0.0);
     for k in 0..n {
         let (mut pivot, mut best) = (k, 0.0);
@@ -494,7 +495,7 @@ pub(crate) fn five_point(p: &[[f64; 2]; 5], q: &[[f64; 2]; 5]) -> Vec<Matrix3<f6
     let mut values = [Complex::new(0.0, 0.0); SAMPLES];
     for j in 0..=SAMPLES / 2 {
         let mut m = matrix_at(nodes[j]);
-        values[j] = complex_det(&mut m, 10);
+        values[j] = complex_det(&mut m);
         if j > 0 {
             values[SAMPLES - j] = values[j].conj();
         }
