@@ -31,8 +31,8 @@ use super::epiplane;
 use super::features::{self, FeatureParams};
 use super::fuse::{fuse_by_residual, grey_image};
 use super::pyramid::{
-    AxisTaps, DOWNSAMPLE_TAPS, FlowImage, GreyImage, Level, Pyramid, ROWS_PER_CHUNK, Tap,
-    fast_floor, upsample_flow,
+    AxisTaps, DOWNSAMPLE_TAPS, FlowImage, GreyImage, Level, Pyramid, ROWS_PER_CHUNK, RowSampler,
+    Tap, fast_floor, upsample_flow,
 };
 use super::search;
 use super::variational::{self, Hessians, VariationalParams};
@@ -1333,22 +1333,27 @@ fn warm_output(
         .zip(confidence.par_chunks_mut(w * ROWS_PER_CHUNK))
         .enumerate()
         .for_each(|(c, ((frows, vrows), crows))| {
+            let mut su = RowSampler::new(&delta.u, &up_cols);
+            let mut sv = RowSampler::new(&delta.v, &up_cols);
+            let mut sc = RowSampler::new(conf_level, &conf_cols);
+            let (mut du, mut dv, mut dc) = (vec![0.0; w], vec![0.0; w], vec![0.0; w]);
             let rows = frows
                 .chunks_mut(w)
                 .zip(vrows.chunks_mut(w))
                 .zip(crows.chunks_mut(w));
             for (ry, ((frow, vrow), crow)) in rows.enumerate() {
                 let y = c * ROWS_PER_CHUNK + ry;
+                su.row(&up_rows, y, &mut du);
+                sv.row(&up_rows, y, &mut dv);
+                sc.row(&conf_rows, y, &mut dc);
                 for x in 0..w {
                     let i = y * w + x;
                     let base = warm_base(warm.valid[i], &warm.flow_px[i], prior, i, w, prior_scale);
-                    let u = 2.0 * up_cols.sample(&up_rows, &delta.u, x, y) + base[0];
-                    let v = 2.0 * up_cols.sample(&up_rows, &delta.v, x, y) + base[1];
+                    let u = 2.0 * du[x] + base[0];
+                    let v = 2.0 * dv[x] + base[1];
                     frow[x] = [u, v];
                     let target = [x as f32 + u, y as f32 + v];
-                    (vrow[x], crow[x]) = validity_at(target, (wf, hf), || {
-                        conf_cols.sample(&conf_rows, conf_level, x, y)
-                    });
+                    (vrow[x], crow[x]) = validity_at(target, (wf, hf), || dc[x]);
                 }
             }
         });
@@ -1389,13 +1394,15 @@ fn expand_validity(
         .zip(confidence.par_chunks_mut(w * ROWS_PER_CHUNK))
         .enumerate()
         .for_each(|(c, (vrows, crows))| {
+            let mut sc = RowSampler::new(conf_level, &cols);
+            let mut dc = vec![0.0; w];
             for (ry, (vrow, crow)) in vrows.chunks_mut(w).zip(crows.chunks_mut(w)).enumerate() {
                 let y = c * ROWS_PER_CHUNK + ry;
+                sc.row(&rows, y, &mut dc);
                 for x in 0..w {
                     let i = y * w + x;
                     let target = [x as f32 + flow.u.data[i], y as f32 + flow.v.data[i]];
-                    (vrow[x], crow[x]) =
-                        validity_at(target, (wf, hf), || cols.sample(&rows, conf_level, x, y));
+                    (vrow[x], crow[x]) = validity_at(target, (wf, hf), || dc[x]);
                 }
             }
         });

@@ -310,8 +310,7 @@ pub(crate) fn fast_floor(v: f32) -> f32 {
 /// One axis of a bilinear resampling: for each output index, the source
 /// index, the step to its neighbour (0 at the last one) and the fraction.
 /// Built with exactly the clamping and truncation of [`Tap::new`], so a
-/// sample through two of these equals `Tap::new(..).apply(..)` bit for bit
-/// while the per-pixel work drops to four loads and three lerps.
+/// [`RowSampler`] over two of these equals `Tap::new(..).apply(..)` bit for bit.
 pub(crate) struct AxisTaps {
     index: Vec<usize>,
     step: Vec<usize>,
@@ -336,23 +335,59 @@ impl AxisTaps {
         }
         taps
     }
+}
 
-    /// Bilinear sample of `img` at column tap `x` of `self` and row tap `y`
-    /// of `rows`, as [`Tap::apply`] computes it.
-    #[inline]
-    pub(crate) fn sample(&self, rows: &AxisTaps, img: &GreyImage, x: usize, y: usize) -> f32 {
-        let w = img.width;
-        let (xi, sx, fx) = (self.index[x], self.step[x], self.frac[x]);
-        let (yi, sy, fy) = (rows.index[y], rows.step[y] * w, rows.frac[y]);
-        let d = &img.data;
-        let i00 = yi * w + xi;
-        let a = d[i00];
-        let b = d[i00 + sx];
-        let c = d[i00 + sy];
-        let e = d[i00 + sy + sx];
-        let top = a + fx * (b - a);
-        let bottom = c + fx * (e - c);
-        top + fy * (bottom - top)
+/// Bilinear resampling of one image onto a grid of column and row taps, a
+/// row at a time: each source row is interpolated along x once and kept
+/// while the output rows that need it pass, so an output pixel costs one
+/// lerp instead of three. The arithmetic is [`Tap::apply`]'s, so the values
+/// are the same bit for bit.
+pub(crate) struct RowSampler<'a> {
+    img: &'a GreyImage,
+    cols: &'a AxisTaps,
+    /// Two source rows interpolated along x, and which rows they are.
+    cached: [(usize, Vec<f32>); 2],
+}
+
+impl<'a> RowSampler<'a> {
+    pub(crate) fn new(img: &'a GreyImage, cols: &'a AxisTaps) -> RowSampler<'a> {
+        let n = cols.index.len();
+        RowSampler {
+            img,
+            cols,
+            cached: [(usize::MAX, vec![0.0; n]), (usize::MAX, vec![0.0; n])],
+        }
+    }
+
+    /// Which slot holds source row `r`, interpolating it into the slot not
+    /// holding `keep` if neither does.
+    fn slot(&mut self, r: usize, keep: usize) -> usize {
+        if let Some(s) = self.cached.iter().position(|(row, _)| *row == r) {
+            return s;
+        }
+        let s = usize::from(self.cached[0].0 == keep);
+        let w = self.img.width;
+        let src = &self.img.data[r * w..(r + 1) * w];
+        let c = self.cols;
+        let (row, buf) = &mut self.cached[s];
+        *row = r;
+        for (((o, &xi), &sx), &fx) in buf.iter_mut().zip(&c.index).zip(&c.step).zip(&c.frac) {
+            let a = src[xi];
+            *o = a + fx * (src[xi + sx] - a);
+        }
+        s
+    }
+
+    /// Output row `y` of the grid (row tap `y` of `rows`) into `out`.
+    pub(crate) fn row(&mut self, rows: &AxisTaps, y: usize, out: &mut [f32]) {
+        let (yi, fy) = (rows.index[y], rows.frac[y]);
+        let yj = yi + rows.step[y];
+        let top = self.slot(yi, yj);
+        let bottom = self.slot(yj, yi);
+        let (t, b) = (&self.cached[top].1, &self.cached[bottom].1);
+        for ((o, &t), &b) in out.iter_mut().zip(t).zip(b) {
+            *o = t + fy * (b - t);
+        }
     }
 }
 
@@ -367,12 +402,13 @@ pub fn upsample_flow(flow: &FlowImage, width: usize, height: usize) -> FlowImage
         .zip(out.v.data.par_chunks_mut(width * ROWS_PER_CHUNK))
         .enumerate()
         .for_each(|(c, (ou, ov))| {
+            let mut su = RowSampler::new(&flow.u, &cols);
+            let mut sv = RowSampler::new(&flow.v, &cols);
             for (ry, (ru, rv)) in ou.chunks_mut(width).zip(ov.chunks_mut(width)).enumerate() {
                 let y = c * ROWS_PER_CHUNK + ry;
-                for x in 0..width {
-                    ru[x] = 2.0 * cols.sample(&rows, &flow.u, x, y);
-                    rv[x] = 2.0 * cols.sample(&rows, &flow.v, x, y);
-                }
+                su.row(&rows, y, ru);
+                sv.row(&rows, y, rv);
+                ru.iter_mut().chain(rv.iter_mut()).for_each(|f| *f *= 2.0);
             }
         });
     out
@@ -422,7 +458,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn axis_taps_sample_exactly_as_tap() {
+    fn row_sampler_samples_exactly_as_tap() {
         let (w, h) = (13, 9);
         let img = GreyImage {
             width: w,
@@ -438,10 +474,13 @@ mod tests {
         let py = |y: usize| y as f32 * 0.5 - 0.75;
         let cols = AxisTaps::new(nx, w, px);
         let rows = AxisTaps::new(ny, h, py);
-        for y in 0..ny {
-            for x in 0..nx {
+        let mut sampler = RowSampler::new(&img, &cols);
+        let mut row = vec![0.0; nx];
+        // Forwards, then a jump back: the cache must follow either way.
+        for y in (0..ny).chain([1, 0]) {
+            sampler.row(&rows, y, &mut row);
+            for (x, got) in row.iter().enumerate() {
                 let expected = Tap::new(w, h, px(x), py(y)).apply(&img);
-                let got = cols.sample(&rows, &img, x, y);
                 assert_eq!(got.to_bits(), expected.to_bits(), "({x}, {y})");
             }
         }
