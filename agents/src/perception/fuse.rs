@@ -18,13 +18,18 @@ pub const FUSE_RADIUS_PX: usize = 3;
 /// the hypothesis marks invalid get `f32::INFINITY`.
 fn windowed_residual(a: &GreyImage, b: &GreyImage, flow: &FlowField) -> Vec<f32> {
     let w = a.width;
-    let r: Vec<f32> = (0..a.data.len())
-        .map(|i| {
-            let f = flow.flow_px[i];
-            let (x, y) = ((i % w) as f32 + f[0], (i / w) as f32 + f[1]);
-            (a.data[i] - b.sample(x, y)).abs()
-        })
-        .collect();
+    // Row by row: a division per pixel to recover (x, y) cost more than the sample.
+    let mut r = vec![0.0f32; a.data.len()];
+    for (y, ((out, av), fv)) in r
+        .chunks_mut(w)
+        .zip(a.data.chunks(w))
+        .zip(flow.flow_px.chunks(w))
+        .enumerate()
+    {
+        for (x, ((o, &av), f)) in out.iter_mut().zip(av).zip(fv).enumerate() {
+            *o = (av - b.sample(x as f32 + f[0], y as f32 + f[1])).abs();
+        }
+    }
     let mut sum = box_sum(&r, w, a.height, FUSE_RADIUS_PX);
     for (s, &valid) in sum.iter_mut().zip(&flow.valid) {
         if !valid {

@@ -207,112 +207,147 @@ fn smoothness_weights(
     w: usize,
     h: usize,
 ) {
-    let n = w * h;
-    // Robust weight per pixel from forward differences of the total flow.
-    let psi: Vec<f32> = (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let (x, y) = (i % w, i / w);
-            let u = flow.u.data[i] + du[i];
-            let v = flow.v.data[i] + dv[i];
+    // Robust weight per pixel from forward differences of the total flow,
+    // row by row (a division per pixel to recover (x, y) cost as much as
+    // the weight itself).
+    let total = |i: usize| (flow.u.data[i] + du[i], flow.v.data[i] + dv[i]);
+    let mut psi = vec![0.0f32; w * h];
+    psi.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, p) in row.iter_mut().enumerate() {
+            let i = y * w + x;
+            let (u, v) = total(i);
             let (ux, vx) = if x + 1 < w {
-                (
-                    flow.u.data[i + 1] + du[i + 1] - u,
-                    flow.v.data[i + 1] + dv[i + 1] - v,
-                )
+                let (un, vn) = total(i + 1);
+                (un - u, vn - v)
             } else {
                 (0.0, 0.0)
             };
             let (uy, vy) = if y + 1 < h {
-                (
-                    flow.u.data[i + w] + du[i + w] - u,
-                    flow.v.data[i + w] + dv[i + w] - v,
-                )
+                let (un, vn) = total(i + w);
+                (un - u, vn - v)
             } else {
                 (0.0, 0.0)
             };
-            1.0 / (ux * ux + vx * vx + uy * uy + vy * vy + SMOOTH_EPS * SMOOTH_EPS).sqrt()
-        })
-        .collect();
-    wx.par_iter_mut()
-        .zip(wy.par_iter_mut())
+            *p = 1.0 / (ux * ux + vx * vx + uy * uy + vy * vy + SMOOTH_EPS * SMOOTH_EPS).sqrt();
+        }
+    });
+    wx.par_chunks_mut(w)
+        .zip(wy.par_chunks_mut(w))
         .enumerate()
-        .for_each(|(i, (ex, ey))| {
-            let (x, y) = (i % w, i / w);
-            *ex = if x + 1 < w {
-                0.5 * (psi[i] + psi[i + 1])
-            } else {
-                0.0
-            };
-            *ey = if y + 1 < h {
-                0.5 * (psi[i] + psi[i + w])
-            } else {
-                0.0
-            };
+        .for_each(|(y, (ex, ey))| {
+            let i0 = y * w;
+            for x in 0..w {
+                let i = i0 + x;
+                ex[x] = if x + 1 < w {
+                    0.5 * (psi[i] + psi[i + 1])
+                } else {
+                    0.0
+                };
+                ey[x] = if y + 1 < h {
+                    0.5 * (psi[i] + psi[i + w])
+                } else {
+                    0.0
+                };
+            }
         });
 }
 
+/// One colour of a red-black SOR sweep, in place. A pixel of colour
+/// `colour` reads only its own value and its four neighbours, all of the
+/// other colour, so updating in place gives exactly what updating a copy
+/// would. Each parallel chunk of rows reads the rows just outside it from a
+/// snapshot taken before the sweep (their other-colour pixels, the only ones
+/// it reads, do not change during it).
 #[allow(clippy::too_many_arguments)]
 fn sor_phase(
     flow: &FlowImage,
     data: &[DataTerm],
     wx: &[f32],
     wy: &[f32],
-    du: &mut Vec<f32>,
-    dv: &mut Vec<f32>,
+    du: &mut [f32],
+    dv: &mut [f32],
     params: &VariationalParams,
     colour: usize,
     w: usize,
     h: usize,
 ) {
-    let mut new_du = du.clone();
-    let mut new_dv = dv.clone();
-    let (du_in, dv_in) = (&*du, &*dv);
-    new_du
-        .par_chunks_mut(w * ROWS_PER_CHUNK)
-        .zip(new_dv.par_chunks_mut(w * ROWS_PER_CHUNK))
+    let chunk_rows = ROWS_PER_CHUNK;
+    let chunks = h.div_ceil(chunk_rows);
+    let row_of = |img: &[f32], y: Option<usize>| -> Vec<f32> {
+        y.filter(|&y| y < h)
+            .map_or_else(Vec::new, |y| img[y * w..(y + 1) * w].to_vec())
+    };
+    // (above, below) rows of each chunk, for u and for v.
+    let halo: Vec<[Vec<f32>; 4]> = (0..chunks)
+        .map(|c| {
+            let (above, below) = ((c * chunk_rows).checked_sub(1), Some((c + 1) * chunk_rows));
+            [
+                row_of(du, above),
+                row_of(du, below),
+                row_of(dv, above),
+                row_of(dv, below),
+            ]
+        })
+        .collect();
+    let (a, omega) = (params.alpha, params.omega);
+    du.par_chunks_mut(w * chunk_rows)
+        .zip(dv.par_chunks_mut(w * chunk_rows))
+        .zip(halo.par_iter())
         .enumerate()
-        .for_each(|(c, (out_u, out_v))| {
-            for (ry, (row_u, row_v)) in out_u.chunks_mut(w).zip(out_v.chunks_mut(w)).enumerate() {
-                let y = c * ROWS_PER_CHUNK + ry;
-                let start = (y + colour) % 2;
-                for x in (start..w).step_by(2) {
-                    let i = y * w + x;
-                    let (u0, v0) = (flow.u.data[i], flow.v.data[i]);
+        .for_each(|(c, ((cu, cv), [up_u0, down_u0, up_v0, down_v0]))| {
+            let rows = cu.len() / w;
+            for ry in 0..rows {
+                let y = c * chunk_rows + ry;
+                let (before_u, rest_u) = cu.split_at_mut(ry * w);
+                let (row_u, after_u) = rest_u.split_at_mut(w);
+                let (before_v, rest_v) = cv.split_at_mut(ry * w);
+                let (row_v, after_v) = rest_v.split_at_mut(w);
+                let (up_u, up_v) = if ry == 0 {
+                    (up_u0.as_slice(), up_v0.as_slice())
+                } else {
+                    (&before_u[(ry - 1) * w..], &before_v[(ry - 1) * w..])
+                };
+                let (down_u, down_v) = if ry + 1 == rows {
+                    (down_u0.as_slice(), down_v0.as_slice())
+                } else {
+                    (&after_u[..w], &after_v[..w])
+                };
+                let i0 = y * w;
+                let (fu, fv) = (&flow.u.data, &flow.v.data);
+                for x in ((y + colour) % 2..w).step_by(2) {
+                    let i = i0 + x;
+                    let (u0, v0) = (fu[i], fv[i]);
                     let mut sum_w = 0.0;
                     let mut sum_u = 0.0;
                     let mut sum_v = 0.0;
-                    let mut add = |j: usize, wt: f32| {
+                    let mut add = |j: usize, wt: f32, dj_u: f32, dj_v: f32| {
                         sum_w += wt;
-                        sum_u += wt * (flow.u.data[j] + du_in[j] - u0);
-                        sum_v += wt * (flow.v.data[j] + dv_in[j] - v0);
+                        sum_u += wt * (fu[j] + dj_u - u0);
+                        sum_v += wt * (fv[j] + dj_v - v0);
                     };
                     if x + 1 < w {
-                        add(i + 1, wx[i]);
+                        add(i + 1, wx[i], row_u[x + 1], row_v[x + 1]);
                     }
                     if x > 0 {
-                        add(i - 1, wx[i - 1]);
+                        add(i - 1, wx[i - 1], row_u[x - 1], row_v[x - 1]);
                     }
                     if y + 1 < h {
-                        add(i + w, wy[i]);
+                        add(i + w, wy[i], down_u[x], down_v[x]);
                     }
                     if y > 0 {
-                        add(i - w, wy[i - w]);
+                        add(i - w, wy[i - w], up_u[x], up_v[x]);
                     }
                     let d = &data[i];
-                    let a = params.alpha;
-                    let old_u = du_in[i];
-                    let old_v = dv_in[i];
+                    let old_u = row_u[x];
+                    let old_v = row_v[x];
                     let nu =
                         (a * sum_u - d.b1 - d.a12 * old_v) / (d.a11 + a * sum_w + f32::EPSILON);
-                    let nu = (1.0 - params.omega) * old_u + params.omega * nu;
+                    let nu = (1.0 - omega) * old_u + omega * nu;
                     let nv = (a * sum_v - d.b2 - d.a12 * nu) / (d.a22 + a * sum_w + f32::EPSILON);
-                    let nv = (1.0 - params.omega) * old_v + params.omega * nv;
+                    let nv = (1.0 - omega) * old_v + omega * nv;
                     row_u[x] = nu;
                     row_v[x] = nv;
                 }
             }
         });
-    *du = new_du;
-    *dv = new_dv;
 }
