@@ -171,17 +171,31 @@ impl GreyImage {
 fn convolve_row(row: &[f32], out: &mut [f32], kernel: &[f32], r: usize) {
     let w = row.len();
     let at = |i: isize| row[i.clamp(0, w as isize - 1) as usize];
-    for (x, o) in out.iter_mut().enumerate() {
-        if x >= r && x + r < w {
-            let src = &row[x - r..x + r + 1];
-            *o = src.iter().zip(kernel.iter()).map(|(a, b)| a * b).sum();
-        } else {
-            *o = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, kv)| kv * at(x as isize + k as isize - r as isize))
-                .sum();
+    let clamped = |x: usize| -> f32 {
+        kernel
+            .iter()
+            .enumerate()
+            .map(|(k, kv)| kv * at(x as isize + k as isize - r as isize))
+            .sum()
+    };
+    if w <= 2 * r {
+        for (x, o) in out.iter_mut().enumerate() {
+            *o = clamped(x);
         }
+        return;
+    }
+    // Interior: taps in the outer loop, so the inner loop runs along the row
+    // and vectorises; each pixel still sums its taps in kernel order from
+    // `Sum`'s -0.0, so the bits match a per-pixel dot product.
+    let interior = &mut out[r..w - r];
+    interior.fill(-0.0);
+    for (k, &kv) in kernel.iter().enumerate() {
+        for (o, &v) in interior.iter_mut().zip(&row[k..k + w - 2 * r]) {
+            *o += kv * v;
+        }
+    }
+    for x in (0..r).chain(w - r..w) {
+        out[x] = clamped(x);
     }
 }
 

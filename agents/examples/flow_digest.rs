@@ -1,0 +1,36 @@
+//! A hash of the `dis` estimator's outputs on the benchmark inputs (the cold
+//! initial-goal pair and the warm small-motion pair), to check that an
+//! optimisation meant to keep the results bit for bit does so.
+//! Run with `cargo run --release --example flow_digest`; compare the lines
+//! printed before and after a change.
+
+use std::hash::{DefaultHasher, Hash, Hasher};
+
+use mpcvs_agents::perception::synthetic;
+use mpcvs_agents::perception::{DisConfig, DisFlow, FlowEstimate, FlowEstimator};
+use mpcvs_env::Intrinsics;
+
+fn digest(e: &FlowEstimate) -> u64 {
+    let mut h = DefaultHasher::new();
+    for (f, v) in e.flow.flow_px.iter().zip(&e.flow.valid) {
+        f[0].to_bits().hash(&mut h);
+        f[1].to_bits().hash(&mut h);
+        v.hash(&mut h);
+    }
+    for c in &e.confidence {
+        c.to_bits().hash(&mut h);
+    }
+    h.finish()
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let k = Intrinsics::default();
+    let large = synthetic::room_pair(&k, 1);
+    let small = synthetic::small_motion_pair(&k);
+    let mut dis = DisFlow::new(DisConfig::default())?;
+    let cold = dis.estimate(&large.a, &large.b, None)?;
+    println!("cold {:016x}", digest(&cold));
+    let warm = dis.estimate(&small.a, &small.b, Some(&small.truth))?;
+    println!("warm {:016x}", digest(&warm));
+    Ok(())
+}
