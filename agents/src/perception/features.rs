@@ -319,8 +319,8 @@ fn orientations(p: &Polar, b: &Blob) -> Vec<f32> {
             }
             let i = y as usize * p.width + x as usize;
             let wgt = g[(dy + r) as usize] * g[(dx + r) as usize] * p.mag[i];
-            let bin = ((p.angle[i] * bin_per_rad).floor() as isize)
-                .rem_euclid(ORIENTATION_BINS as isize) as usize;
+            let bin =
+                floor_small(p.angle[i] * bin_per_rad).rem_euclid(ORIENTATION_BINS as i32) as usize;
             hist[bin] += wgt;
         }
     }
@@ -402,26 +402,44 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
         let (x_lo, x_hi) = ((b.x + lo).floor() - 1.0, (b.x + hi).ceil() + 1.0);
         // Clamped in f32 before the cast: an unbounded or empty row has
         // infinite ends.
-        let first = (x_lo - cx as f32).max(-radius as f32) as isize;
-        let last = (x_hi - cx as f32).min(radius as f32) as isize;
-        for dx in first..=last {
-            let x = cx + dx;
-            if x < 1 || x >= p.width as isize - 1 {
-                continue;
-            }
-            let fx = x as f32 - b.x;
+        let first = ((x_lo - cx as f32).max(-radius as f32) as isize).max(1 - cx);
+        let last = ((x_hi - cx as f32).min(radius as f32) as isize).min(p.width as isize - 2 - cx);
+        if first > last {
+            continue;
+        }
+        // Every column of the span is kept, so that this loop has no
+        // branches and vectorises; the few outside the square get weight 0
+        // and a harmless grid position, and adding +0.0 leaves a bin's bits
+        // (never -0.0: weights are non-negative) unchanged.
+        let count = (last - first + 1) as usize;
+        let start = grid_x.len();
+        grid_x.resize(start + count, 0.0);
+        grid_y.resize(start + count, 0.0);
+        weight.resize(start + count, 0.0);
+        angle.resize(start + count, 0.0);
+        let row = y as usize * p.width + (cx + first) as usize;
+        let mag = &p.mag[row..row + count];
+        let ang = &p.angle[row..row + count];
+        let wxs = &wx[(first + radius) as usize..(first + radius) as usize + count];
+        let wyy = wy[(dy + radius) as usize];
+        let x0 = (cx + first) as i32;
+        for (j, (((gxo, gyo), (wo, ao)), ((&m, &a), &wxx))) in (0..count as i32).zip(
+            grid_x[start..]
+                .iter_mut()
+                .zip(grid_y[start..].iter_mut())
+                .zip(weight[start..].iter_mut().zip(angle[start..].iter_mut()))
+                .zip(mag.iter().zip(ang).zip(wxs)),
+        ) {
+            let fx = (x0 + j) as f32 - b.x;
             // Keypoint frame, in cells.
             let rx = (c * fx + s * fy) / cell_px;
             let ry = (-s * fx + c * fy) / cell_px;
             let (gx, gy) = (rx + half_cells - 0.5, ry + half_cells - 0.5);
-            if gx <= -1.0 || gy <= -1.0 || gx >= CELLS as f32 || gy >= CELLS as f32 {
-                continue;
-            }
-            let i = y as usize * p.width + x as usize;
-            grid_x.push(gx);
-            grid_y.push(gy);
-            weight.push(p.mag[i] * wy[(dy + radius) as usize] * wx[(dx + radius) as usize]);
-            angle.push(p.angle[i]);
+            let inside = gx > -1.0 && gy > -1.0 && gx < CELLS as f32 && gy < CELLS as f32;
+            *gxo = if inside { gx } else { 0.0 };
+            *gyo = if inside { gy } else { 0.0 };
+            *wo = if inside { m * wyy * wxx } else { 0.0 };
+            *ao = if inside { a } else { 0.0 };
         }
     }
     let n = grid_x.len();
@@ -445,11 +463,12 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
         let rel = (rel * bin_per_rad).min(CELL_BINS as f32 - f32::EPSILON);
         let (gx, gy) = (grid_x[k], grid_y[k]);
         let (x0, y0, o0) = (floor_small(gx), floor_small(gy), floor_small(rel));
-        fx[k] = gx - x0;
-        fy[k] = gy - y0;
-        fo[k] = rel - o0;
-        // gx, gy > -1, so the padded cell indices are >= 0.
-        cells[k] = ((y0 + 1.0) as u32 * PADDED as u32 + (x0 + 1.0) as u32) * CELL_BINS as u32;
+        fx[k] = gx - x0 as f32;
+        fy[k] = gy - y0 as f32;
+        fo[k] = rel - o0 as f32;
+        // gx, gy > -1, so the padded cell indices are >= 0; integer
+        // arithmetic, because a saturating f32 -> u32 cast does not vectorise.
+        cells[k] = (((y0 + 1) * PADDED as i32 + x0 + 1) * CELL_BINS as i32) as u32;
         orient[k] = o0 as u32;
     }
     for k in 0..n {
@@ -491,12 +510,13 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
 /// octave-0 blur); the buffers grow past it when needed.
 const WINDOW_CAPACITY: usize = 2048;
 
-/// `floor` by truncation to `i32`, for the small non-negative-or-near-zero
-/// grid coordinates of a descriptor (vectorises, unlike the `i64` cast).
+/// `floor` by truncation to `i32`, for small values such as the grid
+/// coordinates and bins of a descriptor: without SSE4.1 `f32::floor` is a
+/// libm call, and the `i32` cast vectorises where an `i64` one does not.
 #[inline]
-fn floor_small(v: f32) -> f32 {
-    let t = v as i32 as f32;
-    if t > v { t - 1.0 } else { t }
+fn floor_small(v: f32) -> i32 {
+    let t = v as i32;
+    if t as f32 > v { t - 1 } else { t }
 }
 
 /// The `fx` interval where `|c fx + s fy| < reach` and `|-s fx + c fy| <
@@ -709,8 +729,10 @@ mod tests {
 
     #[test]
     fn floor_small_is_floor() {
-        for v in [-0.999f32, -0.5, -0.0, 0.0, 0.25, 1.0, 2.999_999, 7.5] {
-            assert_eq!(floor_small(v), v.floor(), "{v}");
+        for v in [
+            -17.5f32, -2.0, -0.999, -0.5, -0.0, 0.0, 0.25, 1.0, 2.999_999, 7.5,
+        ] {
+            assert_eq!(floor_small(v) as f32, v.floor(), "{v}");
         }
     }
 
