@@ -216,14 +216,17 @@ impl Tap {
         // NaN clamps to NaN and casts to 0: a defined (if arbitrary) sample.
         let xc = x.clamp(0.0, (width - 1) as f32);
         let yc = y.clamp(0.0, (height - 1) as f32);
-        // Non-negative, so truncation is floor (and avoids a libm call).
-        let (xi, yi) = (xc as usize, yc as usize);
+        // Non-negative, so truncation is floor (and avoids a libm call);
+        // through i32, because f32 <-> u64 conversions take several
+        // instructions each without AVX-512.
+        let (xt, yt) = (xc as i32, yc as i32);
+        let (xi, yi) = (xt as usize, yt as usize);
         Tap {
             i00: yi * width + xi,
             step_x: usize::from(xi + 1 < width),
             step_y: if yi + 1 < height { width } else { 0 },
-            fx: xc - xi as f32,
-            fy: yc - yi as f32,
+            fx: xc - xt as f32,
+            fy: yc - yt as f32,
         }
     }
 

@@ -101,11 +101,16 @@ fn cost(
         Some(j) => {
             let half = 0.5 * (size as f32 - 1.0);
             let (cx, cy) = (ox as f32 + half + d[0], oy as f32 + half + d[1]);
-            for (k, v) in buf.iter_mut().enumerate() {
-                let (qx, qy) = ((k % size) as f32 - half, (k / size) as f32 - half);
-                let x = cx + qx + j[0] * qx + j[1] * qy;
-                let y = cy + qy + j[2] * qx + j[3] * qy;
-                *v = b.sample(x, y);
+            // Row by row: a division and a modulo per pixel cost more than
+            // the bilinear sample.
+            for (ky, row) in buf.chunks_exact_mut(size).enumerate() {
+                let qy = ky as f32 - half;
+                for (kx, v) in row.iter_mut().enumerate() {
+                    let qx = kx as f32 - half;
+                    let x = cx + qx + j[0] * qx + j[1] * qy;
+                    let y = cy + qy + j[2] * qx + j[3] * qy;
+                    *v = b.sample(x, y);
+                }
             }
         }
         None => sample_patch(b, ox, oy, d, size, buf),
