@@ -462,14 +462,15 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
         };
         let rel = (rel * bin_per_rad).min(CELL_BINS as f32 - f32::EPSILON);
         let (gx, gy) = (grid_x[k], grid_y[k]);
-        let (x0, y0, o0) = (floor_small(gx), floor_small(gy), floor_small(rel));
-        fx[k] = gx - x0 as f32;
-        fy[k] = gy - y0 as f32;
-        fo[k] = rel - o0 as f32;
-        // gx, gy > -1, so the padded cell indices are >= 0; integer
-        // arithmetic, because a saturating f32 -> u32 cast does not vectorise.
-        cells[k] = (((y0 + 1) * PADDED as i32 + x0 + 1) * CELL_BINS as i32) as u32;
-        orient[k] = o0 as u32;
+        // Float-only floors and indices: LLVM vectorises no f32 -> int
+        // cast here, so the loop stays in float and bit arithmetic.
+        let (x0, y0, o0) = (floor_tiny(gx), floor_tiny(gy), floor_tiny(rel));
+        fx[k] = gx - x0;
+        fy[k] = gy - y0;
+        fo[k] = rel - o0;
+        // gx, gy > -1, so the padded cell indices are >= 0.
+        cells[k] = index_of_integral(((y0 + 1.0) * PADDED as f32 + (x0 + 1.0)) * CELL_BINS as f32);
+        orient[k] = index_of_integral(o0);
     }
     for k in 0..n {
         let (ax, ay, ao, wgt) = (fx[k], fy[k], fo[k], weight[k]);
@@ -517,6 +518,27 @@ const WINDOW_CAPACITY: usize = 2048;
 fn floor_small(v: f32) -> i32 {
     let t = v as i32;
     if t as f32 > v { t - 1 } else { t }
+}
+
+/// 1.5 * 2^23: adding then subtracting it rounds an f32 of magnitude below
+/// 2^22 to an integer (nearest, ties to even) with float arithmetic alone.
+const ROUNDING_MAGIC: f32 = 12_582_912.0;
+/// 2^23: an integral f32 in `[0, 2^23)` plus this holds the integer in its
+/// mantissa bits.
+const MANTISSA_MAGIC: f32 = 8_388_608.0;
+
+/// `floor` of a value of magnitude below 2^22 (exact, -0.0 maps to 0.0),
+/// in float operations only, so that a loop around it vectorises on SSE2.
+#[inline]
+fn floor_tiny(v: f32) -> f32 {
+    let r = (v + ROUNDING_MAGIC) - ROUNDING_MAGIC;
+    if r > v { r - 1.0 } else { r }
+}
+
+/// The integer an integral f32 in `[0, 2^23)` holds, without a cast.
+#[inline]
+fn index_of_integral(v: f32) -> u32 {
+    (v + MANTISSA_MAGIC).to_bits() & 0x007F_FFFF
 }
 
 /// The `fx` interval where `|c fx + s fy| < reach` and `|-s fx + c fy| <
@@ -724,6 +746,18 @@ mod tests {
                     assert!(!inside || kept, "theta {theta} pixel ({x}, {y}) dropped");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn float_only_floor_and_index_are_exact() {
+        for v in [
+            -0.999f32, -0.5, -0.0, 0.0, 0.25, 0.5, 1.0, 1.5, 2.5, 2.999_999, 7.5, 8.0,
+        ] {
+            assert_eq!(floor_tiny(v), v.floor(), "{v}");
+        }
+        for i in [0u32, 1, 7, 8, 9, 280, 287, 4096] {
+            assert_eq!(index_of_integral(i as f32), i);
         }
     }
 
