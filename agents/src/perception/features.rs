@@ -145,11 +145,20 @@ fn polar(img: &GreyImage) -> Polar {
                 if y == 0 || y + 1 >= h {
                     continue;
                 }
-                for x in 1..w.saturating_sub(1) {
-                    let gx = img.data[y * w + x + 1] - img.data[y * w + x - 1];
-                    let gy = img.data[(y + 1) * w + x] - img.data[(y - 1) * w + x];
-                    mr[x] = (gx * gx + gy * gy).sqrt();
-                    ar[x] = fast_atan2(gy, gx);
+                if w < 3 {
+                    continue;
+                }
+                // Slices instead of indices: no bounds checks, so it vectorises.
+                let up = &img.data[(y - 1) * w + 1..y * w - 1];
+                let down = &img.data[(y + 1) * w + 1..(y + 2) * w - 1];
+                let left = &img.data[y * w..(y + 1) * w - 2];
+                let right = &img.data[y * w + 2..(y + 1) * w];
+                let outs = mr[1..w - 1].iter_mut().zip(ar[1..w - 1].iter_mut());
+                let ins = left.iter().zip(right).zip(up.iter().zip(down));
+                for ((m, a), ((&l, &r), (&u, &d))) in outs.zip(ins) {
+                    let (gx, gy) = (r - l, d - u);
+                    *m = (gx * gx + gy * gy).sqrt();
+                    *a = fast_atan2(gy, gx);
                 }
             }
         });
