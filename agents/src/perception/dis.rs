@@ -1346,14 +1346,23 @@ fn warm_output(
                 su.row(&up_rows, y, &mut du);
                 sv.row(&up_rows, y, &mut dv);
                 sc.row(&conf_rows, y, &mut dc);
-                for x in 0..w {
-                    let i = y * w + x;
-                    let base = warm_base(warm.valid[i], &warm.flow_px[i], prior, i, w, prior_scale);
-                    let u = 2.0 * du[x] + base[0];
-                    let v = 2.0 * dv[x] + base[1];
-                    frow[x] = [u, v];
-                    let target = [x as f32 + u, y as f32 + v];
-                    (vrow[x], crow[x]) = validity_at(target, (wf, hf), || dc[x]);
+                // Row slices (no bounds checks) and i32 coordinates (a
+                // usize -> f32 cast takes several instructions on x86-64).
+                let row = y * w..(y + 1) * w;
+                let warm_row = warm.valid[row.clone()].iter().zip(&warm.flow_px[row]);
+                let deltas = du.iter().zip(&dv).zip(&dc);
+                let outs = frow.iter_mut().zip(vrow.iter_mut()).zip(crow.iter_mut());
+                let yf = y as i32 as f32;
+                for (x, (((&ok, f), ((&dux, &dvx), &dcx)), ((fo, vo), co))) in
+                    (0..w as i32).zip(warm_row.zip(deltas).zip(outs))
+                {
+                    let i = y * w + x as usize;
+                    let base = warm_base(ok, f, prior, i, w, prior_scale);
+                    let u = 2.0 * dux + base[0];
+                    let v = 2.0 * dvx + base[1];
+                    *fo = [u, v];
+                    let target = [x as f32 + u, yf + v];
+                    (*vo, *co) = validity_at(target, (wf, hf), || dcx);
                 }
             }
         });
