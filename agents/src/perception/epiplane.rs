@@ -22,7 +22,7 @@ use rayon::prelude::*;
 use super::densify::Epipolar;
 use super::dis::{coverage, patch_origins};
 use super::fuse::box_sum;
-use super::pyramid::{FlowImage, Level};
+use super::pyramid::{FlowImage, GreyImage, Level, Tap};
 
 /// Homogeneous coordinates below this are at infinity.
 const MIN_W: f32 = 1e-9;
@@ -234,9 +234,12 @@ struct Scene<'a> {
 struct BlockSample {
     /// Pixel index of the level.
     i: usize,
-    /// Its b-position and that position's derivative in the parallax (px of the level).
-    q: [f32; 2],
+    /// The derivative of its b-position in the parallax (px of the level).
     dq: [f32; 2],
+    /// The bilinear tap at its b-position, shared by b's image and its
+    /// gradients (all of one size), so the alignment does not recompute it
+    /// twice a pixel.
+    tap: Tap,
     /// `b(q) - a(p)`, grey.
     diff: f32,
 }
@@ -258,14 +261,15 @@ fn sample_block(cx: &Scene, blk: &Block, v: &[f32; 3], out: &mut Vec<BlockSample
                 continue;
             }
             let va = a.image.data[i];
-            let vb = b.image.sample(q[0], q[1]);
+            let tap = Tap::new(b.image.width, b.image.height, q[0], q[1]);
+            let vb = tap.apply(&b.image);
             n += 1.0;
             sa += va;
             sb += vb;
             out.push(BlockSample {
                 i,
-                q,
                 dq,
+                tap,
                 diff: vb - va,
             });
         }
@@ -305,9 +309,9 @@ fn align_block(
         let mut atb = Vector3::<f32>::zeros();
         let mut max_dq = 0.0f32;
         for smp in buf.iter() {
-            let (q, dq) = (smp.q, smp.dq);
+            let dq = smp.dq;
             // d(residual)/d(rho), then d(rho)/dv = (px, py, 1).
-            let g = b.grad.x.sample(q[0], q[1]) * dq[0] + b.grad.y.sample(q[0], q[1]) * dq[1];
+            let g = smp.tap.apply(&b.grad.x) * dq[0] + smp.tap.apply(&b.grad.y) * dq[1];
             let p = geo.pn[smp.i];
             let r = smp.diff - bias;
             let wgt = if r.abs() <= HUBER_GREY {
@@ -353,7 +357,14 @@ pub(crate) fn refine(
     let fam = Family::of(epipolar)?;
     let (w, h) = (a.image.width, a.image.height);
     let size = params.block_px.min(w).min(h);
-    if size < 4 || b.grad.x.data.len() != w * h {
+    // The samples' taps serve b's image and both gradients: one size.
+    let same_size = |g: &GreyImage| g.width == b.image.width && g.height == b.image.height;
+    if size < 4
+        || b.grad.x.data.len() != w * h
+        || !same_size(&b.grad.x)
+        || !same_size(&b.grad.y)
+        || !same_size(&a.image)
+    {
         return None;
     }
     let geo = LevelGeometry::of(&fam, w, h, level);
