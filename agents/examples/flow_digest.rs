@@ -27,10 +27,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let k = Intrinsics::default();
     let large = synthetic::room_pair(&k, 1);
     let small = synthetic::small_motion_pair(&k);
-    let mut dis = DisFlow::new(DisConfig::default())?;
-    let cold = dis.estimate(&large.a, &large.b, None)?;
-    println!("cold {:016x}", digest(&cold));
-    let warm = dis.estimate(&small.a, &small.b, Some(&small.truth))?;
-    println!("warm {:016x}", digest(&warm));
+    // Uncalibrated (fundamental matrix) and calibrated (essential matrix, as
+    // the servo loop and the benchmarks run it).
+    for (name, intrinsics) in [("uncalibrated", None), ("calibrated", Some(k))] {
+        let mut dis = DisFlow::new(DisConfig {
+            intrinsics,
+            ..DisConfig::default()
+        })?;
+        let cold = dis.estimate(&large.a, &large.b, None)?;
+        println!("{name} cold {:016x}", digest(&cold));
+        let warm = dis.estimate(&small.a, &small.b, Some(&small.truth))?;
+        println!("{name} warm {:016x}", digest(&warm));
+    }
     Ok(())
 }

@@ -2,7 +2,8 @@
 //! `benches/flow.rs`), to see where a call spends its time before optimising.
 //! Run with `RAYON_NUM_THREADS=1 cargo run --release --example flow_profile -- [REPS] [cold|warm]`
 //! (both calls by default; one of them to profile it alone under `perf`).
-//! `FLOW_CONFIG='{"epiplane_iterations": 5}'` overrides default parameters (JSON).
+//! `FLOW_CONFIG='{"epiplane_iterations": 5}'` overrides default parameters (JSON);
+//! the calls are calibrated (essential matrix) unless `FLOW_UNCALIBRATED` is set.
 
 use mpcvs_agents::perception::synthetic;
 use mpcvs_agents::perception::{DisConfig, DisFlow, DisStats, FlowEstimator};
@@ -37,11 +38,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .unwrap_or(20);
     let only = std::env::args().nth(2);
     let run = |name: &str| only.as_deref().is_none_or(|o| o == name);
-    let config: DisConfig = match std::env::var("FLOW_CONFIG") {
+    let mut config: DisConfig = match std::env::var("FLOW_CONFIG") {
         Ok(json) => serde_json::from_str(&json)?,
         Err(_) => DisConfig::default(),
     };
     let k = Intrinsics::default();
+    // Calibrated like the benchmarks, unless asked otherwise.
+    if std::env::var("FLOW_UNCALIBRATED").is_err() && config.intrinsics.is_none() {
+        config.intrinsics = Some(k);
+    }
     let large = synthetic::room_pair(&k, 1);
     let mut cold = Vec::new();
     for _ in 0..if run("cold") { reps } else { 0 } {
