@@ -358,13 +358,8 @@ pub(crate) fn refine(
     let (w, h) = (a.image.width, a.image.height);
     let size = params.block_px.min(w).min(h);
     // The samples' taps serve b's image and both gradients: one size.
-    let same_size = |g: &GreyImage| g.width == b.image.width && g.height == b.image.height;
-    if size < 4
-        || b.grad.x.data.len() != w * h
-        || !same_size(&b.grad.x)
-        || !same_size(&b.grad.y)
-        || !same_size(&a.image)
-    {
+    let like_a = |g: &GreyImage| g.width == w && g.height == h;
+    if size < 4 || !like_a(&b.image) || !like_a(&b.grad.x) || !like_a(&b.grad.y) {
         return None;
     }
     let geo = LevelGeometry::of(&fam, w, h, level);

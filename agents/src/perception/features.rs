@@ -6,7 +6,7 @@
 
 use rayon::prelude::*;
 
-use super::pyramid::{GreyImage, ROWS_PER_CHUNK};
+use super::pyramid::{GreyImage, ROWS_PER_CHUNK, fast_floor_i32};
 
 /// Scales sampled per octave (the DoG extrema are searched on these).
 const INTERVALS: usize = 3;
@@ -328,8 +328,8 @@ fn orientations(p: &Polar, b: &Blob) -> Vec<f32> {
             }
             let i = y as usize * p.width + x as usize;
             let wgt = g[(dy + r) as usize] * g[(dx + r) as usize] * p.mag[i];
-            let bin =
-                floor_small(p.angle[i] * bin_per_rad).rem_euclid(ORIENTATION_BINS as i32) as usize;
+            let bin = fast_floor_i32(p.angle[i] * bin_per_rad).rem_euclid(ORIENTATION_BINS as i32)
+                as usize;
             hist[bin] += wgt;
         }
     }
@@ -520,15 +520,6 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
 /// octave-0 blur); the buffers grow past it when needed.
 const WINDOW_CAPACITY: usize = 2048;
 
-/// `floor` by truncation to `i32`, for small values such as the grid
-/// coordinates and bins of a descriptor: without SSE4.1 `f32::floor` is a
-/// libm call, and the `i32` cast vectorises where an `i64` one does not.
-#[inline]
-fn floor_small(v: f32) -> i32 {
-    let t = v as i32;
-    if t as f32 > v { t - 1 } else { t }
-}
-
 /// 1.5 * 2^23: adding then subtracting it rounds an f32 of magnitude below
 /// 2^22 to an integer (nearest, ties to even) with float arithmetic alone.
 const ROUNDING_MAGIC: f32 = 12_582_912.0;
@@ -537,7 +528,8 @@ const ROUNDING_MAGIC: f32 = 12_582_912.0;
 const MANTISSA_MAGIC: f32 = 8_388_608.0;
 
 /// `floor` of a value of magnitude below 2^22 (exact, -0.0 maps to 0.0),
-/// in float operations only, so that a loop around it vectorises on SSE2.
+/// in float operations only, so that a loop around it vectorises on SSE2
+/// (unlike [`fast_floor_i32`], whose integer cast keeps a loop scalar).
 #[inline]
 fn floor_tiny(v: f32) -> f32 {
     let r = (v + ROUNDING_MAGIC) - ROUNDING_MAGIC;
@@ -767,15 +759,6 @@ mod tests {
         }
         for i in [0u32, 1, 7, 8, 9, 280, 287, 4096] {
             assert_eq!(index_of_integral(i as f32), i);
-        }
-    }
-
-    #[test]
-    fn floor_small_is_floor() {
-        for v in [
-            -17.5f32, -2.0, -0.999, -0.5, -0.0, 0.0, 0.25, 1.0, 2.999_999, 7.5,
-        ] {
-            assert_eq!(floor_small(v) as f32, v.floor(), "{v}");
         }
     }
 

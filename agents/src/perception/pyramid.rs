@@ -316,12 +316,20 @@ impl Pyramid {
     }
 }
 
-/// `floor` by truncation (no libm call on baseline x86-64); exact for the
-/// magnitudes of pixel coordinates.
+/// `floor` by truncation (no libm call on baseline x86-64), as an integer;
+/// exact below 2^31 in magnitude, far beyond pixel coordinates (NaN gives
+/// 0, and values past the i32 range saturate). Through i32, because f32 <->
+/// i64 casts cost more instructions than the 32-bit ones.
+#[inline]
+pub(crate) fn fast_floor_i32(v: f32) -> i32 {
+    let t = v as i32;
+    if t as f32 > v { t.saturating_sub(1) } else { t }
+}
+
+/// [`fast_floor_i32`] as a float.
 #[inline]
 pub(crate) fn fast_floor(v: f32) -> f32 {
-    let t = v as i64 as f32;
-    if t > v { t - 1.0 } else { t }
+    fast_floor_i32(v) as f32
 }
 
 /// One axis of a bilinear resampling: for each output index, the source
@@ -473,6 +481,16 @@ impl FlowImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fast_floor_is_floor() {
+        for v in [
+            -17.5f32, -2.0, -0.999, -0.5, -0.0, 0.0, 0.25, 1.0, 2.999_999, 7.5,
+        ] {
+            assert_eq!(fast_floor(v), v.floor(), "{v}");
+            assert_eq!(fast_floor_i32(v) as f32, v.floor(), "{v}");
+        }
+    }
 
     #[test]
     fn row_sampler_samples_exactly_as_tap() {
