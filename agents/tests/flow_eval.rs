@@ -334,7 +334,8 @@ fn benchmark_report() {
 
 /// Episodes of the training scenes (same difficulty as the benchmark): the
 /// pairs parameters are tuned on. `FLOW_TRAIN_EPISODES` episodes per scene
-/// (default 1), every `FLOW_TRAIN_STRIDE`-th training scene (default 2).
+/// (default 1), every `FLOW_TRAIN_STRIDE`-th training scene (default 2), only
+/// those named in `FLOW_SCENES` (comma-separated) when it is set.
 #[test]
 #[ignore]
 fn training_report() {
@@ -354,7 +355,14 @@ fn training_report() {
         .into_iter()
         .filter(|s| s.split == Split::Train)
         .collect();
+    let only = std::env::var("FLOW_SCENES").ok();
     for info in train.iter().step_by(stride) {
+        if only
+            .as_ref()
+            .is_some_and(|o| !o.split(',').any(|s| s == info.name))
+        {
+            continue;
+        }
         for index in 0..episodes {
             episode_report(&mut dis, &info.name, index as u32, &mut sums);
         }

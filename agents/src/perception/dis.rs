@@ -35,6 +35,7 @@ use super::pyramid::{
     Tap, fast_floor, upsample_flow,
 };
 use super::search;
+use super::sgm;
 use super::variational::{self, Hessians, VariationalParams};
 use super::{FlowEstimate, FlowEstimator, PerceptionError};
 
@@ -214,6 +215,32 @@ pub struct DisConfig {
     /// against 10 of 12 with the defaults. A lower mean end-point error on
     /// initial pairs does not make a better servo loop.
     pub epiplane_propagation_rounds: usize,
+    /// Correct the seed of cold calls by a semi-global sweep along the
+    /// epipolar lines (`sgm.rs`). Default false: on the 24 training
+    /// initial-goal pairs it gives 13.73 px, Fl-all 32.0% (off: 14.23 px,
+    /// 31.6%) and on the 10 test pairs 22.29 px, 40.2% (off: 23.06 px,
+    /// 39.6%), for about 20 ms more per cold call: large wins on some pairs
+    /// (textured floors) and losses on others (planks and tiles near the
+    /// camera, whose scale change the sweep's windows do not model).
+    pub sgm: bool,
+    /// Level of the sweep. Default 3.
+    pub sgm_level: usize,
+    /// At most this many labels (positions along each line). Default 128.
+    pub sgm_max_labels: usize,
+    /// Penalty of a one-label change between neighbours (census bits).
+    /// Default 1.5.
+    pub sgm_p1: f32,
+    /// Penalty of a larger change (census bits), discounted across
+    /// intensity edges. Default 10.
+    pub sgm_p2: f32,
+    /// The seed's range along the lines is widened by this fraction on each
+    /// side. Default 0.5.
+    pub sgm_range_margin: f32,
+    /// Label step, px of the sweep's level. Default 1.
+    pub sgm_step_px: f32,
+    /// A pixel keeps its seed when the seed's label costs at most this much
+    /// more than the winner (cost summed over the eight paths). Default 32.
+    pub sgm_seed_tolerance: f32,
     /// Level at which a warm-started call starts the pyramid. Default 1.
     pub warm_start_level: usize,
     /// Photometric residual (grey levels 0..255, 5x5 box-averaged) at which
@@ -287,6 +314,14 @@ impl Default for DisConfig {
             epiplane_iterations: 10,
             epiplane_min_gain_grey: 0.5,
             epiplane_propagation_rounds: 1,
+            sgm: false,
+            sgm_level: 3,
+            sgm_max_labels: 128,
+            sgm_p1: 1.5,
+            sgm_p2: 10.0,
+            sgm_range_margin: 0.5,
+            sgm_step_px: 1.0,
+            sgm_seed_tolerance: 32.0,
             warm_start_level: 1,
             residual_threshold_grey: 20.0,
             intrinsics: None,
@@ -344,10 +379,20 @@ impl DisConfig {
             ),
             ("feature_contrast_grey", self.feature_contrast_grey),
             ("densify_edge_grey", self.densify_edge_grey),
+            ("sgm_p1", self.sgm_p1),
+            ("sgm_p2", self.sgm_p2),
+            ("sgm_range_margin", self.sgm_range_margin),
+            ("sgm_seed_tolerance", self.sgm_seed_tolerance),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(name, "must be finite and non-negative");
             }
+        }
+        if !(self.sgm_step_px.is_finite() && self.sgm_step_px > 0.0) {
+            return bad("sgm_step_px", "must be finite and positive");
+        }
+        if self.sgm_max_labels < 2 {
+            return bad("sgm_max_labels", "must be at least 2");
         }
         if !(self.match_ratio > 0.0 && self.match_ratio <= 1.0) {
             return bad("match_ratio", "must be in (0, 1]");
@@ -1544,6 +1589,26 @@ impl FlowEstimator for DisFlow {
                     && sd.median_motion_px >= cfg.epipolar_min_motion_px;
                 sd.epipolar.as_ref().filter(|_| wanted)
             });
+            if let Some(ep) = seed
+                .as_ref()
+                .filter(|sd| sd.median_motion_px >= cfg.epipolar_min_motion_px)
+                .and_then(|sd| sd.epipolar.as_ref())
+                .filter(|_| cfg.sgm && l == cfg.sgm_level)
+            {
+                let t = Instant::now();
+                let params = sgm::SgmParams {
+                    max_labels: cfg.sgm_max_labels,
+                    p1: cfg.sgm_p1,
+                    p2: cfg.sgm_p2,
+                    range_margin: cfg.sgm_range_margin,
+                    step_px: cfg.sgm_step_px,
+                    seed_tolerance: cfg.sgm_seed_tolerance,
+                };
+                if let Some(r) = sgm::sweep(&la.image, &lb.image, l, &flow, ep, &params) {
+                    flow = r;
+                }
+                stats.search_ms += ms_since(t);
+            }
             if let Some(ep) = line {
                 let t = Instant::now();
                 let motion = seed.as_ref().map_or(0.0, |s| s.median_motion_px);

@@ -16,6 +16,7 @@ mod features;
 pub mod fuse;
 pub mod pyramid;
 mod search;
+mod sgm;
 pub mod synthetic;
 mod variational;
 

@@ -1,0 +1,455 @@
+//! Semi-global matching along the epipolar lines (cold calls).
+//!
+//! Under the epipolar geometry of a rigid scene each pixel's match is one
+//! number, its position along its epipolar line in b. A plane sweep samples
+//! image b at every pixel's target for a ladder of positions, which warps b
+//! into a's frame with the camera rotation included, and scores each slice
+//! against a by a 3x3 census transform plus a capped grey difference.
+//! Semi-global aggregation (Hirschmüller, PAMI 2008) along eight image
+//! directions adds a smoothness cost: small for a one-label change (slanted
+//! surfaces such as a floor), larger for a jump, and cheaper across an
+//! intensity edge, where depth edges usually are.
+//!
+//! Why: on a textureless wall, a carpet or tiles without a usable match, the
+//! sparse seed is an extrapolation from matches elsewhere and is often wrong
+//! by tens of pixels along the (correct) epipolar line; there the sweep gives
+//! such a surface the position its textured borders support. Labels are
+//! signed distances along the line from the foot of the pixel's own position,
+//! which vary smoothly over a smooth surface; a uniform ladder in projective
+//! parallax did not, since its rate per pixel blows up near the line at
+//! infinity. Work is `O(pixels x labels)`; the aggregation directions run in
+//! parallel and are summed in a fixed order, so the result does not depend
+//! on the thread count.
+
+use rayon::prelude::*;
+
+use super::densify::Epipolar;
+use super::pyramid::{FlowImage, GreyImage};
+
+/// Census window radius (3x3: 8 comparisons; 5x5 windows suffered more
+/// from the scale change of surfaces near the camera).
+const CENSUS_RADIUS: isize = 1;
+/// Bits of the census signature.
+const CENSUS_BITS: f32 = 8.0;
+/// Data cost of a target outside image b: the mean cost of a random match,
+/// so aggregation paths carry through without favouring it.
+const OUTSIDE_COST: f32 = 0.5 * CENSUS_BITS;
+/// Absolute grey differences are capped here (grey) before weighting.
+const AD_CAP_GREY: f32 = 24.0;
+/// Weight of the capped absolute difference against the census distance
+/// (census bits per grey level).
+const AD_WEIGHT: f32 = 0.25;
+/// The jump penalty halves at this intensity step between neighbours (grey).
+const EDGE_GREY: f32 = 8.0;
+/// Fewer labels than this are not worth a sweep.
+const MIN_LABELS: usize = 8;
+/// Percentiles of the seed's positions along the lines that bound the sweep
+/// (before the margin).
+const RANGE_PERCENTILES: (f32, f32) = (0.02, 0.98);
+/// The eight aggregation directions.
+const DIRECTIONS: [(isize, isize); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (-1, -1),
+    (1, -1),
+    (-1, 1),
+];
+
+/// Parameters of the sweep.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SgmParams {
+    /// At most this many labels.
+    pub max_labels: usize,
+    /// Penalty of a one-label change between neighbours (cost units: census
+    /// bits).
+    pub p1: f32,
+    /// Penalty of a larger change, before the edge discount.
+    pub p2: f32,
+    /// The seed's range along the lines is widened by this fraction on each
+    /// side.
+    pub range_margin: f32,
+    /// Label step (px of the level along the line).
+    pub step_px: f32,
+    /// Pixels keep the seed when its label's aggregated cost is within this
+    /// of the best (cost units summed over the eight paths).
+    pub seed_tolerance: f32,
+}
+
+/// Census signature of every pixel: bit k is set when neighbour k is darker
+/// than the centre (border clamped).
+fn census(img: &GreyImage) -> Vec<u32> {
+    let (w, h) = (img.width as isize, img.height as isize);
+    let mut out = Vec::with_capacity(img.data.len());
+    for y in 0..h {
+        for x in 0..w {
+            let c = img.data[(y * w + x) as usize];
+            let mut bits = 0u32;
+            for dy in -CENSUS_RADIUS..=CENSUS_RADIUS {
+                for dx in -CENSUS_RADIUS..=CENSUS_RADIUS {
+                    if dx == 0 && dy == 0 {
+                        continue;
+                    }
+                    bits = (bits << 1) | u32::from(img.at_clamped(x + dx, y + dy) < c);
+                }
+            }
+            out.push(bits);
+        }
+    }
+    out
+}
+
+/// Value of `sorted` at fraction `f` of its length.
+fn percentile(sorted: &[f32], f: f32) -> f32 {
+    let k = ((sorted.len() - 1) as f32 * f).round() as usize;
+    sorted[k.min(sorted.len() - 1)]
+}
+
+/// Every pixel's epipolar line in b (full-resolution px): the foot of the
+/// pixel's own position on it, and its unit direction. Labels are signed
+/// distances along the line from the foot, which vary smoothly over a smooth
+/// surface (unlike the projective parallax, whose rate per pixel blows up
+/// near the line at infinity).
+struct Lines {
+    foot: Vec<[f32; 2]>,
+    dir: Vec<[f32; 2]>,
+    known: Vec<bool>,
+}
+
+fn lines(ep: &Epipolar, w: usize, h: usize, level: usize) -> Lines {
+    let scale = f64::from(1u32 << level);
+    let offset = 0.5 * (scale - 1.0);
+    let n = w * h;
+    let (mut foot, mut dir, mut known) = (vec![[0.0; 2]; n], vec![[0.0; 2]; n], vec![false; n]);
+    for i in 0..n {
+        let p = [
+            scale * (i % w) as f64 + offset,
+            scale * (i / w) as f64 + offset,
+        ];
+        if let Some((f, d)) = ep.line(p, p) {
+            foot[i] = [f[0] as f32, f[1] as f32];
+            dir[i] = [d[0] as f32, d[1] as f32];
+            known[i] = true;
+        }
+    }
+    Lines { foot, dir, known }
+}
+
+/// The label ladder (full-resolution px along the line): first value, step
+/// and count.
+struct Ladder {
+    first: f32,
+    step: f32,
+    count: usize,
+}
+
+impl Ladder {
+    fn along(&self, d: f32) -> f32 {
+        self.first + d * self.step
+    }
+}
+
+/// The seed's range of positions along the lines, widened, in steps of
+/// `step_px` of the level (coarser when that would exceed the cap).
+fn ladder(lines: &Lines, seed: &FlowImage, level: usize, params: &SgmParams) -> Option<Ladder> {
+    let (w, h) = (seed.width(), seed.height());
+    let scale = (1u32 << level) as f32;
+    let offset = 0.5 * (scale - 1.0);
+    let mut along: Vec<f32> = (0..w * h)
+        .filter(|&i| lines.known[i])
+        .map(|i| {
+            let q = [
+                scale * ((i % w) as f32 + seed.u.data[i]) + offset,
+                scale * ((i / w) as f32 + seed.v.data[i]) + offset,
+            ];
+            let (f, d) = (lines.foot[i], lines.dir[i]);
+            (q[0] - f[0]) * d[0] + (q[1] - f[1]) * d[1]
+        })
+        .filter(|s| s.is_finite())
+        .collect();
+    if along.len() < w * h / 4 {
+        return None;
+    }
+    along.sort_by(f32::total_cmp);
+    let (lo, hi) = (
+        percentile(&along, RANGE_PERCENTILES.0),
+        percentile(&along, RANGE_PERCENTILES.1),
+    );
+    let margin = params.range_margin * (hi - lo) + params.step_px * scale;
+    let (lo, hi) = (lo - margin, hi + margin);
+    let wanted = ((hi - lo) / (params.step_px * scale)).ceil() as usize + 1;
+    let count = wanted.clamp(MIN_LABELS, params.max_labels.max(MIN_LABELS));
+    Some(Ladder {
+        first: lo,
+        step: (hi - lo) / (count - 1) as f32,
+        count,
+    })
+}
+
+/// Level position of pixel `i`'s target at label `d`.
+fn target(lines: &Lines, lad: &Ladder, i: usize, d: f32, level: usize) -> [f32; 2] {
+    let scale = (1u32 << level) as f32;
+    let offset = 0.5 * (scale - 1.0);
+    let s = lad.along(d);
+    let (f, dir) = (lines.foot[i], lines.dir[i]);
+    [
+        (f[0] + s * dir[0] - offset) / scale,
+        (f[1] + s * dir[1] - offset) / scale,
+    ]
+}
+
+fn inside_level(q: [f32; 2], w: usize, h: usize) -> bool {
+    q[0] >= -0.5 && q[1] >= -0.5 && q[0] <= w as f32 - 0.5 && q[1] <= h as f32 - 0.5
+}
+
+/// Data cost volume `[pixel][label]`.
+fn cost_volume(
+    a: &GreyImage,
+    b: &GreyImage,
+    lines: &Lines,
+    lad: &Ladder,
+    level: usize,
+) -> Vec<f32> {
+    let (w, h) = (a.width, a.height);
+    let n = w * h;
+    let census_a = census(a);
+    let slices: Vec<Vec<f32>> = (0..lad.count)
+        .into_par_iter()
+        .map(|d| {
+            let mut warped = GreyImage::zeros(w, h);
+            let mut inside = vec![false; n];
+            for i in 0..n {
+                let q = target(lines, lad, i, d as f32, level);
+                inside[i] = lines.known[i] && inside_level(q, w, h);
+                warped.data[i] = b.sample(q[0], q[1]);
+            }
+            let census_b = census(&warped);
+            (0..n)
+                .map(|i| {
+                    if inside[i] {
+                        let ham = (census_a[i] ^ census_b[i]).count_ones() as f32;
+                        let ad = (a.data[i] - warped.data[i]).abs().min(AD_CAP_GREY);
+                        ham + AD_WEIGHT * ad
+                    } else {
+                        OUTSIDE_COST
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let dn = lad.count;
+    let mut cost = vec![0.0f32; n * dn];
+    for (d, slice) in slices.iter().enumerate() {
+        for (i, c) in slice.iter().enumerate() {
+            cost[i * dn + d] = *c;
+        }
+    }
+    cost
+}
+
+/// Costs aggregated along one direction `(dx, dy)`.
+fn aggregate(
+    cost: &[f32],
+    grey: &GreyImage,
+    dn: usize,
+    dir: (isize, isize),
+    params: &SgmParams,
+) -> Vec<f32> {
+    let (w, h) = (grey.width, grey.height);
+    let mut agg = vec![0.0f32; cost.len()];
+    let mut prev = vec![0.0f32; dn];
+    let rows: Vec<usize> = if dir.1 >= 0 {
+        (0..h).collect()
+    } else {
+        (0..h).rev().collect()
+    };
+    let cols: Vec<usize> = if dir.0 >= 0 {
+        (0..w).collect()
+    } else {
+        (0..w).rev().collect()
+    };
+    for &y in &rows {
+        for &x in &cols {
+            let i = y * w + x;
+            let c = &cost[i * dn..(i + 1) * dn];
+            let (px, py) = (x as isize - dir.0, y as isize - dir.1);
+            if px < 0 || py < 0 || px >= w as isize || py >= h as isize {
+                agg[i * dn..(i + 1) * dn].copy_from_slice(c);
+                continue;
+            }
+            let j = py as usize * w + px as usize;
+            prev.copy_from_slice(&agg[j * dn..(j + 1) * dn]);
+            let step = (grey.data[i] - grey.data[j]).abs();
+            let p2 = (params.p2 / (1.0 + step / EDGE_GREY)).max(params.p1);
+            let floor = prev.iter().copied().fold(f32::INFINITY, f32::min);
+            let out = &mut agg[i * dn..(i + 1) * dn];
+            for d in 0..dn {
+                let mut best = prev[d].min(floor + p2);
+                if d > 0 {
+                    best = best.min(prev[d - 1] + params.p1);
+                }
+                if d + 1 < dn {
+                    best = best.min(prev[d + 1] + params.p1);
+                }
+                out[d] = c[d] + best - floor;
+            }
+        }
+    }
+    agg
+}
+
+/// The seed `seed` (flow of pyramid `level`, px of the level) corrected by a
+/// semi-global sweep along the epipolar lines of `ep` over the seed's range.
+/// A pixel keeps its seed where the sweep's target leaves image b, where the
+/// winner sits at an end of the ladder (the truth may lie beyond), and where
+/// the seed's own label costs at most `seed_tolerance` more than the winner.
+/// `None` when the geometry gives no usable ladder.
+pub(crate) fn sweep(
+    a: &GreyImage,
+    b: &GreyImage,
+    level: usize,
+    seed: &FlowImage,
+    ep: &Epipolar,
+    params: &SgmParams,
+) -> Option<FlowImage> {
+    let (w, h) = (a.width, a.height);
+    if b.width != w || b.height != h || seed.width() != w || seed.height() != h {
+        return None;
+    }
+    let lines = lines(ep, w, h, level);
+    let lad = ladder(&lines, seed, level, params)?;
+    let dn = lad.count;
+    let cost = cost_volume(a, b, &lines, &lad, level);
+    let paths: Vec<Vec<f32>> = DIRECTIONS
+        .par_iter()
+        .map(|&dir| aggregate(&cost, a, dn, dir, params))
+        .collect();
+    let scale = (1u32 << level) as f32;
+    let offset = 0.5 * (scale - 1.0);
+    let mut flow = seed.clone();
+    let mut total = vec![0.0f32; dn];
+    for i in 0..w * h {
+        if !lines.known[i] {
+            continue;
+        }
+        total.fill(0.0);
+        for p in &paths {
+            for (t, v) in total.iter_mut().zip(&p[i * dn..(i + 1) * dn]) {
+                *t += v;
+            }
+        }
+        let (best, min) =
+            total.iter().enumerate().fold(
+                (0, f32::INFINITY),
+                |acc, (d, &v)| if v < acc.1 { (d, v) } else { acc },
+            );
+        if best == 0 || best + 1 == dn {
+            continue;
+        }
+        // The sweep corrects gross errors, not sub-label ones.
+        let q = [
+            scale * ((i % w) as f32 + seed.u.data[i]) + offset,
+            scale * ((i / w) as f32 + seed.v.data[i]) + offset,
+        ];
+        let (f, dir) = (lines.foot[i], lines.dir[i]);
+        let along = (q[0] - f[0]) * dir[0] + (q[1] - f[1]) * dir[1];
+        let own = ((along - lad.first) / lad.step).round();
+        if own >= 0.0 && (own as usize) < dn && total[own as usize] - min <= params.seed_tolerance {
+            continue;
+        }
+        // Parabola through the minimum and its neighbours.
+        let (l, c, r) = (total[best - 1], total[best], total[best + 1]);
+        let curv = l - 2.0 * c + r;
+        let sub = if curv > 0.0 {
+            (0.5 * (l - r) / curv).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
+        let q = target(&lines, &lad, i, best as f32 + sub, level);
+        if inside_level(q, w, h) {
+            flow.u.data[i] = q[0] - (i % w) as f32;
+            flow.v.data[i] = q[1] - (i / w) as f32;
+        }
+    }
+    Some(flow)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix3;
+
+    /// Deterministic value noise: hashed grid values, bilinear between
+    /// knots `CELL` px apart.
+    fn texture(x: f32, y: f32) -> f32 {
+        const CELL: f32 = 2.0;
+        let knot = |i: i64, j: i64| {
+            let mut z = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                ^ (j as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 29)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            (z >> 40) as f32 / (1u64 << 24) as f32 * 200.0
+        };
+        let (gx, gy) = (x / CELL, y / CELL);
+        let (i, j) = (gx.floor() as i64, gy.floor() as i64);
+        let (fx, fy) = (gx - gx.floor(), gy - gy.floor());
+        let top = knot(i, j) * (1.0 - fx) + knot(i + 1, j) * fx;
+        let bottom = knot(i, j + 1) * (1.0 - fx) + knot(i + 1, j + 1) * fx;
+        top * (1.0 - fy) + bottom * fy
+    }
+
+    #[test]
+    fn sweep_corrects_a_seed_wrong_along_horizontal_lines() {
+        const W: usize = 96;
+        const H: usize = 64;
+        const HALF: usize = W / 2;
+        // Truth: the left half moves 5 px right, the right half 9 px.
+        let shift = |x: usize| if x < HALF { 5.0 } else { 9.0 };
+        let mut a = GreyImage::zeros(W, H);
+        let mut b = GreyImage::zeros(W, H);
+        for y in 0..H {
+            for x in 0..W {
+                a.data[y * W + x] = texture(x as f32, y as f32);
+                // b at x shows a's point x - 5 or x - 9, whichever half it is from.
+                let from = if x >= 9 + HALF {
+                    x as f32 - 9.0
+                } else {
+                    x as f32 - 5.0
+                };
+                b.data[y * W + x] = texture(from, y as f32);
+            }
+        }
+        // A translation along x: epipolar lines are the rows.
+        let f = Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
+        let ep = Epipolar::from_matrix(f, [W as f64 / 2.0, H as f64 / 2.0]);
+        // The seed has the two halves swapped: 4 px wrong everywhere.
+        let mut seed = FlowImage::zeros(W, H);
+        for y in 0..H {
+            for x in 0..W {
+                seed.u.data[y * W + x] = if x < HALF { 9.0 } else { 5.0 };
+            }
+        }
+        let params = SgmParams {
+            max_labels: 64,
+            p1: 1.5,
+            p2: 10.0,
+            range_margin: 0.5,
+            step_px: 1.0,
+            seed_tolerance: 8.0,
+        };
+        let out = sweep(&a, &b, 0, &seed, &ep, &params).expect("a ladder");
+        let (mut sum, mut n) = (0.0f32, 0.0f32);
+        for y in 3..H - 3 {
+            // Away from the image border, the occlusion band at the step and
+            // the pixels whose target leaves b.
+            for x in (3..HALF - 3).chain(HALF + 3..W - 12) {
+                let i = y * W + x;
+                sum += (out.u.data[i] - shift(x)).hypot(out.v.data[i]);
+                n += 1.0;
+            }
+        }
+        let epe = sum / n;
+        assert!(epe < 0.5, "mean end-point error {epe} px (seed: 4 px)");
+    }
+}
