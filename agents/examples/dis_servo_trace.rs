@@ -6,14 +6,15 @@
 //! `cargo run --release --example dis_servo_trace -- [SCENE] [STEPS] [warm|cold]`
 //!
 //! `warm` (default) warm-starts every step as the agents do; `cold` runs the
-//! full estimator every step.
+//! full estimator every step. `FLOW_CONFIG` (JSON) overrides `DisConfig`
+//! fields.
 
 use std::time::Instant;
 
 use mpcvs_agents::agents::dfvs::{DfvsConfig, damped_solve};
 use mpcvs_agents::depth::{DepthConfig, DepthKind};
 use mpcvs_agents::percept::{FlowKind, Perception, PerceptionConfig};
-use mpcvs_agents::perception::flow_error;
+use mpcvs_agents::perception::{DisConfig, flow_error};
 use mpcvs_env::episodes::builtin_episode;
 use mpcvs_env::{Env, EnvConfig, Intrinsics, Twist};
 
@@ -36,6 +37,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..DepthConfig::default()
         },
         warm_start: warm,
+        dis: match std::env::var("FLOW_CONFIG") {
+            Ok(json) => serde_json::from_str(&json)?,
+            Err(_) => DisConfig::default(),
+        },
         ..PerceptionConfig::default()
     })?;
     let (mut obs, _) = env.reset(0);

@@ -207,13 +207,18 @@ pub struct DisConfig {
     pub epiplane_min_gain_grey: f32,
     /// Rounds of plane propagation between neighbouring blocks (each round
     /// moves a plane one block; 1 = neighbours of the first fit only).
-    /// Default 1. On the training initial-goal pairs, 12 px blocks, 2
-    /// iterations, 10 rounds and levels 3 and 2 give 15.61 px, Fl-all 36.4%
-    /// (defaults: 18.07 px, 37.7%) for about 3 ms more per cold call, but
-    /// the image-only servo loop does worse with them: on six training
-    /// episodes (the `-02` scenes) dfvs and mpc-lstm converged on 8 of 12,
-    /// against 10 of 12 with the defaults. A lower mean end-point error on
-    /// initial pairs does not make a better servo loop.
+    /// Default 1. With intrinsics, 12 px blocks, 2 iterations, 10 rounds and
+    /// levels 3 and 2 give 10.84 px, Fl-all 28.7% on the 24 training
+    /// initial-goal pairs (defaults: 14.23 px, 31.6%) and 17.31 px, 34.9% on
+    /// the 10 test pairs (defaults: 23.06 px, 39.6%), but the image-only
+    /// servo loop does worse with them: on six training episodes (the `-02`
+    /// scenes, dfvs and mpc-lstm, flow depth) 7 of 12 converged, against 12
+    /// of 12 with the defaults. On train-kitchen-02 both start from a cold
+    /// estimate about 8 px off; with the set, the error of the estimates
+    /// along the episode grows (17 px at step 10, 59 px at step 80) while the
+    /// camera drifts away from the goal, and without it shrinks
+    /// (`dis_servo_trace`). A lower mean end-point error on initial pairs
+    /// does not make a better servo loop.
     pub epiplane_propagation_rounds: usize,
     /// Correct the seed of cold calls by a semi-global sweep along the
     /// epipolar lines (`sgm.rs`). Default false: on the 24 training
