@@ -191,12 +191,29 @@ fn profile_loop() {
 struct CaseSums {
     sums: [[f64; 3]; 3],
     episodes: f64,
+    /// With `FLOW_JITTER`: sums over episodes of the mean and of the worst
+    /// initial-goal EPE among the jittered initial poses.
+    jitter_mean: f64,
+    jitter_worst: f64,
+    /// Sum over episodes of the initial-goal command angle (deg).
+    command_deg: f64,
 }
 
 const CASE_LABELS: [&str; 3] = ["initial-goal", "near-goal", "consecutive"];
 
 impl CaseSums {
     fn print(&self, prefix: &str) {
+        println!(
+            "{prefix} MEAN initial-goal command angle {:.1} deg",
+            self.command_deg / self.episodes
+        );
+        if self.jitter_worst > 0.0 {
+            println!(
+                "{prefix} MEAN jittered initial-goal: EPE {:.2} px, worst per episode {:.2} px",
+                self.jitter_mean / self.episodes,
+                self.jitter_worst / self.episodes
+            );
+        }
         for (ci, label) in CASE_LABELS.iter().enumerate() {
             println!(
                 "{prefix} MEAN {label}: EPE {:.2} px  Fl-all {:.1}%  {:.0} ms/call",
@@ -229,6 +246,40 @@ fn match_check(dis: &DisFlow, pair: &synthetic::SyntheticPair) {
         "    matches {} with truth {known} correct {good}",
         matches.len()
     );
+}
+
+/// What a servo loop would do with the estimate: the angle (deg) between the
+/// damped Gauss-Newton twist (DFVS's, exact depth of image a) from the
+/// estimated flow and the one from the exact flow. A mean end-point error
+/// says nothing about whether the errors cancel or push the camera one way.
+fn command_angle_deg(
+    est: &mpcvs_env::FlowField,
+    truth: &mpcvs_env::FlowField,
+    depth_m: &[f32],
+    k: &Intrinsics,
+) -> f64 {
+    use mpcvs_agents::agents::dfvs::{DfvsConfig, damped_solve};
+    use mpcvs_agents::interaction::FlowQuadraticForm;
+    let inverse: Vec<f32> = depth_m
+        .iter()
+        .map(|&d| {
+            if d.is_finite() && d > 0.0 {
+                1.0 / d
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let valid: Vec<bool> = depth_m.iter().map(|&d| d.is_finite() && d > 0.0).collect();
+    let mu = DfvsConfig::default().mu;
+    let twist = |f: &mpcvs_env::FlowField| {
+        let form = FlowQuadraticForm::from_flow(f, &inverse, &valid, k).unwrap();
+        damped_solve(&form.h, &form.g, mu).unwrap()
+    };
+    // The estimate is judged on the pixels it trusts, as the servo loop does.
+    let (se, st) = (twist(est), twist(truth));
+    let cos = se.dot(&st) / (se.norm() * st.norm()).max(f64::MIN_POSITIVE);
+    cos.clamp(-1.0, 1.0).acos().to_degrees()
 }
 
 /// Initial-goal, near-goal (0.07 m, 2 deg) and consecutive (2 mm, 0.1 deg)
@@ -267,7 +318,7 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
         let fb = r.render(pb, &k);
         let truth = exact_flow(&fa.depth, pa, &fb.depth, pb, &k).unwrap();
         let pair = synthetic::SyntheticPair {
-            a: fa.rgb,
+            a: fa.rgb.clone(),
             b: fb.rgb,
             truth,
         };
@@ -276,6 +327,12 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
             match_check(dis, &pair);
         }
         let e = report(&label, dis, &pair);
+        if ci == 0 {
+            let est = dis.estimate(&pair.a, &pair.b, None).unwrap();
+            let angle = command_angle_deg(&est.flow, &pair.truth, &fa.depth.depth_m, &k);
+            println!("    command angle {angle:.1} deg");
+            sums.command_deg += angle;
+        }
         if let Ok(dir) = std::env::var("FLOW_DUMP") {
             // Every pixel, for error images (the CLI's .flo drops invalid ones).
             let dir = std::path::Path::new(&dir).join(format!("{scene}-{index}-{ci}"));
@@ -306,6 +363,38 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
         sums.sums[ci][1] += e.fl_all;
         sums.sums[ci][2] += dis.last_stats().total_ms;
     }
+    // Stability: the same initial-goal pair from initial poses a few cm and
+    // a degree or two away. A servo loop re-estimates from such poses, and an
+    // estimator whose error jumps between them misleads it.
+    let jitters = std::env::var("FLOW_JITTER")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .unwrap_or(0);
+    let (mut mean, mut worst) = (0.0f64, 0.0f64);
+    for j in 0..jitters {
+        let a = j as f64 * 2.4;
+        let d = Isometry3::from_parts(
+            Translation3::from(Vector3::new(a.cos(), a.sin(), 0.5 - (j % 2) as f64) * 0.03),
+            UnitQuaternion::from_axis_angle(
+                &nalgebra::Unit::new_normalize(Vector3::new(a.sin(), 1.0, a.cos())),
+                (1.0 + j as f64 * 0.5).to_radians(),
+            ),
+        );
+        let pa = pi * d;
+        let fa = r.render(&pa, &k);
+        let fb = r.render(&pg, &k);
+        let truth = exact_flow(&fa.depth, &pa, &fb.depth, &pg, &k).unwrap();
+        let pair = synthetic::SyntheticPair {
+            a: fa.rgb,
+            b: fb.rgb,
+            truth,
+        };
+        let e = report(&format!("{scene}/{index} jitter {j}"), dis, &pair);
+        mean += e.mean_epe_px / jitters as f64;
+        worst = worst.max(e.mean_epe_px);
+    }
+    sums.jitter_mean += mean;
+    sums.jitter_worst += worst;
     sums.episodes += 1.0;
 }
 
