@@ -249,7 +249,12 @@ pub struct DisConfig {
     /// Level at which a warm-started call starts the pyramid. Default 1.
     pub warm_start_level: usize,
     /// Photometric residual (grey levels 0..255, 5x5 box-averaged) at which
-    /// confidence is 0.5; above it a pixel is invalid. Default 20.
+    /// confidence is 0.5; above it a pixel is invalid. Default 20. A
+    /// stricter 5 turns the DFVS command of the initial-goal pairs closer to
+    /// the exact flow's (mean angle: training 35.2 -> 27.3 deg, test 38.6 ->
+    /// 36.9 deg) but did not change the servo loop: six training episodes,
+    /// dfvs and mpc-lstm, 12 of 12 either way; the 10 test episodes, dfvs, 8
+    /// of 10 either way.
     pub residual_threshold_grey: f32,
     /// The camera's calibration, when known (its size must be the images').
     /// With it the epipolar geometry of a cold call is an essential matrix
