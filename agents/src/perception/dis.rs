@@ -252,9 +252,14 @@ pub struct DisConfig {
     /// confidence is 0.5; above it a pixel is invalid. Default 20. A
     /// stricter 5 turns the DFVS command of the initial-goal pairs closer to
     /// the exact flow's (mean angle: training 35.2 -> 27.3 deg, test 38.6 ->
-    /// 36.9 deg) but did not change the servo loop: six training episodes,
+    /// 36.9 deg) but did not change the servo loop (six training episodes,
     /// dfvs and mpc-lstm, 12 of 12 either way; the 10 test episodes, dfvs, 8
-    /// of 10 either way.
+    /// of 10 either way). As the default (tried together with 4 propagation
+    /// rounds) it fails
+    /// `repeated_warm_starts_do_not_drift`: the stricter mask takes too many
+    /// pixels out of each warm start (EPE after repeated warm starts 2.31 ->
+    /// 6.87 px, coverage 0.91 -> 0.81), so the servo's mask and the warm
+    /// start's would need separate thresholds.
     pub residual_threshold_grey: f32,
     /// The camera's calibration, when known (its size must be the images').
     /// With it the epipolar geometry of a cold call is an essential matrix
