@@ -74,6 +74,18 @@ fn report(
     dis: &mut DisFlow,
     pair: &synthetic::SyntheticPair,
 ) -> mpcvs_agents::perception::FlowErrorStats {
+    report_estimate(name, dis, pair).0
+}
+
+/// [`report`], also returning the estimate it scored.
+fn report_estimate(
+    name: &str,
+    dis: &mut DisFlow,
+    pair: &synthetic::SyntheticPair,
+) -> (
+    mpcvs_agents::perception::FlowErrorStats,
+    mpcvs_agents::perception::FlowEstimate,
+) {
     let (est, ms, cpu_ms) = timed(dis, pair, None);
     let e = flow_error(&est.flow, &pair.truth).unwrap();
     println!(
@@ -85,7 +97,7 @@ fn report(
         100.0 * e.coverage,
         brief(dis.last_stats())
     );
-    e
+    (e, est)
 }
 
 #[test]
@@ -326,9 +338,8 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
         if ci == 0 && std::env::var("FLOW_MATCH_CHECK").is_ok() {
             match_check(dis, &pair);
         }
-        let e = report(&label, dis, &pair);
+        let (e, est) = report_estimate(&label, dis, &pair);
         if ci == 0 {
-            let est = dis.estimate(&pair.a, &pair.b, None).unwrap();
             let angle = command_angle_deg(&est.flow, &pair.truth, &fa.depth.depth_m, &k);
             println!("    command angle {angle:.1} deg");
             sums.command_deg += angle;
@@ -371,7 +382,9 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
         .and_then(|v| v.parse::<usize>().ok())
         .unwrap_or(0);
     let (mut mean, mut worst) = (0.0f64, 0.0f64);
-    for j in 0..jitters {
+    // The goal image is the same for every jittered pose.
+    let fb = (jitters > 0).then(|| r.render(&pg, &k));
+    for (j, fb) in fb.iter().flat_map(|fb| (0..jitters).map(move |j| (j, fb))) {
         let a = j as f64 * 2.4;
         let d = Isometry3::from_parts(
             Translation3::from(Vector3::new(a.cos(), a.sin(), 0.5 - (j % 2) as f64) * 0.03),
@@ -382,11 +395,10 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
         );
         let pa = pi * d;
         let fa = r.render(&pa, &k);
-        let fb = r.render(&pg, &k);
         let truth = exact_flow(&fa.depth, &pa, &fb.depth, &pg, &k).unwrap();
         let pair = synthetic::SyntheticPair {
             a: fa.rgb,
-            b: fb.rgb,
+            b: fb.rgb.clone(),
             truth,
         };
         let e = report(&format!("{scene}/{index} jitter {j}"), dis, &pair);
@@ -398,6 +410,11 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
     sums.episodes += 1.0;
 }
 
+/// Whether `FLOW_SCENES` (comma-separated names), when set, names `scene`.
+fn selected(scene: &str) -> bool {
+    std::env::var("FLOW_SCENES").map_or(true, |o| o.split(',').any(|s| s == scene))
+}
+
 /// The 10 benchmark initial-goal pairs (a = initial, b = goal), plus pairs near
 /// the goal (0.07 m, 2 deg) and consecutive frames (2 mm, 0.1 deg). Measure
 /// only: parameters are tuned on `training_report`.
@@ -407,13 +424,9 @@ fn benchmark_report() {
     use mpcvs_scenes::builtin::{Split, suite};
 
     let mut dis = DisFlow::new(config()).unwrap();
-    let only = std::env::var("FLOW_SCENES").ok();
     let mut sums = CaseSums::default();
     for info in suite().into_iter().filter(|s| s.split == Split::Test) {
-        if only
-            .as_ref()
-            .is_some_and(|o| !o.split(',').any(|s| s == info.name))
-        {
+        if !selected(&info.name) {
             continue;
         }
         episode_report(&mut dis, &info.name, 0, &mut sums);
@@ -444,12 +457,8 @@ fn training_report() {
         .into_iter()
         .filter(|s| s.split == Split::Train)
         .collect();
-    let only = std::env::var("FLOW_SCENES").ok();
     for info in train.iter().step_by(stride) {
-        if only
-            .as_ref()
-            .is_some_and(|o| !o.split(',').any(|s| s == info.name))
-        {
+        if !selected(&info.name) {
             continue;
         }
         for index in 0..episodes {

@@ -1593,6 +1593,12 @@ impl FlowEstimator for DisFlow {
             cfg.finest_variational_level
         };
         let finest = cfg.finest_patch_level.min(finest_variational).min(start);
+        // The plane stages use the epipolar geometry only where the motion
+        // makes it well conditioned, like the line search.
+        let conditioned = seed
+            .as_ref()
+            .filter(|sd| sd.median_motion_px >= cfg.epipolar_min_motion_px)
+            .and_then(|sd| sd.epipolar.as_ref());
         for l in (finest..=start).rev() {
             let (la, lb) = (&pa.levels[l], &pb.levels[l]);
             if l < start {
@@ -1604,12 +1610,7 @@ impl FlowEstimator for DisFlow {
                     && sd.median_motion_px >= cfg.epipolar_min_motion_px;
                 sd.epipolar.as_ref().filter(|_| wanted)
             });
-            if let Some(ep) = seed
-                .as_ref()
-                .filter(|sd| sd.median_motion_px >= cfg.epipolar_min_motion_px)
-                .and_then(|sd| sd.epipolar.as_ref())
-                .filter(|_| cfg.sgm && l == cfg.sgm_level)
-            {
+            if let Some(ep) = conditioned.filter(|_| cfg.sgm && l == cfg.sgm_level) {
                 let t = Instant::now();
                 let params = sgm::SgmParams {
                     max_labels: cfg.sgm_max_labels,
@@ -1648,16 +1649,9 @@ impl FlowEstimator for DisFlow {
                 flow = search_stage(la, lb, l, &flow, &sd.matches, &sd.models, cfg);
                 stats.search_ms += ms_since(t);
             }
-            // Like the line search, only where the motion makes the
-            // fundamental matrix well conditioned.
-            if let Some(ep) = seed
-                .as_ref()
-                .filter(|sd| sd.median_motion_px >= cfg.epipolar_min_motion_px)
-                .and_then(|sd| sd.epipolar.as_ref())
-                .filter(|_| {
-                    cfg.epiplane && l >= cfg.epiplane_level && l <= cfg.epiplane_coarsest_level
-                })
-            {
+            if let Some(ep) = conditioned.filter(|_| {
+                cfg.epiplane && l >= cfg.epiplane_level && l <= cfg.epiplane_coarsest_level
+            }) {
                 let t = Instant::now();
                 let params = epiplane::EpiplaneParams {
                     block_px: cfg.epiplane_block_px,

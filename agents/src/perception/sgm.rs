@@ -116,6 +116,21 @@ struct Lines {
     foot: Vec<[f32; 2]>,
     dir: Vec<[f32; 2]>,
     known: Vec<bool>,
+    /// Full-resolution px per level px, and the level's pixel-centre offset.
+    scale: f32,
+    offset: f32,
+}
+
+impl Lines {
+    /// Signed position along pixel `i`'s line of the level position `p`.
+    fn along(&self, i: usize, p: [f32; 2]) -> f32 {
+        let q = [
+            self.scale * p[0] + self.offset,
+            self.scale * p[1] + self.offset,
+        ];
+        let (f, d) = (self.foot[i], self.dir[i]);
+        (q[0] - f[0]) * d[0] + (q[1] - f[1]) * d[1]
+    }
 }
 
 fn lines(ep: &Epipolar, w: usize, h: usize, level: usize) -> Lines {
@@ -134,7 +149,13 @@ fn lines(ep: &Epipolar, w: usize, h: usize, level: usize) -> Lines {
             known[i] = true;
         }
     }
-    Lines { foot, dir, known }
+    Lines {
+        foot,
+        dir,
+        known,
+        scale: scale as f32,
+        offset: offset as f32,
+    }
 }
 
 /// The label ladder (full-resolution px along the line): first value, step
@@ -153,19 +174,19 @@ impl Ladder {
 
 /// The seed's range of positions along the lines, widened, in steps of
 /// `step_px` of the level (coarser when that would exceed the cap).
-fn ladder(lines: &Lines, seed: &FlowImage, level: usize, params: &SgmParams) -> Option<Ladder> {
+fn ladder(lines: &Lines, seed: &FlowImage, params: &SgmParams) -> Option<Ladder> {
     let (w, h) = (seed.width(), seed.height());
-    let scale = (1u32 << level) as f32;
-    let offset = 0.5 * (scale - 1.0);
+    let scale = lines.scale;
     let mut along: Vec<f32> = (0..w * h)
         .filter(|&i| lines.known[i])
         .map(|i| {
-            let q = [
-                scale * ((i % w) as f32 + seed.u.data[i]) + offset,
-                scale * ((i / w) as f32 + seed.v.data[i]) + offset,
-            ];
-            let (f, d) = (lines.foot[i], lines.dir[i]);
-            (q[0] - f[0]) * d[0] + (q[1] - f[1]) * d[1]
+            lines.along(
+                i,
+                [
+                    (i % w) as f32 + seed.u.data[i],
+                    (i / w) as f32 + seed.v.data[i],
+                ],
+            )
         })
         .filter(|s| s.is_finite())
         .collect();
@@ -189,14 +210,12 @@ fn ladder(lines: &Lines, seed: &FlowImage, level: usize, params: &SgmParams) -> 
 }
 
 /// Level position of pixel `i`'s target at label `d`.
-fn target(lines: &Lines, lad: &Ladder, i: usize, d: f32, level: usize) -> [f32; 2] {
-    let scale = (1u32 << level) as f32;
-    let offset = 0.5 * (scale - 1.0);
+fn target(lines: &Lines, lad: &Ladder, i: usize, d: f32) -> [f32; 2] {
     let s = lad.along(d);
     let (f, dir) = (lines.foot[i], lines.dir[i]);
     [
-        (f[0] + s * dir[0] - offset) / scale,
-        (f[1] + s * dir[1] - offset) / scale,
+        (f[0] + s * dir[0] - lines.offset) / lines.scale,
+        (f[1] + s * dir[1] - lines.offset) / lines.scale,
     ]
 }
 
@@ -205,13 +224,7 @@ fn inside_level(q: [f32; 2], w: usize, h: usize) -> bool {
 }
 
 /// Data cost volume `[pixel][label]`.
-fn cost_volume(
-    a: &GreyImage,
-    b: &GreyImage,
-    lines: &Lines,
-    lad: &Ladder,
-    level: usize,
-) -> Vec<f32> {
+fn cost_volume(a: &GreyImage, b: &GreyImage, lines: &Lines, lad: &Ladder) -> Vec<f32> {
     let (w, h) = (a.width, a.height);
     let n = w * h;
     let census_a = census(a);
@@ -221,7 +234,7 @@ fn cost_volume(
             let mut warped = GreyImage::zeros(w, h);
             let mut inside = vec![false; n];
             for i in 0..n {
-                let q = target(lines, lad, i, d as f32, level);
+                let q = target(lines, lad, i, d as f32);
                 inside[i] = lines.known[i] && inside_level(q, w, h);
                 warped.data[i] = b.sample(q[0], q[1]);
             }
@@ -319,15 +332,13 @@ pub(crate) fn sweep(
         return None;
     }
     let lines = lines(ep, w, h, level);
-    let lad = ladder(&lines, seed, level, params)?;
+    let lad = ladder(&lines, seed, params)?;
     let dn = lad.count;
-    let cost = cost_volume(a, b, &lines, &lad, level);
+    let cost = cost_volume(a, b, &lines, &lad);
     let paths: Vec<Vec<f32>> = DIRECTIONS
         .par_iter()
         .map(|&dir| aggregate(&cost, a, dn, dir, params))
         .collect();
-    let scale = (1u32 << level) as f32;
-    let offset = 0.5 * (scale - 1.0);
     let mut flow = seed.clone();
     let mut total = vec![0.0f32; dn];
     for i in 0..w * h {
@@ -349,12 +360,13 @@ pub(crate) fn sweep(
             continue;
         }
         // The sweep corrects gross errors, not sub-label ones.
-        let q = [
-            scale * ((i % w) as f32 + seed.u.data[i]) + offset,
-            scale * ((i / w) as f32 + seed.v.data[i]) + offset,
-        ];
-        let (f, dir) = (lines.foot[i], lines.dir[i]);
-        let along = (q[0] - f[0]) * dir[0] + (q[1] - f[1]) * dir[1];
+        let along = lines.along(
+            i,
+            [
+                (i % w) as f32 + seed.u.data[i],
+                (i / w) as f32 + seed.v.data[i],
+            ],
+        );
         let own = ((along - lad.first) / lad.step).round();
         if own >= 0.0 && (own as usize) < dn && total[own as usize] - min <= params.seed_tolerance {
             continue;
@@ -367,7 +379,7 @@ pub(crate) fn sweep(
         } else {
             0.0
         };
-        let q = target(&lines, &lad, i, best as f32 + sub, level);
+        let q = target(&lines, &lad, i, best as f32 + sub);
         if inside_level(q, w, h) {
             flow.u.data[i] = q[0] - (i % w) as f32;
             flow.v.data[i] = q[1] - (i / w) as f32;
