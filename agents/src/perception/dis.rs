@@ -221,12 +221,20 @@ pub struct DisConfig {
     /// does not make a better servo loop.
     pub epiplane_propagation_rounds: usize,
     /// Correct the seed of cold calls by a semi-global sweep along the
-    /// epipolar lines (`sgm.rs`). Default false: on the 24 training
-    /// initial-goal pairs it gives 13.73 px, Fl-all 32.0% (off: 14.23 px,
-    /// 31.6%) and on the 10 test pairs 22.29 px, 40.2% (off: 23.06 px,
-    /// 39.6%), for about 20 ms more per cold call: large wins on some pairs
-    /// (textured floors) and losses on others (planks and tiles near the
-    /// camera, whose scale change the sweep's windows do not model).
+    /// epipolar lines (`sgm.rs`). Default true (with `sgm_range_margin` 2
+    /// and `sgm_seed_tolerance` 96): on the 24 training initial-goal pairs
+    /// 12.83 px, Fl-all 31.2%, command angle 31.6 deg (off: 14.23 px,
+    /// 31.6%, 35.2 deg); on the 10 test pairs 20.50 px, 38.9%, 34.9 deg
+    /// (off: 23.06 px, 39.6%, 38.6 deg); near-goal and consecutive pairs
+    /// unchanged (0.39 and 0.25 px). The image-only servo loop converges at
+    /// least as often: six `-02` training episodes, dfvs and mpc-lstm, 12 of
+    /// 12 (off: 12 of 12); the 10 test episodes, dfvs, 9 of 10 (off: 8 of
+    /// 10; test-office-a now converges). It costs about 16% more
+    /// instructions per cold call. With the first settings (margin 0.5,
+    /// tolerance 32) it gave 13.73 px / 32.0% and 22.29 px / 40.2%: the
+    /// narrow ladder could not reach surfaces near the camera (floors, desks)
+    /// whose parallax exceeds every match's, and the low tolerance let the
+    /// sweep override good seeds on planks and tiles.
     pub sgm: bool,
     /// Level of the sweep. Default 3.
     pub sgm_level: usize,
@@ -239,12 +247,15 @@ pub struct DisConfig {
     /// intensity edges. Default 10.
     pub sgm_p2: f32,
     /// The seed's range along the lines is widened by this fraction on each
-    /// side. Default 0.5.
+    /// side. Default 2 (training initial-goal pairs, with tolerance 96:
+    /// margin 1: 13.39 px, 3: 13.19 px, 2: 12.83 px).
     pub sgm_range_margin: f32,
     /// Label step, px of the sweep's level. Default 1.
     pub sgm_step_px: f32,
     /// A pixel keeps its seed when the seed's label costs at most this much
-    /// more than the winner (cost summed over the eight paths). Default 32.
+    /// more than the winner (cost summed over the eight paths). Default 96
+    /// (training initial-goal pairs, margin 2: 64: 13.76 px, 80: 13.43, 96:
+    /// 12.83, 112: 13.56, 128: 13.94; at 200 the sweep never wins).
     pub sgm_seed_tolerance: f32,
     /// Level at which a warm-started call starts the pyramid. Default 1.
     pub warm_start_level: usize,
@@ -329,14 +340,14 @@ impl Default for DisConfig {
             epiplane_iterations: 10,
             epiplane_min_gain_grey: 0.5,
             epiplane_propagation_rounds: 1,
-            sgm: false,
+            sgm: true,
             sgm_level: 3,
             sgm_max_labels: 128,
             sgm_p1: 1.5,
             sgm_p2: 10.0,
-            sgm_range_margin: 0.5,
+            sgm_range_margin: 2.0,
             sgm_step_px: 1.0,
-            sgm_seed_tolerance: 32.0,
+            sgm_seed_tolerance: 96.0,
             warm_start_level: 1,
             residual_threshold_grey: 20.0,
             intrinsics: None,
