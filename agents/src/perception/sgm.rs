@@ -81,22 +81,52 @@ pub(crate) struct SgmParams {
 /// Census signature of every pixel: bit k is set when neighbour k is darker
 /// than the centre (border clamped).
 fn census(img: &GreyImage) -> Vec<u32> {
-    let (w, h) = (img.width as isize, img.height as isize);
+    let (w, h) = (img.width, img.height);
     let mut out = Vec::with_capacity(img.data.len());
-    for y in 0..h {
-        for x in 0..w {
-            let c = img.data[(y * w + x) as usize];
-            let mut bits = 0u32;
-            for dy in -CENSUS_RADIUS..=CENSUS_RADIUS {
-                for dx in -CENSUS_RADIUS..=CENSUS_RADIUS {
-                    if dx == 0 && dy == 0 {
-                        continue;
-                    }
-                    bits = (bits << 1) | u32::from(img.at_clamped(x + dx, y + dy) < c);
+    let clamped = |x: usize, y: usize| {
+        let (x, y) = (x as isize, y as isize);
+        let c = img.at_clamped(x, y);
+        let mut bits = 0u32;
+        for dy in -CENSUS_RADIUS..=CENSUS_RADIUS {
+            for dx in -CENSUS_RADIUS..=CENSUS_RADIUS {
+                if dx == 0 && dy == 0 {
+                    continue;
                 }
+                bits = (bits << 1) | u32::from(img.at_clamped(x + dx, y + dy) < c);
             }
-            out.push(bits);
         }
+        bits
+    };
+    for y in 0..h {
+        if y == 0 || y + 1 >= h || w < 3 {
+            out.extend((0..w).map(|x| clamped(x, y)));
+            continue;
+        }
+        // Interior pixels index their neighbours directly (the same bits, in
+        // the same order, as the clamped loop): the sweep takes a census of
+        // every slice, so this is most of its cost.
+        let row = |r: usize| &img.data[r * w..(r + 1) * w];
+        let (up, mid, down) = (row(y - 1), row(y), row(y + 1));
+        out.push(clamped(0, y));
+        for x in 1..w - 1 {
+            let c = mid[x];
+            let neighbours = [
+                up[x - 1],
+                up[x],
+                up[x + 1],
+                mid[x - 1],
+                mid[x + 1],
+                down[x - 1],
+                down[x],
+                down[x + 1],
+            ];
+            out.push(
+                neighbours
+                    .iter()
+                    .fold(0u32, |bits, &n| (bits << 1) | u32::from(n < c)),
+            );
+        }
+        out.push(clamped(w - 1, y));
     }
     out
 }
@@ -272,7 +302,6 @@ fn aggregate(
 ) -> Vec<f32> {
     let (w, h) = (grey.width, grey.height);
     let mut agg = vec![0.0f32; cost.len()];
-    let mut prev = vec![0.0f32; dn];
     let rows: Vec<usize> = if dir.1 >= 0 {
         (0..h).collect()
     } else {
@@ -283,6 +312,9 @@ fn aggregate(
     } else {
         (0..w).rev().collect()
     };
+    // `if v < m` is `f32::min` for these finite costs, without its NaN
+    // handling, so the loops below compile to plain minimum instructions.
+    let min = |a: f32, b: f32| if b < a { b } else { a };
     for &y in &rows {
         for &x in &cols {
             let i = y * w + x;
@@ -293,21 +325,26 @@ fn aggregate(
                 continue;
             }
             let j = py as usize * w + px as usize;
-            prev.copy_from_slice(&agg[j * dn..(j + 1) * dn]);
+            // The previous pixel's costs and this pixel's, borrowed apart.
+            let (prev, out) = if j < i {
+                let (lo, hi) = agg.split_at_mut(i * dn);
+                (&lo[j * dn..(j + 1) * dn], &mut hi[..dn])
+            } else {
+                let (lo, hi) = agg.split_at_mut(j * dn);
+                (&hi[..dn], &mut lo[i * dn..(i + 1) * dn])
+            };
             let step = (grey.data[i] - grey.data[j]).abs();
             let p2 = (params.p2 / (1.0 + step / EDGE_GREY)).max(params.p1);
-            let floor = prev.iter().copied().fold(f32::INFINITY, f32::min);
-            let out = &mut agg[i * dn..(i + 1) * dn];
-            for d in 0..dn {
-                let mut best = prev[d].min(floor + p2);
-                if d > 0 {
-                    best = best.min(prev[d - 1] + params.p1);
-                }
-                if d + 1 < dn {
-                    best = best.min(prev[d + 1] + params.p1);
-                }
-                out[d] = c[d] + best - floor;
+            let floor = prev.iter().copied().fold(f32::INFINITY, min);
+            let jump = floor + p2;
+            // Minima are exact, so their order does not change a bit.
+            out[0] = c[0] + min(min(prev[0], jump), prev[1] + params.p1) - floor;
+            for d in 1..dn - 1 {
+                let near = min(prev[d - 1], prev[d + 1]) + params.p1;
+                out[d] = c[d] + min(min(prev[d], jump), near) - floor;
             }
+            let last = dn - 1;
+            out[last] = c[last] + min(min(prev[last], jump), prev[last - 1] + params.p1) - floor;
         }
     }
     agg
