@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::AgentError;
 use crate::depth::{DepthConfig, DepthEstimate, DepthKind, flow_depth, heuristic_depth};
 use crate::interaction::FlowQuadraticForm;
+use crate::perception::visibility::{RoundTripTolerance, visible_from_flows};
 use crate::perception::{DisConfig, DisFlow, FlowEstimator, fuse_by_residual, grey_image};
 
 /// Which flow an agent servoes on.
@@ -37,6 +38,18 @@ impl FlowKind {
 /// about ten warm ones, so this roughly doubles the mean flow time per step.
 pub const DEFAULT_REANCHOR_EVERY_STEPS: usize = 10;
 
+/// Round-trip tolerance of [`PerceptionConfig::visibility_check`]: 2 px
+/// plus 5% of the flow (initial-goal flows reach hundreds of pixels).
+pub const VISIBILITY_TOLERANCE: RoundTripTolerance = RoundTripTolerance {
+    absolute_px: 2.0,
+    relative: 0.05,
+};
+
+/// The visibility check gives up (keeps the estimator's own mask) when it
+/// would leave fewer than this share of the pixels: the backward estimate
+/// then failed rather than the forward one.
+pub const MIN_VISIBLE_FRACTION: f64 = 0.01;
+
 /// Perception settings shared by the flow-based agents.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -51,6 +64,14 @@ pub struct PerceptionConfig {
     /// per pixel, whichever estimate explains the images better; 0 never.
     /// Re-anchoring stops a warm-started loop settling on its own error.
     pub reanchor_every_steps: usize,
+    /// On every cold `dis` call (the first step and each re-anchoring),
+    /// also estimate the flow from the goal back to the current image and
+    /// trust only the pixels whose round trip closes
+    /// ([`crate::perception::visibility`]); warm steps keep that mask. The
+    /// photometric test alone trusts pixels that leave the goal's view,
+    /// whose flow is an extrapolation. Costs one more cold call per cold
+    /// call.
+    pub visibility_check: bool,
 }
 
 impl Default for PerceptionConfig {
@@ -61,6 +82,7 @@ impl Default for PerceptionConfig {
             dis: DisConfig::default(),
             warm_start: true,
             reanchor_every_steps: DEFAULT_REANCHOR_EVERY_STEPS,
+            visibility_check: true,
         }
     }
 }
@@ -151,7 +173,8 @@ impl Perception {
                 };
                 let estimate = self.estimate(&obs.rgb, &obs.goal_rgb, warm.as_ref())?;
                 let every = self.config.reanchor_every_steps;
-                if warm.is_some() && every > 0 && obs.step.is_multiple_of(every) {
+                let reanchor = warm.is_some() && every > 0 && obs.step.is_multiple_of(every);
+                let mut flow = if reanchor {
                     let cold = self.estimate(&obs.rgb, &obs.goal_rgb, None)?;
                     let grey = |img| {
                         grey_image(img).map_err(|e| AgentError::Input(format!("flow fusion: {e}")))
@@ -161,7 +184,26 @@ impl Perception {
                         .flow
                 } else {
                     estimate
+                };
+                if self.config.visibility_check {
+                    if let (Some(w), false) = (&warm, reanchor) {
+                        // A warm step keeps the last check's mask, moved
+                        // with the flow (`compose_flows`).
+                        for (v, &ok) in flow.valid.iter_mut().zip(&w.valid) {
+                            *v &= ok;
+                        }
+                    } else {
+                        // A cold call: check the round trip through the goal.
+                        let back = self.estimate(&obs.goal_rgb, &obs.rgb, None)?;
+                        let visible = visible_from_flows(&flow, &back, VISIBILITY_TOLERANCE)
+                            .map_err(|e| AgentError::Input(format!("visibility: {e}")))?;
+                        let kept = visible.iter().filter(|v| **v).count();
+                        if kept as f64 >= MIN_VISIBLE_FRACTION * visible.len() as f64 {
+                            flow.valid = visible;
+                        }
+                    }
                 }
+                flow
             }
         };
         let form = FlowQuadraticForm::from_flow(

@@ -4,9 +4,11 @@
 
 use std::time::Instant;
 
+use mpcvs_agents::percept::VISIBILITY_TOLERANCE;
 use mpcvs_agents::perception::synthetic::{self, Scene, pose, render_pair};
+use mpcvs_agents::perception::visibility::visible_from_flows;
 use mpcvs_agents::perception::{DisConfig, DisFlow, FlowEstimator, flow_error};
-use mpcvs_env::Intrinsics;
+use mpcvs_env::{FlowField, Intrinsics};
 use nalgebra::Point3;
 
 /// CPU time of the whole process (all threads), ns: immune to other load.
@@ -207,18 +209,36 @@ struct CaseSums {
     /// initial-goal EPE among the jittered initial poses.
     jitter_mean: f64,
     jitter_worst: f64,
-    /// Sum over episodes of the initial-goal command angle (deg).
-    command_deg: f64,
+    /// Sums over episodes of the initial-goal command angle (deg), per mask
+    /// of `MASK_LABELS`.
+    command_deg: [f64; 3],
+}
+
+/// The masks the command angle is computed on.
+const MASK_LABELS: [&str; 3] = ["round-trip", "photometric", "exact visibility"];
+
+/// Share of the pixels `est` trusts that image b does not see.
+fn unseen_share(est: &mpcvs_env::FlowField, truth: &mpcvs_env::FlowField) -> f64 {
+    let trusted = est.valid.iter().filter(|v| **v).count();
+    let unseen = est
+        .valid
+        .iter()
+        .zip(&truth.valid)
+        .filter(|(e, t)| **e && !**t)
+        .count();
+    unseen as f64 / trusted.max(1) as f64
 }
 
 const CASE_LABELS: [&str; 3] = ["initial-goal", "near-goal", "consecutive"];
 
 impl CaseSums {
     fn print(&self, prefix: &str) {
-        println!(
-            "{prefix} MEAN initial-goal command angle {:.1} deg",
-            self.command_deg / self.episodes
-        );
+        for (label, sum) in MASK_LABELS.iter().zip(&self.command_deg) {
+            println!(
+                "{prefix} MEAN initial-goal command angle {:.1} deg with the {label} mask",
+                sum / self.episodes
+            );
+        }
         if self.jitter_worst > 0.0 {
             println!(
                 "{prefix} MEAN jittered initial-goal: EPE {:.2} px, worst per episode {:.2} px",
@@ -340,9 +360,30 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
         }
         let (e, est) = report_estimate(&label, dis, &pair);
         if ci == 0 {
-            let angle = command_angle_deg(&est.flow, &pair.truth, &fa.depth.depth_m, &k);
-            println!("    command angle {angle:.1} deg");
-            sums.command_deg += angle;
+            // The servo loop's mask: the round trip through a backward
+            // estimate (`PerceptionConfig::visibility_check`); and, to see
+            // what each mask costs, the photometric one alone and the exact
+            // visibility.
+            let back = dis.estimate(&pair.b, &pair.a, None).unwrap();
+            let round_trip = FlowField {
+                valid: visible_from_flows(&est.flow, &back.flow, VISIBILITY_TOLERANCE).unwrap(),
+                ..est.flow.clone()
+            };
+            let mut exact = est.flow.clone();
+            for (v, t) in exact.valid.iter_mut().zip(&pair.truth.valid) {
+                *v &= *t;
+            }
+            let masks = [&round_trip, &est.flow, &exact];
+            for (m, (sum, flow)) in sums.command_deg.iter_mut().zip(masks).enumerate() {
+                let angle = command_angle_deg(flow, &pair.truth, &fa.depth.depth_m, &k);
+                let unseen = unseen_share(flow, &pair.truth);
+                println!(
+                    "    command angle {angle:.1} deg with the {} mask ({:.1}% of its pixels unseen by b)",
+                    MASK_LABELS[m],
+                    100.0 * unseen
+                );
+                *sum += angle;
+            }
         }
         if let Ok(dir) = std::env::var("FLOW_DUMP") {
             // Every pixel, for error images (the CLI's .flo drops invalid ones).

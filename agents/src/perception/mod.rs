@@ -19,6 +19,7 @@ mod search;
 mod sgm;
 pub mod synthetic;
 mod variational;
+pub mod visibility;
 
 pub use dis::{DisConfig, DisFlow, DisStats};
 pub use eval::{FlowErrorStats, flow_error};
