@@ -197,28 +197,32 @@ pub struct DisConfig {
     /// Finest level of the plane stage. Default 2.
     pub epiplane_level: usize,
     /// Coarsest level of the plane stage (it runs on every level between).
-    /// Default 2 (see `epiplane_propagation_rounds` for 3).
+    /// Default 3 (see `epiplane_propagation_rounds`).
     pub epiplane_coarsest_level: usize,
-    /// Block side of the plane stage (px of its level). Default 16.
+    /// Block side of the plane stage (px of its level). Default 12 (see
+    /// `epiplane_propagation_rounds`).
     pub epiplane_block_px: usize,
-    /// Gauss-Newton iterations per block and start. Default 10.
+    /// Gauss-Newton iterations per block and start. Default 2: propagation
+    /// tries many starts, each needs few (see `epiplane_propagation_rounds`).
     pub epiplane_iterations: usize,
     /// Mean residual gain (grey) a plane needs to replace a pixel's flow. Default 0.5.
     pub epiplane_min_gain_grey: f32,
     /// Rounds of plane propagation between neighbouring blocks (each round
     /// moves a plane one block; 1 = neighbours of the first fit only).
-    /// Default 1. With intrinsics, 12 px blocks, 2 iterations, 10 rounds and
-    /// levels 3 and 2 give 10.84 px, Fl-all 28.7% on the 24 training
-    /// initial-goal pairs (defaults: 14.23 px, 31.6%) and 17.31 px, 34.9% on
-    /// the 10 test pairs (defaults: 23.06 px, 39.6%), but the image-only
-    /// servo loop does worse with them: on six training episodes (the `-02`
-    /// scenes, dfvs and mpc-lstm, flow depth) 7 of 12 converged, against 12
-    /// of 12 with the defaults. On train-kitchen-02 both start from a cold
-    /// estimate about 8 px off; with the set, the error of the estimates
-    /// along the episode grows (17 px at step 10, 59 px at step 80) while the
-    /// camera drifts away from the goal, and without it shrinks
-    /// (`dis_servo_trace`). A lower mean end-point error on initial pairs
-    /// does not make a better servo loop.
+    /// Default 10, with 12 px blocks, 2 iterations and levels 3 and 2 (the
+    /// set tuned on the training pairs). With the semi-global sweep on it
+    /// gives 10.36 px, Fl-all 28.6% on the 24 training initial-goal pairs
+    /// (1 round, 16 px blocks, 10 iterations, level 2 only: 12.83 px,
+    /// 31.2%) and 17.04 px, 34.3% on the 10 test pairs (20.50 px, 38.9%);
+    /// near-goal 0.40 px, consecutive 0.25 px. About 10% more instructions
+    /// per cold call. Before the servo loop had its visibility check
+    /// (`PerceptionConfig::visibility_check`) the set made the loop worse (7
+    /// of 12 training episodes converged, against 12 of 12): propagation
+    /// gives the pixels that leave the goal's view confident-looking flow
+    /// (65% of the trusted pixels on test-bedroom-a, against 32%), which the
+    /// photometric test cannot refuse. With the check, the servo loop
+    /// converges 12 of 12 on the six `-02` training episodes (dfvs and
+    /// mpc-lstm) and 10 of 10 on the test episodes (dfvs), as with 1 round.
     pub epiplane_propagation_rounds: usize,
     /// Correct the seed of cold calls by a semi-global sweep along the
     /// epipolar lines (`sgm.rs`). Default true (with `sgm_range_margin` 2
@@ -335,11 +339,11 @@ impl Default for DisConfig {
             search_all_matches: false,
             epiplane: true,
             epiplane_level: 2,
-            epiplane_coarsest_level: 2,
-            epiplane_block_px: 16,
-            epiplane_iterations: 10,
+            epiplane_coarsest_level: 3,
+            epiplane_block_px: 12,
+            epiplane_iterations: 2,
             epiplane_min_gain_grey: 0.5,
-            epiplane_propagation_rounds: 1,
+            epiplane_propagation_rounds: 10,
             sgm: true,
             sgm_level: 3,
             sgm_max_labels: 128,
