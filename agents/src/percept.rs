@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::AgentError;
 use crate::depth::{DepthConfig, DepthEstimate, DepthKind, flow_depth, heuristic_depth};
 use crate::interaction::FlowQuadraticForm;
-use crate::perception::visibility::{RoundTripTolerance, visible_from_flows};
+use crate::perception::visibility::visible_mask_from_flows;
 use crate::perception::{DisConfig, DisFlow, FlowEstimator, fuse_by_residual, grey_image};
 
 /// Which flow an agent servoes on.
@@ -37,18 +37,6 @@ impl FlowKind {
 /// Default of [`PerceptionConfig::reanchor_every_steps`]: a cold call costs
 /// about ten warm ones, so this roughly doubles the mean flow time per step.
 pub const DEFAULT_REANCHOR_EVERY_STEPS: usize = 10;
-
-/// Round-trip tolerance of [`PerceptionConfig::visibility_check`]: 2 px
-/// plus 5% of the flow (initial-goal flows reach hundreds of pixels).
-pub const VISIBILITY_TOLERANCE: RoundTripTolerance = RoundTripTolerance {
-    absolute_px: 2.0,
-    relative: 0.05,
-};
-
-/// The visibility check gives up (keeps the estimator's own mask) when it
-/// would leave fewer than this share of the pixels: the backward estimate
-/// then failed rather than the forward one.
-pub const MIN_VISIBLE_FRACTION: f64 = 0.01;
 
 /// Perception settings shared by the flow-based agents.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -195,12 +183,8 @@ impl Perception {
                     } else {
                         // A cold call: check the round trip through the goal.
                         let back = self.estimate(&obs.goal_rgb, &obs.rgb, None)?;
-                        let visible = visible_from_flows(&flow, &back, VISIBILITY_TOLERANCE)
+                        flow.valid = visible_mask_from_flows(&flow, &back)
                             .map_err(|e| AgentError::Input(format!("visibility: {e}")))?;
-                        let kept = visible.iter().filter(|v| **v).count();
-                        if kept as f64 >= MIN_VISIBLE_FRACTION * visible.len() as f64 {
-                            flow.valid = visible;
-                        }
                     }
                 }
                 flow

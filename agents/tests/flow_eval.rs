@@ -4,9 +4,8 @@
 
 use std::time::Instant;
 
-use mpcvs_agents::percept::VISIBILITY_TOLERANCE;
 use mpcvs_agents::perception::synthetic::{self, Scene, pose, render_pair};
-use mpcvs_agents::perception::visibility::visible_from_flows;
+use mpcvs_agents::perception::visibility::visible_mask_from_flows;
 use mpcvs_agents::perception::{DisConfig, DisFlow, FlowEstimator, flow_error};
 use mpcvs_env::{FlowField, Intrinsics};
 use nalgebra::Point3;
@@ -366,7 +365,7 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
             // visibility.
             let back = dis.estimate(&pair.b, &pair.a, None).unwrap();
             let round_trip = FlowField {
-                valid: visible_from_flows(&est.flow, &back.flow, VISIBILITY_TOLERANCE).unwrap(),
+                valid: visible_mask_from_flows(&est.flow, &back.flow).unwrap(),
                 ..est.flow.clone()
             };
             let mut exact = est.flow.clone();

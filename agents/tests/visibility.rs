@@ -41,7 +41,8 @@ fn unseen_share(visibility_check: bool) -> f64 {
 fn the_round_trip_drops_the_pixels_the_goal_does_not_see() {
     let (without, with) = (unseen_share(false), unseen_share(true));
     println!("unseen share of the trusted pixels: {without:.3} without, {with:.3} with the check");
-    // Measured: 0.237 without, 0.023 with (train-office-02, defaults).
+    // Measured on train-office-02: 0.237 without, 0.023 with at cb48366;
+    // 0.342 and 0.016 once plane propagation is on (f91b0e7).
     assert!(without > 0.15, "{without}");
     assert!(with < 0.05, "{with}");
 }

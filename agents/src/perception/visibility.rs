@@ -4,9 +4,9 @@
 //! Why: a pixel of image a whose scene point leaves image b (or is hidden in
 //! it) has no true flow, but a dense estimator still gives it one, continued
 //! from its neighbours, and on a textureless wall the photometric residual
-//! cannot refuse it. On the initial-goal pairs such pixels were a fifth to a
-//! third of the pixels the residual test trusted (two thirds with plane
-//! propagation), and they, not the error on visible pixels, turned the servo
+//! cannot refuse it. On the 24 training initial-goal pairs such pixels were
+//! on average 28% (6-64% per pair) of the pixels the residual test trusted,
+//! and they, not the error on visible pixels, turned the servo
 //! command away from the exact flow's. A point seen in both images maps there
 //! and back to itself: `F_ab(p) + F_ba(p + F_ab(p)) ~ 0`; a pixel without a
 //! counterpart maps onto one that belongs to another point, whose backward
@@ -26,13 +26,27 @@ pub struct RoundTripTolerance {
     pub relative: f32,
 }
 
-/// The round trip's length `|F_ab(p) + F_ba(p + F_ab(p))|` (px) of every
-/// pixel, `None` where it is undefined: `forward` invalid at `p`, or the
-/// target outside b, or a backward tap there invalid.
-pub fn round_trip_px_from_flows(
+/// The servo loop's tolerance: 2 px plus 5% of the flow (initial-goal flows
+/// reach hundreds of pixels).
+pub const VISIBILITY_TOLERANCE: RoundTripTolerance = RoundTripTolerance {
+    absolute_px: 2.0,
+    relative: 0.05,
+};
+
+/// [`visible_mask_from_flows`] gives up (keeps the estimator's own mask) when
+/// the test would leave fewer than this share of the pixels: the backward
+/// estimate then failed rather than the forward one.
+pub const MIN_VISIBLE_FRACTION: f64 = 0.01;
+
+/// `forward.valid` restricted to the pixels whose round trip through
+/// `backward` (the estimate `F(b, a)`) closes within `tolerance`. A pixel
+/// fails where `forward` is invalid, its target leaves b, or a backward tap
+/// there is invalid.
+pub fn visible_from_flows(
     forward: &FlowField,
     backward: &FlowField,
-) -> Result<Vec<Option<f32>>, PerceptionError> {
+    tolerance: RoundTripTolerance,
+) -> Result<Vec<bool>, PerceptionError> {
     let (w, h) = (forward.width, forward.height);
     let n = w as usize * h as usize;
     if backward.width != w || backward.height != h {
@@ -56,32 +70,35 @@ pub fn round_trip_px_from_flows(
         .into_par_iter()
         .map(|i| {
             if !forward.valid[i] {
-                return None;
+                return false;
             }
             let f = forward.flow_px[i];
             let (qx, qy) = ((i % w) as f32 + f[0], (i / w) as f32 + f[1]);
-            let b = bilinear_valid(backward, w, h, qx, qy)?;
-            Some(((f[0] + b[0]).powi(2) + (f[1] + b[1]).powi(2)).sqrt())
+            bilinear_valid(backward, w, h, qx, qy).is_some_and(|b| {
+                let trip = ((f[0] + b[0]).powi(2) + (f[1] + b[1]).powi(2)).sqrt();
+                let magnitude = (f[0] * f[0] + f[1] * f[1]).sqrt();
+                trip <= tolerance.absolute_px + tolerance.relative * magnitude
+            })
         })
         .collect())
 }
 
-/// `forward.valid` restricted to the pixels whose round trip through
-/// `backward` (the estimate `F(b, a)`) closes within `tolerance`.
-pub fn visible_from_flows(
+/// The servo loop's mask: [`visible_from_flows`] with
+/// [`VISIBILITY_TOLERANCE`], or `forward.valid` unchanged when that would keep
+/// fewer than [`MIN_VISIBLE_FRACTION`] of the pixels.
+pub fn visible_mask_from_flows(
     forward: &FlowField,
     backward: &FlowField,
-    tolerance: RoundTripTolerance,
 ) -> Result<Vec<bool>, PerceptionError> {
-    let trips = round_trip_px_from_flows(forward, backward)?;
-    Ok(trips
-        .iter()
-        .zip(&forward.flow_px)
-        .map(|(trip, f)| {
-            let magnitude = (f[0] * f[0] + f[1] * f[1]).sqrt();
-            trip.is_some_and(|t| t <= tolerance.absolute_px + tolerance.relative * magnitude)
-        })
-        .collect())
+    let visible = visible_from_flows(forward, backward, VISIBILITY_TOLERANCE)?;
+    let kept = visible.iter().filter(|v| **v).count();
+    Ok(
+        if kept as f64 >= MIN_VISIBLE_FRACTION * visible.len() as f64 {
+            visible
+        } else {
+            forward.valid.clone()
+        },
+    )
 }
 
 /// Bilinear flow at `(x, y)`, `None` outside the image or when one of the
