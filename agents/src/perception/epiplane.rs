@@ -409,8 +409,13 @@ pub(crate) fn refine(
     // neighbours' planes of the previous round (a surface whose seed was wrong
     // in one block but right in another). Every round reads only the last
     // one, so the result does not depend on the thread count.
+    //
+    // A block's cost never rises from one round to the next, so a neighbour
+    // plane it already tried (one that did not change in the last round)
+    // loses again: only planes that changed are tried, with the same result.
     let nx = xs.len();
     let mut current = first;
+    let mut moved = vec![true; blocks.len()];
     for _ in 0..params.propagation_rounds.max(1) {
         let next: Vec<Option<([f32; 3], f32)>> = (0..blocks.len())
             .into_par_iter()
@@ -424,7 +429,11 @@ pub(crate) fn refine(
                     if qx < 0 || qy < 0 || qx >= nx as isize || qy >= ys.len() as isize {
                         continue;
                     }
-                    let Some((vn, _)) = current[qy as usize * nx + qx as usize] else {
+                    let q = qy as usize * nx + qx as usize;
+                    if !moved[q] {
+                        continue;
+                    }
+                    let Some((vn, _)) = current[q] else {
                         continue;
                     };
                     // Align only from a neighbour plane that already fits
@@ -448,9 +457,9 @@ pub(crate) fn refine(
                 best
             })
             .collect();
-        let changed = next != current;
+        moved = next.iter().zip(&current).map(|(n, c)| n != c).collect();
         current = next;
-        if !changed {
+        if !moved.contains(&true) {
             break;
         }
     }
