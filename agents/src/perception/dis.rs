@@ -1504,6 +1504,21 @@ impl FlowEstimator for DisFlow {
         b: &RgbImage,
         warm_start: Option<&FlowField>,
     ) -> Result<FlowEstimate, PerceptionError> {
+        // A call made outside rayon's pool would hand each of its several
+        // hundred parallel loops to the pool and sleep until it is done; run
+        // the whole call on a pool thread instead, so that the loops start
+        // there directly. Results do not depend on where it runs.
+        rayon::scope(|_| self.estimate_on_pool(a, b, warm_start))
+    }
+}
+
+impl DisFlow {
+    fn estimate_on_pool(
+        &mut self,
+        a: &RgbImage,
+        b: &RgbImage,
+        warm_start: Option<&FlowField>,
+    ) -> Result<FlowEstimate, PerceptionError> {
         let t_total = Instant::now();
         check_inputs(a, b, warm_start)?;
         let cfg = &self.config;
