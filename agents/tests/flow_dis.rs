@@ -238,3 +238,40 @@ fn repeated_warm_starts_do_not_drift() {
     );
     assert!(e.coverage >= e_cold.coverage - 0.02, "{e_cold:?} -> {e:?}");
 }
+
+/// The AVX2 copies of the pixel loops (used where the CPU has AVX2) give
+/// exactly the baseline's bits, on a cold call that runs every stage and on a
+/// warm call. On a CPU without AVX2 both runs take the baseline path.
+#[test]
+fn wide_vector_loops_give_the_same_bits() {
+    use mpcvs_agents::perception::{set_wide_simd, synthetic};
+    let k = k();
+    let large = synthetic::room_pair(&k, 1);
+    let small = synthetic::small_motion_pair(&k);
+    let config = DisConfig {
+        intrinsics: Some(k),
+        ..DisConfig::default()
+    };
+    let run = |wide: bool| {
+        set_wide_simd(wide);
+        let mut dis = DisFlow::new(config.clone()).unwrap();
+        let cold = dis.estimate(&large.a, &large.b, None).unwrap();
+        let warm = dis
+            .estimate(&small.a, &small.b, Some(&small.truth))
+            .unwrap();
+        (cold, warm)
+    };
+    let baseline = run(false);
+    let wide = run(true);
+    let bits = |e: &mpcvs_agents::perception::FlowEstimate| -> Vec<u32> {
+        e.flow
+            .flow_px
+            .iter()
+            .flat_map(|f| [f[0].to_bits(), f[1].to_bits()])
+            .chain(e.confidence.iter().map(|c| c.to_bits()))
+            .collect()
+    };
+    assert!(bits(&baseline.0) == bits(&wide.0), "cold estimates differ");
+    assert!(bits(&baseline.1) == bits(&wide.1), "warm estimates differ");
+    assert_eq!(baseline.0.flow.valid, wide.0.flow.valid);
+}

@@ -148,18 +148,7 @@ fn polar(img: &GreyImage) -> Polar {
                 if w < 3 {
                     continue;
                 }
-                // Slices instead of indices: no bounds checks, so it vectorises.
-                let up = &img.data[(y - 1) * w + 1..y * w - 1];
-                let down = &img.data[(y + 1) * w + 1..(y + 2) * w - 1];
-                let left = &img.data[y * w..(y + 1) * w - 2];
-                let right = &img.data[y * w + 2..(y + 1) * w];
-                let outs = mr[1..w - 1].iter_mut().zip(ar[1..w - 1].iter_mut());
-                let ins = left.iter().zip(right).zip(up.iter().zip(down));
-                for ((m, a), ((&l, &r), (&u, &d))) in outs.zip(ins) {
-                    let (gx, gy) = (r - l, d - u);
-                    *m = (gx * gx + gy * gy).sqrt();
-                    *a = fast_atan2(gy, gx);
-                }
+                polar_row(&img.data, w, y, &mut mr[1..w - 1], &mut ar[1..w - 1]);
             }
         });
     Polar {
@@ -168,6 +157,25 @@ fn polar(img: &GreyImage) -> Polar {
         mag,
         angle,
     }
+}
+
+super::simd::wide_on_avx2! {
+/// Gradient magnitude and angle of the interior pixels of row `y` (`1 <= y <
+/// h - 1`) of a `w`-wide image, into `mag` and `angle` (`w - 2` each).
+fn polar_row(data: &[f32], w: usize, y: usize, mag: &mut [f32], angle: &mut [f32]) {
+    // Slices instead of indices: no bounds checks, so it vectorises.
+    let up = &data[(y - 1) * w + 1..y * w - 1];
+    let down = &data[(y + 1) * w + 1..(y + 2) * w - 1];
+    let left = &data[y * w..(y + 1) * w - 2];
+    let right = &data[y * w + 2..(y + 1) * w];
+    let outs = mag.iter_mut().zip(angle.iter_mut());
+    let ins = left.iter().zip(right).zip(up.iter().zip(down));
+    for ((m, a), ((&l, &r), (&u, &d))) in outs.zip(ins) {
+        let (gx, gy) = (r - l, d - u);
+        *m = (gx * gx + gy * gy).sqrt();
+        *a = fast_atan2(gy, gx);
+    }
+}
 }
 
 /// A DoG extremum, in octave coordinates.
@@ -366,6 +374,7 @@ fn orientations(p: &Polar, b: &Blob) -> Vec<f32> {
         .collect()
 }
 
+super::simd::wide_on_avx2! {
 /// Gradient-histogram descriptor of a blob in the frame rotated by `theta`.
 fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
     let cell_px = CELL_WIDTH_SIGMAS * b.sigma;
@@ -515,6 +524,7 @@ fn describe(p: &Polar, b: &Blob, theta: f32) -> Option<[f32; DESCRIPTOR_LEN]> {
     hist.iter_mut().for_each(|v| *v /= norm);
     Some(hist)
 }
+}
 
 /// Pixels of a typical descriptor window (a 5-cell square at the largest
 /// octave-0 blur); the buffers grow past it when needed.
@@ -639,6 +649,15 @@ fn dot(a: &[f32; DESCRIPTOR_LEN], b: &[f32; DESCRIPTOR_LEN]) -> f32 {
     acc.iter().sum()
 }
 
+super::simd::wide_on_avx2! {
+/// Descriptor similarities of `desc` with every keypoint of `b`, into `row`.
+fn similarities(desc: &[f32; DESCRIPTOR_LEN], b: &[Keypoint], row: &mut [f32]) {
+    for (s, kb) in row.iter_mut().zip(b) {
+        *s = dot(desc, &kb.desc);
+    }
+}
+}
+
 fn same_location(a: &Keypoint, b: &Keypoint) -> bool {
     (a.x_px - b.x_px).abs() < SAME_LOCATION_PX && (a.y_px - b.y_px).abs() < SAME_LOCATION_PX
 }
@@ -656,11 +675,7 @@ pub(crate) fn match_keypoints(
     let mut sim = vec![0.0f32; a.len() * nb];
     sim.par_chunks_mut(nb)
         .zip(a.par_iter())
-        .for_each(|(row, ka)| {
-            for (s, kb) in row.iter_mut().zip(b.iter()) {
-                *s = dot(&ka.desc, &kb.desc);
-            }
-        });
+        .for_each(|(row, ka)| similarities(&ka.desc, b, row));
     // Column-wise best: the backward nearest neighbour of every b.
     let mut back = vec![(f32::NEG_INFINITY, usize::MAX); nb];
     for (i, row) in sim.chunks(nb).enumerate() {

@@ -17,6 +17,7 @@ pub mod fuse;
 pub mod pyramid;
 mod search;
 mod sgm;
+mod simd;
 pub mod synthetic;
 mod variational;
 pub mod visibility;
@@ -25,6 +26,7 @@ pub use dis::{DisConfig, DisFlow, DisStats};
 pub use eval::{FlowErrorStats, flow_error};
 pub use fuse::{FusedFlow, fuse_by_residual, grey_image};
 pub use mpcvs_env::FlowField;
+pub use simd::set_wide_simd;
 
 use mpcvs_env::RgbImage;
 

@@ -76,14 +76,7 @@ impl GreyImage {
             .enumerate()
             .for_each(|(c, out)| {
                 for (ry, row_out) in out.chunks_mut(w).enumerate() {
-                    let y = c * ROWS_PER_CHUNK + ry;
-                    for (k, &kv) in kernel.iter().enumerate() {
-                        let sy = (y + k).saturating_sub(r).min(h - 1);
-                        let src = &tmp.data[sy * w..(sy + 1) * w];
-                        for (o, &v) in row_out.iter_mut().zip(src.iter()) {
-                            *o += kv * v;
-                        }
-                    }
+                    convolve_column(&tmp.data, row_out, kernel, c * ROWS_PER_CHUNK + ry, h);
                 }
             });
         out_img
@@ -167,6 +160,22 @@ impl GreyImage {
     }
 }
 
+super::simd::wide_on_avx2! {
+/// Row `y` of the vertical convolution of `src` (`h` rows of `out.len()`
+/// pixels) with a symmetric kernel, border clamped, added into `out`.
+fn convolve_column(src: &[f32], out: &mut [f32], kernel: &[f32], y: usize, h: usize) {
+    let w = out.len();
+    let r = kernel.len() / 2;
+    for (k, &kv) in kernel.iter().enumerate() {
+        let sy = (y + k).saturating_sub(r).min(h - 1);
+        for (o, &v) in out.iter_mut().zip(&src[sy * w..(sy + 1) * w]) {
+            *o += kv * v;
+        }
+    }
+}
+}
+
+super::simd::wide_on_avx2! {
 /// Convolve one row with a symmetric kernel of radius `r`, border clamped.
 fn convolve_row(row: &[f32], out: &mut [f32], kernel: &[f32], r: usize) {
     let w = row.len();
@@ -197,6 +206,7 @@ fn convolve_row(row: &[f32], out: &mut [f32], kernel: &[f32], r: usize) {
     for x in (0..r).chain(w - r..w) {
         out[x] = clamped(x);
     }
+}
 }
 
 /// Precomputed bilinear interpolation at one position, reusable across

@@ -81,6 +81,7 @@ fn template(a: &GreyImage, ox: usize, oy: usize, size: usize) -> Template {
     Template { t, variance }
 }
 
+super::simd::wide_on_avx2! {
 /// `1 - ZNCC` between the template and `b` at `d` (0 = perfect, 2 = inverted).
 /// Normalising both patches matters: a zero-mean SSD would prefer a flat
 /// target over the true one distorted by rotation and scale change.
@@ -125,6 +126,7 @@ fn cost(
     }
     let denominator = (energy * t.variance * n + NCC_EPS).sqrt();
     1.0 - cross / denominator
+}
 }
 
 /// Whether the patch centre moved by `d` stays inside the image.

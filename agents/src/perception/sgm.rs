@@ -292,6 +292,7 @@ fn cost_volume(a: &GreyImage, b: &GreyImage, lines: &Lines, lad: &Ladder) -> Vec
     cost
 }
 
+super::simd::wide_on_avx2! {
 /// Costs aggregated along one direction `(dx, dy)`.
 fn aggregate(
     cost: &[f32],
@@ -348,6 +349,7 @@ fn aggregate(
         }
     }
     agg
+}
 }
 
 /// The seed `seed` (flow of pyramid `level`, px of the level) corrected by a
