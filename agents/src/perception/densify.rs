@@ -454,6 +454,25 @@ pub(crate) fn essential_inliers(
             }
         })
     };
+    // The same sum, abandoned once it reaches `bound`: its terms are
+    // non-negative, so a model whose partial cost reaches the best one's
+    // cannot beat it. Most hypotheses are wrong and stop after a few matches.
+    let cost_below = |f: &Matrix3<f64>, bound: f64| -> Option<(f64, usize)> {
+        let (mut c, mut n) = (0.0, 0);
+        for &(p, q) in &pts {
+            let s = sampson_sq(f, p, q);
+            if s < thr_sq {
+                c += s;
+                n += 1;
+            } else {
+                c += thr_sq;
+            }
+            if c >= bound {
+                return None;
+            }
+        }
+        Some((c, n))
+    };
     // Adaptive stopping trusts the best model's inlier count, which early
     // wrong models inflate: never stop before the trials that a true
     // inlier ratio of ESSENTIAL_MIN_INLIER_RATIO needs.
@@ -470,7 +489,10 @@ pub(crate) fn essential_inliers(
         let p = idx.map(|i| rays[i].0);
         let q = idx.map(|i| rays[i].1);
         for e in essential::five_point(&p, &q) {
-            let (cost, n) = cost_of(&to_module(&e));
+            let bound = best.as_ref().map_or(f64::INFINITY, |b| b.0);
+            let Some((cost, n)) = cost_below(&to_module(&e), bound) else {
+                continue;
+            };
             if best.as_ref().is_none_or(|b| cost < b.0) {
                 best = Some((cost, e));
                 needed = trials_needed(n as f64 / pts.len() as f64, ESSENTIAL_SAMPLE).max(floor);

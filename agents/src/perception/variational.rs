@@ -314,7 +314,58 @@ fn sor_phase(
                 };
                 let i0 = y * w;
                 let (fu, fv) = (&flow.u.data, &flow.v.data);
-                for x in ((y + colour) % 2..w).step_by(2) {
+                let first = (y + colour) % 2;
+                // Rows with all four neighbours: the general loop below
+                // handles only their two end pixels. Same operations in the
+                // same order, without a branch per neighbour.
+                let interior_row = y > 0 && y + 1 < h && w >= 3;
+                if interior_row {
+                    fn row(img: &[f32], y: usize, w: usize) -> &[f32] {
+                        &img[y * w..(y + 1) * w]
+                    }
+                    let row = |img, y| row(img, y, w);
+                    let (fu_c, fu_u, fu_d) = (row(fu, y), row(fu, y - 1), row(fu, y + 1));
+                    let (fv_c, fv_u, fv_d) = (row(fv, y), row(fv, y - 1), row(fv, y + 1));
+                    let (wx_c, wy_c, wy_u) = (row(wx, y), row(wy, y), row(wy, y - 1));
+                    let data_c = &data[i0..i0 + w];
+                    let (up_u, up_v, down_u, down_v) =
+                        (&up_u[..w], &up_v[..w], &down_u[..w], &down_v[..w]);
+                    let start = if first == 0 { 2 } else { 1 };
+                    for x in (start..w - 1).step_by(2) {
+                        let (u0, v0) = (fu_c[x], fv_c[x]);
+                        let mut sum_w = 0.0;
+                        let mut sum_u = 0.0;
+                        let mut sum_v = 0.0;
+                        let (wr, wl, wd, wu) = (wx_c[x], wx_c[x - 1], wy_c[x], wy_u[x]);
+                        sum_w += wr;
+                        sum_u += wr * (fu_c[x + 1] + row_u[x + 1] - u0);
+                        sum_v += wr * (fv_c[x + 1] + row_v[x + 1] - v0);
+                        sum_w += wl;
+                        sum_u += wl * (fu_c[x - 1] + row_u[x - 1] - u0);
+                        sum_v += wl * (fv_c[x - 1] + row_v[x - 1] - v0);
+                        sum_w += wd;
+                        sum_u += wd * (fu_d[x] + down_u[x] - u0);
+                        sum_v += wd * (fv_d[x] + down_v[x] - v0);
+                        sum_w += wu;
+                        sum_u += wu * (fu_u[x] + up_u[x] - u0);
+                        sum_v += wu * (fv_u[x] + up_v[x] - v0);
+                        let d = &data_c[x];
+                        let old_u = row_u[x];
+                        let old_v = row_v[x];
+                        let nu =
+                            (a * sum_u - d.b1 - d.a12 * old_v) / (d.a11 + a * sum_w + f32::EPSILON);
+                        let nu = (1.0 - omega) * old_u + omega * nu;
+                        let nv =
+                            (a * sum_v - d.b2 - d.a12 * nu) / (d.a22 + a * sum_w + f32::EPSILON);
+                        let nv = (1.0 - omega) * old_v + omega * nv;
+                        row_u[x] = nu;
+                        row_v[x] = nv;
+                    }
+                }
+                let general = (first..w)
+                    .step_by(2)
+                    .filter(|&x| !interior_row || x == 0 || x + 1 == w);
+                for x in general {
                     let i = i0 + x;
                     let (u0, v0) = (fu[i], fv[i]);
                     let mut sum_w = 0.0;
