@@ -54,7 +54,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         dis.estimate(&large.a, &large.b, None)?;
         cold.push(dis.last_stats().clone());
     }
-    if !cold.is_empty() {
+    if let Some(s) = cold.first() {
+        println!(
+            "cold: keypoints {:?}, matches {}, inliers {}",
+            s.keypoints, s.matches, s.inlier_matches
+        );
         report("cold", &cold);
     }
 
