@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use super::densify::{self, DensifyParams};
 use super::epiplane;
-use super::features::{self, FeatureParams};
+use super::features::{self, FeatureParams, Keypoint};
 use super::fuse::{fuse_by_residual, grey_image};
 use super::pyramid::{
     AxisTaps, DOWNSAMPLE_TAPS, FlowImage, GreyImage, Level, Pyramid, ROWS_PER_CHUNK, RowSampler,
@@ -488,6 +488,7 @@ pub struct DisFlow {
     config: DisConfig,
     stats: DisStats,
     pyramid_cache: PyramidCache,
+    keypoint_cache: KeypointCache,
 }
 
 /// What a pyramid was built with, besides the image.
@@ -546,6 +547,59 @@ impl PyramidCache {
     }
 }
 
+/// Entries of the keypoint cache: a servo loop's cold calls meet the goal
+/// and the current frame in both orders (the visibility check estimates
+/// the flow back from the goal), and the goal again at every re-anchoring.
+const KEYPOINT_CACHE_ENTRIES: usize = 3;
+
+/// The last images' described keypoints, keyed by the exact image bytes and
+/// the feature parameters. A hit returns what detection would, so results
+/// do not change.
+#[derive(Clone, Debug, Default)]
+struct KeypointCache {
+    entries: Vec<CachedKeypoints>,
+    clock: u64,
+}
+
+#[derive(Clone, Debug)]
+struct CachedKeypoints {
+    image: RgbImage,
+    params: FeatureParams,
+    keypoints: Arc<Vec<Keypoint>>,
+    last_used: u64,
+}
+
+impl KeypointCache {
+    /// The cached keypoints of `image`, if any.
+    fn get(&mut self, image: &RgbImage, params: &FeatureParams) -> Option<Arc<Vec<Keypoint>>> {
+        self.clock += 1;
+        let clock = self.clock;
+        let e = self
+            .entries
+            .iter_mut()
+            .find(|e| e.params == *params && e.image == *image)?;
+        e.last_used = clock;
+        Some(Arc::clone(&e.keypoints))
+    }
+
+    /// Remember `keypoints` as those of `image`, in place of the least
+    /// recently used entry when full.
+    fn insert(&mut self, image: &RgbImage, params: &FeatureParams, keypoints: &Arc<Vec<Keypoint>>) {
+        self.clock += 1;
+        let entry = CachedKeypoints {
+            image: image.clone(),
+            params: *params,
+            keypoints: Arc::clone(keypoints),
+            last_used: self.clock,
+        };
+        if self.entries.len() < KEYPOINT_CACHE_ENTRIES {
+            self.entries.push(entry);
+        } else if let Some(oldest) = self.entries.iter_mut().min_by_key(|e| e.last_used) {
+            *oldest = entry;
+        }
+    }
+}
+
 impl DisFlow {
     /// An estimator with the given parameters.
     pub fn new(config: DisConfig) -> Result<Self, PerceptionError> {
@@ -554,6 +608,7 @@ impl DisFlow {
             config,
             stats: DisStats::default(),
             pyramid_cache: PyramidCache::default(),
+            keypoint_cache: KeypointCache::default(),
         })
     }
 
@@ -1072,20 +1127,48 @@ struct FeatureSeed {
 }
 
 /// The feature-seeded initial field at `level`, or `None` when matching failed.
+/// Keypoints of both images, from `cache` where it has them; two missing
+/// images are detected in parallel.
+fn keypoints_of(
+    cache: &mut KeypointCache,
+    (a, pa): (&RgbImage, &Pyramid),
+    (b, pb): (&RgbImage, &Pyramid),
+    fp: &FeatureParams,
+) -> (Arc<Vec<Keypoint>>, Arc<Vec<Keypoint>>) {
+    let (ga, gb) = (&pa.levels[0].image, &pb.levels[0].image);
+    let detect = |g: &GreyImage| Arc::new(features::detect(g, fp));
+    match (cache.get(a, fp), cache.get(b, fp)) {
+        (Some(ka), Some(kb)) => (ka, kb),
+        (Some(ka), None) => {
+            let kb = detect(gb);
+            cache.insert(b, fp, &kb);
+            (ka, kb)
+        }
+        (None, Some(kb)) => {
+            let ka = detect(ga);
+            cache.insert(a, fp, &ka);
+            (ka, kb)
+        }
+        (None, None) => {
+            let (ka, kb) = rayon::join(|| detect(ga), || detect(gb));
+            cache.insert(a, fp, &ka);
+            if b != a {
+                cache.insert(b, fp, &kb);
+            }
+            (ka, kb)
+        }
+    }
+}
+
 fn feature_init(
     pa: &Pyramid,
-    pb: &Pyramid,
+    keypoints: (&[Keypoint], &[Keypoint]),
     level: usize,
     cfg: &DisConfig,
     stats: &mut DisStats,
 ) -> Option<FeatureSeed> {
     let fp = feature_params(cfg);
-    let t = Instant::now();
-    let (ka, kb) = rayon::join(
-        || features::detect(&pa.levels[0].image, &fp),
-        || features::detect(&pb.levels[0].image, &fp),
-    );
-    stats.detect_ms = ms_since(t);
+    let (ka, kb) = keypoints;
     stats.keypoints = [ka.len(), kb.len()];
     let t = Instant::now();
     let putative = features::match_keypoints(&ka, &kb, &fp);
@@ -1585,7 +1668,11 @@ impl DisFlow {
             None => {
                 let l = cfg.feature_start_level.min(coarsest);
                 seed = if cfg.use_features {
-                    feature_init(&pa, &pb, l, cfg, &mut stats)
+                    let t = Instant::now();
+                    let fp = feature_params(cfg);
+                    let (ka, kb) = keypoints_of(&mut self.keypoint_cache, (a, &pa), (b, &pb), &fp);
+                    stats.detect_ms = ms_since(t);
+                    feature_init(&pa, (&ka, &kb), l, cfg, &mut stats)
                 } else {
                     None
                 };
@@ -1845,6 +1932,33 @@ mod tests {
             .expect("estimate");
         assert_eq!(moved, fresh(&other, Some(&cold.flow)));
         assert_ne!(moved.flow, cold.flow);
+    }
+
+    /// The visibility check estimates the flow back from the goal right
+    /// after the forward call: cached keypoints must give the very result of
+    /// a fresh estimator.
+    #[test]
+    fn cached_keypoints_change_nothing() {
+        let k = Intrinsics::default();
+        let pair = super::super::synthetic::room_pair(&k, 1);
+        let config = DisConfig {
+            intrinsics: Some(k),
+            ..DisConfig::default()
+        };
+        let fresh = |a: &RgbImage, b: &RgbImage| {
+            let mut dis = DisFlow::new(config.clone()).expect("valid");
+            dis.estimate(a, b, None).expect("estimate")
+        };
+        let mut dis = DisFlow::new(config.clone()).expect("valid");
+        let forward = dis.estimate(&pair.a, &pair.b, None).expect("estimate");
+        assert!(dis.last_stats().keypoints[0] > 0);
+        assert_eq!(dis.keypoint_cache.entries.len(), 2);
+        let backward = dis.estimate(&pair.b, &pair.a, None).expect("estimate");
+        assert_eq!(dis.keypoint_cache.entries.len(), 2, "both were hits");
+        assert_eq!(forward, fresh(&pair.a, &pair.b));
+        assert_eq!(backward, fresh(&pair.b, &pair.a));
+        let again = dis.estimate(&pair.a, &pair.b, None).expect("estimate");
+        assert_eq!(again, forward);
     }
 
     #[test]

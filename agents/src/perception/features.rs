@@ -50,7 +50,7 @@ const GRID_ROWS: usize = 6;
 const SAME_LOCATION_PX: f32 = 1.5;
 
 /// Feature-stage parameters.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct FeatureParams {
     /// Octaves (0 = full resolution).
     pub octaves: usize,
