@@ -1171,7 +1171,7 @@ fn feature_init(
     let (ka, kb) = keypoints;
     stats.keypoints = [ka.len(), kb.len()];
     let t = Instant::now();
-    let putative = features::match_keypoints(&ka, &kb, &fp);
+    let putative = features::match_keypoints(ka, kb, &fp);
     stats.match_ms = ms_since(t);
     stats.matches = putative.len();
     let dp = DensifyParams {
