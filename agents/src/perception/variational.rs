@@ -252,6 +252,20 @@ fn smoothness_weights(
         });
 }
 
+/// The over-relaxed Gauss-Seidel update of one pixel's increment `old`,
+/// given its neighbours' smoothness weight sum and weighted differences
+/// `[sum_w, sum_u, sum_v]`.
+#[inline(always)]
+fn relaxed(d: &DataTerm, sums: [f32; 3], old: (f32, f32), a: f32, omega: f32) -> (f32, f32) {
+    let [sum_w, sum_u, sum_v] = sums;
+    let (old_u, old_v) = old;
+    let nu = (a * sum_u - d.b1 - d.a12 * old_v) / (d.a11 + a * sum_w + f32::EPSILON);
+    let nu = (1.0 - omega) * old_u + omega * nu;
+    let nv = (a * sum_v - d.b2 - d.a12 * nu) / (d.a22 + a * sum_w + f32::EPSILON);
+    let nv = (1.0 - omega) * old_v + omega * nv;
+    (nu, nv)
+}
+
 /// One colour of a red-black SOR sweep, in place. A pixel of colour
 /// `colour` reads only its own value and its four neighbours, all of the
 /// other colour, so updating in place gives exactly what updating a copy
@@ -349,17 +363,9 @@ fn sor_phase(
                         sum_w += wu;
                         sum_u += wu * (fu_u[x] + up_u[x] - u0);
                         sum_v += wu * (fv_u[x] + up_v[x] - v0);
-                        let d = &data_c[x];
-                        let old_u = row_u[x];
-                        let old_v = row_v[x];
-                        let nu =
-                            (a * sum_u - d.b1 - d.a12 * old_v) / (d.a11 + a * sum_w + f32::EPSILON);
-                        let nu = (1.0 - omega) * old_u + omega * nu;
-                        let nv =
-                            (a * sum_v - d.b2 - d.a12 * nu) / (d.a22 + a * sum_w + f32::EPSILON);
-                        let nv = (1.0 - omega) * old_v + omega * nv;
-                        row_u[x] = nu;
-                        row_v[x] = nv;
+                        let sums = [sum_w, sum_u, sum_v];
+                        (row_u[x], row_v[x]) =
+                            relaxed(&data_c[x], sums, (row_u[x], row_v[x]), a, omega);
                     }
                 }
                 let general = (first..w)
@@ -388,16 +394,8 @@ fn sor_phase(
                     if y > 0 {
                         add(i - w, wy[i - w], up_u[x], up_v[x]);
                     }
-                    let d = &data[i];
-                    let old_u = row_u[x];
-                    let old_v = row_v[x];
-                    let nu =
-                        (a * sum_u - d.b1 - d.a12 * old_v) / (d.a11 + a * sum_w + f32::EPSILON);
-                    let nu = (1.0 - omega) * old_u + omega * nu;
-                    let nv = (a * sum_v - d.b2 - d.a12 * nu) / (d.a22 + a * sum_w + f32::EPSILON);
-                    let nv = (1.0 - omega) * old_v + omega * nv;
-                    row_u[x] = nu;
-                    row_v[x] = nv;
+                    let sums = [sum_w, sum_u, sum_v];
+                    (row_u[x], row_v[x]) = relaxed(&data[i], sums, (row_u[x], row_v[x]), a, omega);
                 }
             }
         });
