@@ -516,7 +516,8 @@ struct BandJob<'a> {
     row_first: usize,
     rows: usize,
     width: usize,
-    /// Whether AVX2 may be used.
+    /// Whether AVX2 may be used (read on x86-64 only).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     simd: bool,
 }
 

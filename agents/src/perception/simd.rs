@@ -19,6 +19,8 @@ static MODE: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
 /// Whether the AVX2 copies run: the CPU has AVX2, `MPCVS_NO_AVX2` is not set
 /// and [`set_wide_simd`] did not turn them off.
 #[inline]
+// Only the x86-64 copies ask; elsewhere every kernel has the baseline copy alone.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(crate) fn avx2_enabled() -> bool {
     use std::sync::atomic::Ordering;
     match MODE.load(Ordering::Relaxed) {
