@@ -6,6 +6,12 @@
 //! [`DisFlow`] is a dense inverse search (Kroeger et al., ECCV 2016) estimator,
 //! seeded by sparse feature matches on cold calls so it copes with displacements
 //! of hundreds of pixels, and by a caller-provided warm start during servoing.
+//!
+//! Results are deterministic: the same images give the same bits whatever the
+//! thread count, and whether or not the CPU runs the AVX2 copies of the hot
+//! pixel loops, which are chosen at run time ([`set_wide_simd`] switches them
+//! off). Each estimator caches the last goal pyramids and keypoints it saw; a
+//! cache hit returns exactly what recomputing would.
 
 mod densify;
 mod dis;
