@@ -444,19 +444,10 @@ pub(crate) fn essential_inliers(
     let to_module = |e: &Matrix3<f64>| module_to_ray.transpose() * e * module_to_ray;
     let thr = f64::from(params.fundamental_threshold_px) / NORMALISATION_PX;
     let thr_sq = thr * thr;
-    let cost_of = |f: &Matrix3<f64>| -> (f64, usize) {
-        pts.iter().fold((0.0, 0), |(c, n), &(p, q)| {
-            let s = sampson_sq(f, p, q);
-            if s < thr_sq {
-                (c + s, n + 1)
-            } else {
-                (c + thr_sq, n)
-            }
-        })
-    };
-    // The same sum, abandoned once it reaches `bound`: its terms are
-    // non-negative, so a model whose partial cost reaches the best one's
-    // cannot beat it. Most hypotheses are wrong and stop after a few matches.
+    // The truncated (MSAC) cost of a model and its inlier count, abandoned
+    // (`None`) once the sum reaches `bound`: its terms are non-negative, so a
+    // model whose partial cost reaches the best one's cannot beat it. Most
+    // hypotheses are wrong and stop after a few matches.
     let cost_below = |f: &Matrix3<f64>, bound: f64| -> Option<(f64, usize)> {
         let (mut c, mut n) = (0.0, 0);
         for &(p, q) in &pts {
@@ -502,11 +493,10 @@ pub(crate) fn essential_inliers(
     let Some((best_cost, mut best_e)) = best else {
         return (all, None);
     };
-    if let Some(e) = refine_essential(&best_e, &pts, &to_module, thr_sq) {
-        let (cost, _) = cost_of(&to_module(&e));
-        if cost < best_cost {
-            best_e = e;
-        }
+    if let Some(e) = refine_essential(&best_e, &pts, &to_module, thr_sq)
+        && cost_below(&to_module(&e), best_cost).is_some()
+    {
+        best_e = e;
     }
     let f = to_module(&best_e);
     let inliers: Vec<usize> = (0..pts.len())

@@ -499,29 +499,37 @@ struct PyramidKey {
     gradient_level: usize,
 }
 
-/// Entries of the b-image pyramid cache: the goal, and one other (the
-/// previous frame of a flow-depth estimate, or a cold call's deeper pyramid).
-const PYRAMID_CACHE_ENTRIES: usize = 2;
-
-/// The last b-image pyramids, keyed by the exact image bytes: a servo loop
-/// compares every frame with the same goal, whose pyramid need not be rebuilt.
-/// A hit returns the very pyramid a rebuild would give, so results do not change.
-#[derive(Clone, Debug, Default)]
-struct PyramidCache {
-    entries: Vec<CachedPyramid>,
+/// The last few values computed from whole images, keyed by the exact image
+/// bytes and what they were computed with (`K`), at most `CAPACITY` of them
+/// (the least recently used goes first). A servo loop meets the same images
+/// again and again; a hit returns the very value recomputing would, so
+/// results do not change.
+#[derive(Clone, Debug)]
+struct ImageCache<K, V, const CAPACITY: usize> {
+    entries: Vec<CachedValue<K, V>>,
     clock: u64,
 }
 
+impl<K, V, const CAPACITY: usize> Default for ImageCache<K, V, CAPACITY> {
+    fn default() -> Self {
+        ImageCache {
+            entries: Vec::new(),
+            clock: 0,
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
-struct CachedPyramid {
+struct CachedValue<K, V> {
     image: RgbImage,
-    key: PyramidKey,
-    pyramid: Arc<Pyramid>,
+    key: K,
+    value: Arc<V>,
     last_used: u64,
 }
 
-impl PyramidCache {
-    fn lookup(&mut self, image: &RgbImage, key: PyramidKey) -> Option<Arc<Pyramid>> {
+impl<K: Copy + PartialEq, V, const CAPACITY: usize> ImageCache<K, V, CAPACITY> {
+    /// The cached value of `image` under `key`, if any.
+    fn lookup(&mut self, image: &RgbImage, key: K) -> Option<Arc<V>> {
         self.clock += 1;
         let clock = self.clock;
         let entry = self
@@ -529,76 +537,44 @@ impl PyramidCache {
             .iter_mut()
             .find(|e| e.key == key && e.image == *image)?;
         entry.last_used = clock;
-        Some(Arc::clone(&entry.pyramid))
+        Some(Arc::clone(&entry.value))
     }
 
-    fn insert(&mut self, image: &RgbImage, key: PyramidKey, pyramid: Arc<Pyramid>) {
-        let entry = CachedPyramid {
+    /// Remember `value` as that of `image` under `key`: in place of an entry
+    /// for the same image and key, else of the least recently used one when
+    /// full.
+    fn insert(&mut self, image: &RgbImage, key: K, value: &Arc<V>) {
+        self.clock += 1;
+        let entry = CachedValue {
             image: image.clone(),
             key,
-            pyramid,
+            value: Arc::clone(value),
             last_used: self.clock,
         };
-        if self.entries.len() < PYRAMID_CACHE_ENTRIES {
-            self.entries.push(entry);
-        } else if let Some(oldest) = self.entries.iter_mut().min_by_key(|e| e.last_used) {
-            *oldest = entry;
-        }
-    }
-}
-
-/// Entries of the keypoint cache: a servo loop's cold calls meet the goal
-/// and the current frame in both orders (the visibility check estimates
-/// the flow back from the goal), and the goal again at every re-anchoring.
-const KEYPOINT_CACHE_ENTRIES: usize = 3;
-
-/// The last images' described keypoints, keyed by the exact image bytes and
-/// the feature parameters. A hit returns what detection would, so results
-/// do not change.
-#[derive(Clone, Debug, Default)]
-struct KeypointCache {
-    entries: Vec<CachedKeypoints>,
-    clock: u64,
-}
-
-#[derive(Clone, Debug)]
-struct CachedKeypoints {
-    image: RgbImage,
-    params: FeatureParams,
-    keypoints: Arc<Vec<Keypoint>>,
-    last_used: u64,
-}
-
-impl KeypointCache {
-    /// The cached keypoints of `image`, if any.
-    fn get(&mut self, image: &RgbImage, params: &FeatureParams) -> Option<Arc<Vec<Keypoint>>> {
-        self.clock += 1;
-        let clock = self.clock;
-        let e = self
+        if let Some(same) = self
             .entries
             .iter_mut()
-            .find(|e| e.params == *params && e.image == *image)?;
-        e.last_used = clock;
-        Some(Arc::clone(&e.keypoints))
-    }
-
-    /// Remember `keypoints` as those of `image`, in place of the least
-    /// recently used entry when full.
-    fn insert(&mut self, image: &RgbImage, params: &FeatureParams, keypoints: &Arc<Vec<Keypoint>>) {
-        self.clock += 1;
-        let entry = CachedKeypoints {
-            image: image.clone(),
-            params: *params,
-            keypoints: Arc::clone(keypoints),
-            last_used: self.clock,
-        };
-        if self.entries.len() < KEYPOINT_CACHE_ENTRIES {
+            .find(|e| e.key == key && e.image == *image)
+        {
+            *same = entry;
+        } else if self.entries.len() < CAPACITY {
             self.entries.push(entry);
         } else if let Some(oldest) = self.entries.iter_mut().min_by_key(|e| e.last_used) {
             *oldest = entry;
         }
     }
 }
+
+/// The last b-image pyramids: a servo loop compares every frame with the
+/// same goal. Two entries: the goal, and one other (the previous frame of a
+/// flow-depth estimate, or a cold call's deeper pyramid).
+type PyramidCache = ImageCache<PyramidKey, Pyramid, 2>;
+
+/// The last images' described keypoints. Three entries: a servo loop's cold
+/// calls meet the goal and the current frame in both orders (the visibility
+/// check estimates the flow back from the goal), and the goal again at every
+/// re-anchoring.
+type KeypointCache = ImageCache<FeatureParams, Vec<Keypoint>, 3>;
 
 impl DisFlow {
     /// An estimator with the given parameters.
@@ -1126,7 +1102,6 @@ struct FeatureSeed {
     models: densify::MatchModels,
 }
 
-/// The feature-seeded initial field at `level`, or `None` when matching failed.
 /// Keypoints of both images, from `cache` where it has them; two missing
 /// images are detected in parallel.
 fn keypoints_of(
@@ -1135,31 +1110,29 @@ fn keypoints_of(
     (b, pb): (&RgbImage, &Pyramid),
     fp: &FeatureParams,
 ) -> (Arc<Vec<Keypoint>>, Arc<Vec<Keypoint>>) {
-    let (ga, gb) = (&pa.levels[0].image, &pb.levels[0].image);
-    let detect = |g: &GreyImage| Arc::new(features::detect(g, fp));
-    match (cache.get(a, fp), cache.get(b, fp)) {
+    let detect = |p: &Pyramid| Arc::new(features::detect(&p.levels[0].image, fp));
+    match (cache.lookup(a, *fp), cache.lookup(b, *fp)) {
         (Some(ka), Some(kb)) => (ka, kb),
         (Some(ka), None) => {
-            let kb = detect(gb);
-            cache.insert(b, fp, &kb);
+            let kb = detect(pb);
+            cache.insert(b, *fp, &kb);
             (ka, kb)
         }
         (None, Some(kb)) => {
-            let ka = detect(ga);
-            cache.insert(a, fp, &ka);
+            let ka = detect(pa);
+            cache.insert(a, *fp, &ka);
             (ka, kb)
         }
         (None, None) => {
-            let (ka, kb) = rayon::join(|| detect(ga), || detect(gb));
-            cache.insert(a, fp, &ka);
-            if b != a {
-                cache.insert(b, fp, &kb);
-            }
+            let (ka, kb) = rayon::join(|| detect(pa), || detect(pb));
+            cache.insert(a, *fp, &ka);
+            cache.insert(b, *fp, &kb);
             (ka, kb)
         }
     }
 }
 
+/// The feature-seeded initial field at `level`, or `None` when matching failed.
 fn feature_init(
     pa: &Pyramid,
     keypoints: (&[Keypoint], &[Keypoint]),
@@ -1645,7 +1618,7 @@ impl DisFlow {
                 let gb = grey_image(b)?;
                 let (pa, pb) = rayon::join(|| build(&ga), || build(&gb));
                 let pb = Arc::new(pb);
-                self.pyramid_cache.insert(b, key, Arc::clone(&pb));
+                self.pyramid_cache.insert(b, key, &pb);
                 (pa, pb)
             }
         };
