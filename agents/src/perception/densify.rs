@@ -384,7 +384,11 @@ pub(crate) fn epipolar_inliers(
         let refit = inliers_of(&f);
         if refit.len() >= best.len() {
             best = refit;
-            geometry = Some(Epipolar { f, centre });
+            geometry = Some(Epipolar {
+                f,
+                centre,
+                motion: None,
+            });
         }
     }
     if best.len() < MIN_FUNDAMENTAL_MATCHES {
@@ -429,19 +433,8 @@ pub(crate) fn essential_inliers(
         ]
     };
     let rays: Vec<PointPair> = matches.iter().map(|m| (ray(m.a), ray(m.b))).collect();
-    // Module coordinates -> pixels -> camera rays, so that q^T F p = 0 in module coordinates.
-    let module_to_ray = Matrix3::new(
-        NORMALISATION_PX / camera.fx,
-        0.0,
-        (centre[0] - camera.cx) / camera.fx,
-        0.0,
-        NORMALISATION_PX / camera.fy,
-        (centre[1] - camera.cy) / camera.fy,
-        0.0,
-        0.0,
-        1.0,
-    );
-    let to_module = |e: &Matrix3<f64>| module_to_ray.transpose() * e * module_to_ray;
+    let frame = ModuleFrame::of(centre, camera);
+    let to_module = |e: &Matrix3<f64>| frame.to_module(e);
     let thr = f64::from(params.fundamental_threshold_px) / NORMALISATION_PX;
     let thr_sq = thr * thr;
     // The truncated (MSAC) cost of a model and its inlier count, abandoned
@@ -505,7 +498,119 @@ pub(crate) fn essential_inliers(
     if inliers.len() < MIN_ESSENTIAL_INLIERS {
         return (all, None);
     }
-    (inliers, Some(Epipolar { f, centre }))
+    let inlier_rays: Vec<PointPair> = inliers.iter().map(|&i| rays[i]).collect();
+    let motion = RigidMotion::of(&best_e, &inlier_rays, camera);
+    (inliers, Some(Epipolar { f, centre, motion }))
+}
+
+/// This module's normalised coordinates for a calibrated camera.
+struct ModuleFrame {
+    /// Module coordinates -> pixels -> camera rays, so that `q^T F p = 0` in
+    /// module coordinates for `F = M^T E M`.
+    module_to_ray: Matrix3<f64>,
+}
+
+impl ModuleFrame {
+    fn of(centre: [f64; 2], camera: &Intrinsics) -> Self {
+        ModuleFrame {
+            module_to_ray: Matrix3::new(
+                NORMALISATION_PX / camera.fx,
+                0.0,
+                (centre[0] - camera.cx) / camera.fx,
+                0.0,
+                NORMALISATION_PX / camera.fy,
+                (centre[1] - camera.cy) / camera.fy,
+                0.0,
+                0.0,
+                1.0,
+            ),
+        }
+    }
+
+    /// The fundamental matrix in module coordinates of an essential matrix.
+    fn to_module(&self, e: &Matrix3<f64>) -> Matrix3<f64> {
+        self.module_to_ray.transpose() * e * self.module_to_ray
+    }
+}
+
+/// The camera motion behind an essential matrix, in pixels: a's pixel `p`
+/// at inverse depth `rho` (1/m, for a unit-length translation) lands in b at
+/// the projection of `h_inf p + rho kt` (homogeneous pixel coordinates).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RigidMotion {
+    /// `K R K^-1`: where points at infinity land.
+    pub h_inf: Matrix3<f64>,
+    /// `K t` with `|t| = 1`.
+    pub kt: Vector3<f64>,
+}
+
+impl RigidMotion {
+    /// The one of the four rotation-translation pairs of `e` that puts the
+    /// most of the matched rays `pairs` in front of both cameras; `None`
+    /// when `e` is degenerate or no pair puts any in front.
+    fn of(e: &Matrix3<f64>, pairs: &[PointPair], camera: &Intrinsics) -> Option<Self> {
+        let svd = e.svd(true, true);
+        let (mut u, mut v_t) = (svd.u?, svd.v_t?);
+        if u.determinant() < 0.0 {
+            u = -u;
+        }
+        if v_t.determinant() < 0.0 {
+            v_t = -v_t;
+        }
+        let w = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+        let t: Vector3<f64> = u.column(2).into_owned();
+        let options = [
+            (u * w * v_t, t),
+            (u * w * v_t, -t),
+            (u * w.transpose() * v_t, t),
+            (u * w.transpose() * v_t, -t),
+        ];
+        // Depths in a and b of each pair by least squares on
+        // z_b x_b = z_a R x_a + t.
+        let in_front = |(r, t): &(Matrix3<f64>, Vector3<f64>)| {
+            pairs
+                .iter()
+                .filter(|(p, q)| {
+                    let ra = r * Vector3::new(p[0], p[1], 1.0);
+                    let xb = Vector3::new(q[0], q[1], 1.0);
+                    // [ra, -xb] [za, zb]^T = -t.
+                    let (aa, ab, bb) = (ra.dot(&ra), -ra.dot(&xb), xb.dot(&xb));
+                    let (ca, cb) = (-ra.dot(t), xb.dot(t));
+                    let det = aa * bb - ab * ab;
+                    if det.abs() < MIN_ABS_DET {
+                        return false;
+                    }
+                    let za = (ca * bb - ab * cb) / det;
+                    let zb = (aa * cb - ab * ca) / det;
+                    za > 0.0 && zb > 0.0
+                })
+                .count()
+        };
+        let (best, count) = options
+            .iter()
+            .map(|o| (o, in_front(o)))
+            .fold((&options[0], 0), |acc, x| if x.1 > acc.1 { x } else { acc });
+        if count == 0 {
+            return None;
+        }
+        Self::from_rotation_translation(&best.0, &best.1, camera)
+    }
+
+    /// The motion `x_b ~ R x_a + t / z_a` (camera rays) in pixels.
+    fn from_rotation_translation(
+        r: &Matrix3<f64>,
+        t: &Vector3<f64>,
+        camera: &Intrinsics,
+    ) -> Option<Self> {
+        let k = Matrix3::new(
+            camera.fx, 0.0, camera.cx, 0.0, camera.fy, camera.cy, 0.0, 0.0, 1.0,
+        );
+        let k_inv = k.try_inverse()?;
+        Some(RigidMotion {
+            h_inf: k * r * k_inv,
+            kt: k * t.normalize(),
+        })
+    }
 }
 
 /// Levenberg-Marquardt on the Sampson distances of the inliers of `e`, on
@@ -586,13 +691,39 @@ fn signed_sampson(f: &Matrix3<f64>, p: [f64; 2], q: [f64; 2]) -> f64 {
 pub(crate) struct Epipolar {
     f: Matrix3<f64>,
     centre: [f64; 2],
+    /// The rotation and translation direction, when the camera is calibrated.
+    motion: Option<RigidMotion>,
 }
 
 impl Epipolar {
     /// A geometry from its matrix in the normalised coordinates of this module.
     #[cfg(test)]
     pub(crate) fn from_matrix(f: Matrix3<f64>, centre: [f64; 2]) -> Self {
-        Epipolar { f, centre }
+        Epipolar {
+            f,
+            centre,
+            motion: None,
+        }
+    }
+
+    /// The geometry of a known motion `x_b ~ R x_a + t / z_a` (camera rays)
+    /// of a calibrated camera.
+    #[cfg(test)]
+    pub(crate) fn from_motion(
+        r: Matrix3<f64>,
+        t: Vector3<f64>,
+        camera: &Intrinsics,
+        centre: [f64; 2],
+    ) -> Self {
+        let tx = Matrix3::new(0.0, -t[2], t[1], t[2], 0.0, -t[0], -t[1], t[0], 0.0);
+        let f = ModuleFrame::of(centre, camera).to_module(&(tx * r));
+        let motion = RigidMotion::from_rotation_translation(&r, &t, camera);
+        Epipolar { f, centre, motion }
+    }
+
+    /// The camera motion, when the geometry came from an essential matrix.
+    pub(crate) fn motion(&self) -> Option<&RigidMotion> {
+        self.motion.as_ref()
     }
 
     /// The matrix (normalised coordinates), the normalisation centre and scale (px).
@@ -915,6 +1046,19 @@ mod tests {
                 miss < 1.0,
                 "the true match is {miss} px off its epipolar line"
             );
+        }
+        // The decomposed motion (of the four, the one with the points in
+        // front) lands each point at its own inverse depth where it is seen.
+        let motion = geometry.motion().expect("a calibrated motion");
+        for (x, m) in others.iter().zip(matches_of(&others)) {
+            let rho = t.norm() / x[2];
+            let p = Vector3::new(f64::from(m.a[0]), f64::from(m.a[1]), 1.0);
+            let q = motion.h_inf * p + motion.kt * rho;
+            let miss = (q[0] / q[2] - f64::from(m.b[0])).hypot(q[1] / q[2] - f64::from(m.b[1]));
+            // Across its line within the threshold, along it within the
+            // error of the translation's direction; any other of the four
+            // choices misses by tens of pixels or more.
+            assert!(miss < 3.0, "the motion misses a point by {miss} px");
         }
     }
 

@@ -245,7 +245,7 @@ pub struct DisConfig {
     /// At most this many labels (positions along each line). Default 128.
     pub sgm_max_labels: usize,
     /// Penalty of a one-label change between neighbours (census bits).
-    /// Default 1.5.
+    /// Default 3 (1.5 before inverse-depth labels).
     pub sgm_p1: f32,
     /// Penalty of a larger change (census bits), discounted across
     /// intensity edges. Default 10.
@@ -257,10 +257,19 @@ pub struct DisConfig {
     /// Label step, px of the sweep's level. Default 1.
     pub sgm_step_px: f32,
     /// A pixel keeps its seed when the seed's label costs at most this much
-    /// more than the winner (cost summed over the eight paths). Default 96
-    /// (training initial-goal pairs, margin 2: 64: 13.76 px, 80: 13.43, 96:
-    /// 12.83, 112: 13.56, 128: 13.94; at 200 the sweep never wins).
+    /// more than the winner (cost summed over the eight paths). Default 48;
+    /// 96 before inverse-depth labels (then, training initial-goal pairs,
+    /// margin 2: 64: 13.76 px, 80: 13.43, 96: 12.83, 112: 13.56, 128:
+    /// 13.94; at 200 the sweep never wins).
     pub sgm_seed_tolerance: f32,
+    /// Label the sweep of calibrated calls by inverse depth rather than by
+    /// position along the lines, so that each slice warps b like a
+    /// fronto-parallel plane and carries the scale change of surfaces near
+    /// the camera (`sgm.rs`). Default true, with `sgm_p1` 3 and
+    /// `sgm_seed_tolerance` 48: training initial-goal pairs 10.36 -> 9.68
+    /// px, test pairs 17.04 -> 14.75 px (along the lines, the old
+    /// penalties 1.5 and 96 were best).
+    pub sgm_inverse_depth: bool,
     /// Level at which a warm-started call starts the pyramid. Default 1.
     pub warm_start_level: usize,
     /// Photometric residual (grey levels 0..255, 5x5 box-averaged) at which
@@ -347,11 +356,12 @@ impl Default for DisConfig {
             sgm: true,
             sgm_level: 3,
             sgm_max_labels: 128,
-            sgm_p1: 1.5,
+            sgm_p1: 3.0,
             sgm_p2: 10.0,
             sgm_range_margin: 2.0,
             sgm_step_px: 1.0,
-            sgm_seed_tolerance: 96.0,
+            sgm_seed_tolerance: 48.0,
+            sgm_inverse_depth: true,
             warm_start_level: 1,
             residual_threshold_grey: 20.0,
             intrinsics: None,
@@ -1709,6 +1719,7 @@ impl DisFlow {
                     range_margin: cfg.sgm_range_margin,
                     step_px: cfg.sgm_step_px,
                     seed_tolerance: cfg.sgm_seed_tolerance,
+                    inverse_depth: cfg.sgm_inverse_depth,
                 };
                 if let Some(r) = sgm::sweep(&la.image, &lb.image, l, &flow, ep, &params) {
                     flow = r;

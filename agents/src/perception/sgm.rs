@@ -13,13 +13,20 @@
 //! Why: on a textureless wall, a carpet or tiles without a usable match, the
 //! sparse seed is an extrapolation from matches elsewhere and is often wrong
 //! by tens of pixels along the (correct) epipolar line; there the sweep gives
-//! such a surface the position its textured borders support. Labels are
-//! signed distances along the line from the foot of the pixel's own position,
-//! which vary smoothly over a smooth surface; a uniform ladder in projective
-//! parallax did not, since its rate per pixel blows up near the line at
-//! infinity. Work is `O(pixels x labels)`; the aggregation directions run in
-//! parallel and are summed in a fixed order, so the result does not depend
-//! on the thread count.
+//! such a surface the position its textured borders support.
+//!
+//! Labels: with a calibrated camera (the geometry knows the rotation and the
+//! translation direction) they are inverse depths, uniform in inverse depth.
+//! A slice is then a fronto-parallel plane, whose warp of b carries the
+//! scale change of a surface the camera approaches, and a plane's inverse
+//! depth is affine in the image, so smooth surfaces stay smooth in labels.
+//! Without calibration they are signed distances along the line from the
+//! foot of the pixel's own position, which vary smoothly over a smooth
+//! surface too but keep b's scale in every slice; a uniform ladder in
+//! projective parallax did not, since its rate per pixel blows up near the
+//! line at infinity. Work is `O(pixels x labels)`; the aggregation
+//! directions run in parallel and are summed in a fixed order, so the result
+//! does not depend on the thread count.
 
 use rayon::prelude::*;
 
@@ -76,6 +83,9 @@ pub(crate) struct SgmParams {
     /// Pixels keep the seed when its label's aggregated cost is within this
     /// of the best (cost units summed over the eight paths).
     pub seed_tolerance: f32,
+    /// Label by inverse depth where the geometry knows the camera motion
+    /// (see [`DepthRays`]), else by position along the lines.
+    pub inverse_depth: bool,
 }
 
 /// Census signature of every pixel: bit k is set when neighbour k is darker
@@ -146,24 +156,76 @@ struct Lines {
     foot: Vec<[f32; 2]>,
     dir: Vec<[f32; 2]>,
     known: Vec<bool>,
+    /// With a calibrated camera, labels are inverse depths instead.
+    depth: Option<DepthRays>,
     /// Full-resolution px per level px, and the level's pixel-centre offset.
     scale: f32,
     offset: f32,
 }
 
+/// Inverse-depth labels (calibrated camera): pixel `i` at inverse depth
+/// `rho` lands at the projection of `at_infinity[i] + rho * translation`
+/// (homogeneous full-resolution px). A slice of one inverse depth is a
+/// fronto-parallel plane, so the sweep warps b with the scale change a
+/// surface near the camera goes through; slices of one distance along the
+/// lines keep b's scale, and a 2x closer floor or desk matched nothing.
+struct DepthRays {
+    at_infinity: Vec<[f32; 3]>,
+    translation: [f32; 3],
+}
+
+/// Smallest homogeneous depth of a target in front of camera b.
+const MIN_TARGET_W: f32 = 1e-6;
+
+impl DepthRays {
+    /// Full-resolution target of pixel `i` at inverse depth `rho`; `None`
+    /// behind camera b.
+    fn target(&self, i: usize, rho: f32) -> Option<[f32; 2]> {
+        let (a, t) = (self.at_infinity[i], self.translation);
+        let w = a[2] + rho * t[2];
+        (w > MIN_TARGET_W).then(|| [(a[0] + rho * t[0]) / w, (a[1] + rho * t[1]) / w])
+    }
+
+    /// Least-squares inverse depth of pixel `i` landing at `q` (full px).
+    fn inverse_depth(&self, i: usize, q: [f32; 2]) -> f32 {
+        let (a, t) = (self.at_infinity[i], self.translation);
+        // q (a2 + rho t2) = a01 + rho t01, per coordinate.
+        let (mut num, mut den) = (0.0, 0.0);
+        for k in 0..2 {
+            let g = q[k] * t[2] - t[k];
+            num += (a[k] - q[k] * a[2]) * g;
+            den += g * g;
+        }
+        if den > 0.0 { num / den } else { f32::NAN }
+    }
+
+    /// Full-resolution px per unit of inverse depth at pixel `i` and `rho`.
+    fn rate(&self, i: usize, rho: f32) -> f32 {
+        const STEP: f32 = 1e-3;
+        match (self.target(i, rho - STEP), self.target(i, rho + STEP)) {
+            (Some(p), Some(q)) => (q[0] - p[0]).hypot(q[1] - p[1]) / (2.0 * STEP),
+            _ => 0.0,
+        }
+    }
+}
+
 impl Lines {
-    /// Signed position along pixel `i`'s line of the level position `p`.
+    /// The label value (position along pixel `i`'s line, or inverse depth)
+    /// of the level position `p`.
     fn along(&self, i: usize, p: [f32; 2]) -> f32 {
         let q = [
             self.scale * p[0] + self.offset,
             self.scale * p[1] + self.offset,
         ];
+        if let Some(d) = &self.depth {
+            return d.inverse_depth(i, q);
+        }
         let (f, d) = (self.foot[i], self.dir[i]);
         (q[0] - f[0]) * d[0] + (q[1] - f[1]) * d[1]
     }
 }
 
-fn lines(ep: &Epipolar, w: usize, h: usize, level: usize) -> Lines {
+fn lines(ep: &Epipolar, w: usize, h: usize, level: usize, inverse_depth: bool) -> Lines {
     let scale = f64::from(1u32 << level);
     let offset = 0.5 * (scale - 1.0);
     let n = w * h;
@@ -179,17 +241,38 @@ fn lines(ep: &Epipolar, w: usize, h: usize, level: usize) -> Lines {
             known[i] = true;
         }
     }
+    let depth = ep.motion().filter(|_| inverse_depth).map(|m| {
+        let t = m.kt;
+        DepthRays {
+            at_infinity: (0..n)
+                .map(|i| {
+                    let p = nalgebra::Vector3::new(
+                        scale * (i % w) as f64 + offset,
+                        scale * (i / w) as f64 + offset,
+                        1.0,
+                    );
+                    let a = m.h_inf * p;
+                    [a[0] as f32, a[1] as f32, a[2] as f32]
+                })
+                .collect(),
+            translation: [t[0] as f32, t[1] as f32, t[2] as f32],
+        }
+    });
+    if depth.is_some() {
+        known.fill(true);
+    }
     Lines {
         foot,
         dir,
         known,
+        depth,
         scale: scale as f32,
         offset: offset as f32,
     }
 }
 
-/// The label ladder (full-resolution px along the line): first value, step
-/// and count.
+/// The label ladder (full-resolution px along the line, or inverse depth
+/// for a unit translation): first value, step and count.
 struct Ladder {
     first: f32,
     step: f32,
@@ -228,9 +311,33 @@ fn ladder(lines: &Lines, seed: &FlowImage, params: &SgmParams) -> Option<Ladder>
         percentile(&along, RANGE_PERCENTILES.0),
         percentile(&along, RANGE_PERCENTILES.1),
     );
-    let margin = params.range_margin * (hi - lo) + params.step_px * scale;
-    let (lo, hi) = (lo - margin, hi + margin);
-    let wanted = ((hi - lo) / (params.step_px * scale)).ceil() as usize + 1;
+    // Full-resolution px per label unit: 1 along lines; for inverse depths
+    // a high percentile of the pixels' rates, so that one label step moves
+    // most targets by at most `step_px` of the level.
+    let px_per_unit = match &lines.depth {
+        None => 1.0,
+        Some(d) => {
+            let mid = 0.5 * (lo + hi);
+            let mut rates: Vec<f32> = (0..w * h)
+                .step_by(RATE_SAMPLE_STRIDE)
+                .map(|i| d.rate(i, mid))
+                .filter(|r| r.is_finite())
+                .collect();
+            if rates.is_empty() {
+                return None;
+            }
+            rates.sort_by(f32::total_cmp);
+            percentile(&rates, RATE_PERCENTILE).max(f32::EPSILON)
+        }
+    };
+    let unit_step = params.step_px * scale / px_per_unit;
+    let margin = params.range_margin * (hi - lo) + unit_step;
+    let (mut lo, hi) = (lo - margin, hi + margin);
+    if lines.depth.is_some() {
+        // Nothing is behind camera a: inverse depths are positive.
+        lo = lo.max(0.0);
+    }
+    let wanted = ((hi - lo) / unit_step).ceil() as usize + 1;
     let count = wanted.clamp(MIN_LABELS, params.max_labels.max(MIN_LABELS));
     Some(Ladder {
         first: lo,
@@ -239,15 +346,29 @@ fn ladder(lines: &Lines, seed: &FlowImage, params: &SgmParams) -> Option<Ladder>
     })
 }
 
-/// Level position of pixel `i`'s target at label `d`.
+/// Level position of pixel `i`'s target at label `d` (far outside the
+/// level when it is behind camera b).
 fn target(lines: &Lines, lad: &Ladder, i: usize, d: f32) -> [f32; 2] {
     let s = lad.along(d);
-    let (f, dir) = (lines.foot[i], lines.dir[i]);
+    let full = match &lines.depth {
+        Some(rays) => rays.target(i, s).unwrap_or([f32::MAX, f32::MAX]),
+        None => {
+            let (f, dir) = (lines.foot[i], lines.dir[i]);
+            [f[0] + s * dir[0], f[1] + s * dir[1]]
+        }
+    };
     [
-        (f[0] + s * dir[0] - lines.offset) / lines.scale,
-        (f[1] + s * dir[1] - lines.offset) / lines.scale,
+        (full[0] - lines.offset) / lines.scale,
+        (full[1] - lines.offset) / lines.scale,
     ]
 }
+
+/// Every this many pixels are sampled for the inverse-depth label rate.
+const RATE_SAMPLE_STRIDE: usize = 7;
+/// The inverse-depth label step moves this fraction of the targets by at
+/// most `step_px` (training initial-goal pairs: 0.5: 10.13 px, 0.8: 9.99
+/// px, 0.98: 10.15 px before the penalties were re-tuned).
+const RATE_PERCENTILE: f32 = 0.8;
 
 fn inside_level(q: [f32; 2], w: usize, h: usize) -> bool {
     q[0] >= -0.5 && q[1] >= -0.5 && q[0] <= w as f32 - 0.5 && q[1] <= h as f32 - 0.5
@@ -370,7 +491,7 @@ pub(crate) fn sweep(
     if b.width != w || b.height != h || seed.width() != w || seed.height() != h {
         return None;
     }
-    let lines = lines(ep, w, h, level);
+    let lines = lines(ep, w, h, level, params.inverse_depth);
     let lad = ladder(&lines, seed, params)?;
     let dn = lad.count;
     let cost = cost_volume(a, b, &lines, &lad);
@@ -488,6 +609,7 @@ mod tests {
             range_margin: 0.5,
             step_px: 1.0,
             seed_tolerance: 8.0,
+            inverse_depth: true,
         };
         let out = sweep(&a, &b, 0, &seed, &ep, &params).expect("a ladder");
         let (mut sum, mut n) = (0.0f32, 0.0f32);
@@ -502,5 +624,107 @@ mod tests {
         }
         let epe = sum / n;
         assert!(epe < 0.5, "mean end-point error {epe} px (seed: 4 px)");
+    }
+
+    /// A textured plane 2 m ahead that the camera approaches by 0.7 m while
+    /// it moves 0.2 m sideways: the plane grows 1.54x. The seed puts the two
+    /// halves of the image at 2.6 m and 1.6 m. Inverse-depth labels (slices
+    /// are fronto-parallel planes, so they carry the scale change) recover
+    /// the plane to about 0.1 px; labels along the lines compare b at a's
+    /// scale and stay off by about 0.8 px (6.5 px against 0.9 px with a
+    /// texture 2.7x finer).
+    #[test]
+    fn inverse_depth_labels_follow_the_scale_change_of_an_approached_plane() {
+        use mpcvs_env::Intrinsics;
+        use nalgebra::Vector3;
+        const W: usize = 96;
+        const H: usize = 64;
+        const PLANE_DEPTH_M: f64 = 2.0;
+        // Texture cells per metre on the plane.
+        const TEXELS_PER_M: f64 = 15.0;
+        let camera = Intrinsics {
+            width: W as u32,
+            height: H as u32,
+            fx: 60.0,
+            fy: 60.0,
+            cx: 47.5,
+            cy: 31.5,
+        };
+        // b's camera coordinates of a point are its a coordinates plus t.
+        let t = Vector3::new(-0.2, 0.0, -0.7);
+        let ray = |x: f64, y: f64| {
+            Vector3::new(
+                (x - camera.cx) / camera.fx,
+                (y - camera.cy) / camera.fy,
+                1.0,
+            )
+        };
+        let shade = |p: Vector3<f64>| {
+            texture(
+                (p[0] * TEXELS_PER_M) as f32 + 100.0,
+                (p[1] * TEXELS_PER_M) as f32 + 100.0,
+            )
+        };
+        // Flow of pixel (x, y) if it saw a point at depth `z` (m).
+        let flow_at = |x: usize, y: usize, z: f64| {
+            let pb = ray(x as f64, y as f64) * z + t;
+            [
+                (camera.fx * pb[0] / pb[2] + camera.cx - x as f64) as f32,
+                (camera.fy * pb[1] / pb[2] + camera.cy - y as f64) as f32,
+            ]
+        };
+        let (mut a, mut b) = (GreyImage::zeros(W, H), GreyImage::zeros(W, H));
+        for y in 0..H {
+            for x in 0..W {
+                a.data[y * W + x] = shade(ray(x as f64, y as f64) * PLANE_DEPTH_M);
+                let in_b = ray(x as f64, y as f64) * (PLANE_DEPTH_M + t[2]);
+                b.data[y * W + x] = shade(in_b - t);
+            }
+        }
+        let mut seed = FlowImage::zeros(W, H);
+        for y in 0..H {
+            for x in 0..W {
+                let f = flow_at(x, y, if x < W / 2 { 2.6 } else { 1.6 });
+                seed.u.data[y * W + x] = f[0];
+                seed.v.data[y * W + x] = f[1];
+            }
+        }
+        let ep = Epipolar::from_motion(
+            Matrix3::identity(),
+            t,
+            &camera,
+            [W as f64 / 2.0, H as f64 / 2.0],
+        );
+        let epe_with = |inverse_depth: bool| {
+            let params = SgmParams {
+                max_labels: 128,
+                p1: 1.5,
+                p2: 10.0,
+                range_margin: 2.0,
+                step_px: 1.0,
+                seed_tolerance: 8.0,
+                inverse_depth,
+            };
+            let out = sweep(&a, &b, 0, &seed, &ep, &params).expect("a ladder");
+            let (mut sum, mut n) = (0.0f32, 0.0f32);
+            for y in 4..H - 4 {
+                for x in 4..W - 4 {
+                    let truth = flow_at(x, y, PLANE_DEPTH_M);
+                    let (qx, qy) = (x as f32 + truth[0], y as f32 + truth[1]);
+                    // Only pixels that b sees, away from its border.
+                    if qx < 4.0 || qy < 4.0 || qx > (W - 5) as f32 || qy > (H - 5) as f32 {
+                        continue;
+                    }
+                    let i = y * W + x;
+                    let e = (out.u.data[i] - truth[0]).hypot(out.v.data[i] - truth[1]);
+                    sum += e;
+                    n += 1.0;
+                }
+            }
+            sum / n
+        };
+        let (by_depth, along) = (epe_with(true), epe_with(false));
+        assert!(by_depth < 0.25, "inverse-depth labels: {by_depth} px");
+        assert!(along > 3.0 * by_depth, "along the lines: {along} px");
     }
 }
