@@ -127,8 +127,17 @@ pub struct DisConfig {
     /// A model needs at least this many inliers. Default 12.
     pub min_model_inliers: usize,
     /// Sampson-distance threshold of the fundamental-matrix RANSAC that
-    /// rejects outlier matches (px at full resolution). Default 2.
+    /// rejects outlier matches on uncalibrated calls (px at full
+    /// resolution). Default 2 (1.25 takes the uncalibrated test pairs from
+    /// 23.4 to 30.7 px).
     pub fundamental_threshold_px: f32,
+    /// The same threshold for the essential-matrix MSAC of calibrated calls.
+    /// Default 1.25: with 2, the winning essential matrix of a pair with few
+    /// matches was often bent to take in a few wrong ones (on
+    /// test-kitchen-a four, 14-43 px off their true epipolar lines, beside
+    /// 31 right ones). Training initial-goal pairs (with the inverse-depth
+    /// sweep): 0.75: 10.49 px, 1: 9.41, 1.25: 9.32, 1.5: 9.51, 2: 9.68.
+    pub essential_threshold_px: f32,
     /// Nearest inlier matches blended per pixel when densifying. Default 6.
     pub densify_neighbours: usize,
     /// Distance floor of the inverse-distance weights (px). Default 16.
@@ -325,6 +334,7 @@ impl Default for DisConfig {
             max_models: 6,
             min_model_inliers: 12,
             fundamental_threshold_px: 2.0,
+            essential_threshold_px: 1.25,
             densify_neighbours: 6,
             densify_distance_floor_px: 16.0,
             densify_edge_grey: 0.0,
@@ -399,6 +409,7 @@ impl DisConfig {
             ("variational_delta", self.variational_delta),
             ("ransac_threshold_px", self.ransac_threshold_px),
             ("fundamental_threshold_px", self.fundamental_threshold_px),
+            ("essential_threshold_px", self.essential_threshold_px),
             ("densify_distance_floor_px", self.densify_distance_floor_px),
             ("residual_threshold_grey", self.residual_threshold_grey),
             ("search_radius_px", self.search_radius_px),
@@ -1162,7 +1173,10 @@ fn feature_init(
         ransac_threshold_px: cfg.ransac_threshold_px,
         max_models: cfg.max_models,
         min_inliers: cfg.min_model_inliers,
-        fundamental_threshold_px: cfg.fundamental_threshold_px,
+        fundamental_threshold_px: match cfg.intrinsics {
+            Some(_) => cfg.essential_threshold_px,
+            None => cfg.fundamental_threshold_px,
+        },
         neighbours: cfg.densify_neighbours,
         distance_floor_px: cfg.densify_distance_floor_px,
     };
