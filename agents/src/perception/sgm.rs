@@ -337,6 +337,10 @@ fn ladder(lines: &Lines, seed: &FlowImage, params: &SgmParams) -> Option<Ladder>
         // Nothing is behind camera a: inverse depths are positive.
         lo = lo.max(0.0);
     }
+    if hi <= lo {
+        // A seed wholly behind the camera: the geometry is wrong for it.
+        return None;
+    }
     let wanted = ((hi - lo) / unit_step).ceil() as usize + 1;
     let count = wanted.clamp(MIN_LABELS, params.max_labels.max(MIN_LABELS));
     Some(Ladder {
