@@ -259,9 +259,11 @@ pub struct DisConfig {
     /// Penalty of a larger change (census bits), discounted across
     /// intensity edges. Default 10.
     pub sgm_p2: f32,
-    /// The seed's range along the lines is widened by this fraction on each
-    /// side. Default 2 (training initial-goal pairs, with tolerance 96:
-    /// margin 1: 13.39 px, 3: 13.19 px, 2: 12.83 px).
+    /// The seed's range along the lines (or of inverse depths) is widened
+    /// by this fraction on each side. Default 3 (training initial-goal
+    /// pairs with the inverse-depth labels: 2: 9.32 px, 3: 9.13 px; before
+    /// them, with tolerance 96: margin 1: 13.39 px, 3: 13.19 px, 2: 12.83
+    /// px).
     pub sgm_range_margin: f32,
     /// Label step, px of the sweep's level. Default 1.
     pub sgm_step_px: f32,
@@ -368,7 +370,7 @@ impl Default for DisConfig {
             sgm_max_labels: 128,
             sgm_p1: 3.0,
             sgm_p2: 10.0,
-            sgm_range_margin: 2.0,
+            sgm_range_margin: 3.0,
             sgm_step_px: 1.0,
             sgm_seed_tolerance: 48.0,
             sgm_inverse_depth: true,
