@@ -147,20 +147,27 @@ fn percentile(sorted: &[f32], f: f32) -> f32 {
     sorted[k.min(sorted.len() - 1)]
 }
 
-/// Every pixel's epipolar line in b (full-resolution px): the foot of the
-/// pixel's own position on it, and its unit direction. Labels are signed
-/// distances along the line from the foot, which vary smoothly over a smooth
-/// surface (unlike the projective parallax, whose rate per pixel blows up
-/// near the line at infinity).
+/// Every pixel's labels and where they send it in b.
 struct Lines {
-    foot: Vec<[f32; 2]>,
-    dir: Vec<[f32; 2]>,
+    labels: Labels,
+    /// Pixels whose labels are defined.
     known: Vec<bool>,
-    /// With a calibrated camera, labels are inverse depths instead.
-    depth: Option<DepthRays>,
     /// Full-resolution px per level px, and the level's pixel-centre offset.
     scale: f32,
     offset: f32,
+}
+
+/// The two label parametrisations (see the module docs).
+enum Labels {
+    /// Every pixel's epipolar line in b (full-resolution px): the foot of
+    /// the pixel's own position on it, and its unit direction. Labels are
+    /// signed distances along the line from the foot.
+    Along {
+        foot: Vec<[f32; 2]>,
+        dir: Vec<[f32; 2]>,
+    },
+    /// Labels are inverse depths.
+    InverseDepth(DepthRays),
 }
 
 /// Inverse-depth labels (calibrated camera): pixel `i` at inverse depth
@@ -217,11 +224,20 @@ impl Lines {
             self.scale * p[0] + self.offset,
             self.scale * p[1] + self.offset,
         ];
-        if let Some(d) = &self.depth {
-            return d.inverse_depth(i, q);
+        match &self.labels {
+            Labels::InverseDepth(rays) => rays.inverse_depth(i, q),
+            Labels::Along { foot, dir } => {
+                let (f, d) = (foot[i], dir[i]);
+                (q[0] - f[0]) * d[0] + (q[1] - f[1]) * d[1]
+            }
         }
-        let (f, d) = (self.foot[i], self.dir[i]);
-        (q[0] - f[0]) * d[0] + (q[1] - f[1]) * d[1]
+    }
+
+    fn inverse_depth(&self) -> Option<&DepthRays> {
+        match &self.labels {
+            Labels::InverseDepth(rays) => Some(rays),
+            Labels::Along { .. } => None,
+        }
     }
 }
 
@@ -229,43 +245,45 @@ fn lines(ep: &Epipolar, w: usize, h: usize, level: usize, inverse_depth: bool) -
     let scale = f64::from(1u32 << level);
     let offset = 0.5 * (scale - 1.0);
     let n = w * h;
-    let (mut foot, mut dir, mut known) = (vec![[0.0; 2]; n], vec![[0.0; 2]; n], vec![false; n]);
-    for i in 0..n {
-        let p = [
+    let position = |i: usize| {
+        [
             scale * (i % w) as f64 + offset,
             scale * (i / w) as f64 + offset,
-        ];
-        if let Some((f, d)) = ep.line(p, p) {
-            foot[i] = [f[0] as f32, f[1] as f32];
-            dir[i] = [d[0] as f32, d[1] as f32];
-            known[i] = true;
-        }
-    }
-    let depth = ep.motion().filter(|_| inverse_depth).map(|m| {
-        let t = m.kt;
-        DepthRays {
-            at_infinity: (0..n)
+        ]
+    };
+    let (labels, known) = match ep.motion().filter(|_| inverse_depth) {
+        Some(m) => {
+            let t = m.kt;
+            let at_infinity = (0..n)
                 .map(|i| {
-                    let p = nalgebra::Vector3::new(
-                        scale * (i % w) as f64 + offset,
-                        scale * (i / w) as f64 + offset,
-                        1.0,
-                    );
-                    let a = m.h_inf * p;
+                    let p = position(i);
+                    let a = m.h_inf * nalgebra::Vector3::new(p[0], p[1], 1.0);
                     [a[0] as f32, a[1] as f32, a[2] as f32]
                 })
-                .collect(),
-            translation: [t[0] as f32, t[1] as f32, t[2] as f32],
+                .collect();
+            let rays = DepthRays {
+                at_infinity,
+                translation: [t[0] as f32, t[1] as f32, t[2] as f32],
+            };
+            (Labels::InverseDepth(rays), vec![true; n])
         }
-    });
-    if depth.is_some() {
-        known.fill(true);
-    }
+        None => {
+            let (mut foot, mut dir, mut known) =
+                (vec![[0.0; 2]; n], vec![[0.0; 2]; n], vec![false; n]);
+            for i in 0..n {
+                let p = position(i);
+                if let Some((f, d)) = ep.line(p, p) {
+                    foot[i] = [f[0] as f32, f[1] as f32];
+                    dir[i] = [d[0] as f32, d[1] as f32];
+                    known[i] = true;
+                }
+            }
+            (Labels::Along { foot, dir }, known)
+        }
+    };
     Lines {
-        foot,
-        dir,
+        labels,
         known,
-        depth,
         scale: scale as f32,
         offset: offset as f32,
     }
@@ -314,7 +332,7 @@ fn ladder(lines: &Lines, seed: &FlowImage, params: &SgmParams) -> Option<Ladder>
     // Full-resolution px per label unit: 1 along lines; for inverse depths
     // a high percentile of the pixels' rates, so that one label step moves
     // most targets by at most `step_px` of the level.
-    let px_per_unit = match &lines.depth {
+    let px_per_unit = match lines.inverse_depth() {
         None => 1.0,
         Some(d) => {
             let mid = 0.5 * (lo + hi);
@@ -333,7 +351,7 @@ fn ladder(lines: &Lines, seed: &FlowImage, params: &SgmParams) -> Option<Ladder>
     let unit_step = params.step_px * scale / px_per_unit;
     let margin = params.range_margin * (hi - lo) + unit_step;
     let (mut lo, hi) = (lo - margin, hi + margin);
-    if lines.depth.is_some() {
+    if lines.inverse_depth().is_some() {
         // Nothing is behind camera a: inverse depths are positive.
         lo = lo.max(0.0);
     }
@@ -354,11 +372,11 @@ fn ladder(lines: &Lines, seed: &FlowImage, params: &SgmParams) -> Option<Ladder>
 /// level when it is behind camera b).
 fn target(lines: &Lines, lad: &Ladder, i: usize, d: f32) -> [f32; 2] {
     let s = lad.along(d);
-    let full = match &lines.depth {
-        Some(rays) => rays.target(i, s).unwrap_or([f32::MAX, f32::MAX]),
-        None => {
-            let (f, dir) = (lines.foot[i], lines.dir[i]);
-            [f[0] + s * dir[0], f[1] + s * dir[1]]
+    let full = match &lines.labels {
+        Labels::InverseDepth(rays) => rays.target(i, s).unwrap_or([f32::MAX, f32::MAX]),
+        Labels::Along { foot, dir } => {
+            let (f, d) = (foot[i], dir[i]);
+            [f[0] + s * d[0], f[1] + s * d[1]]
         }
     };
     [
