@@ -256,11 +256,21 @@ impl CaseSums {
     }
 }
 
-/// How many putative feature matches agree with the exact flow (within 3 px).
-fn match_check(dis: &DisFlow, pair: &synthetic::SyntheticPair) {
+/// How many putative feature matches agree with the exact flow (within 3 px);
+/// with `FLOW_MATCH_DIR` set, the matches (`xa ya xb yb` per line) are also
+/// written to `DIR/<scene>-<episode>.txt`.
+fn match_check(dis: &DisFlow, pair: &synthetic::SyntheticPair, name: &str) {
     let matches = dis.feature_matches(&pair.a, &pair.b).unwrap();
     let w = pair.truth.width as usize;
     let (mut good, mut known) = (0, 0);
+    if let Ok(dir) = std::env::var("FLOW_MATCH_DIR") {
+        let path = std::path::Path::new(&dir).join(format!("{name}.txt"));
+        let text: String = matches
+            .iter()
+            .map(|(a, b)| format!("{} {} {} {}\n", a[0], a[1], b[0], b[1]))
+            .collect();
+        std::fs::write(path, text).unwrap();
+    }
     for (a, b) in &matches {
         let (x, y) = (a[0].round() as usize, a[1].round() as usize);
         let i = y * w + x;
@@ -355,7 +365,7 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
         };
         let label = format!("{scene}/{index} {}", CASE_LABELS[ci]);
         if ci == 0 && std::env::var("FLOW_MATCH_CHECK").is_ok() {
-            match_check(dis, &pair);
+            match_check(dis, &pair, &format!("{scene}-{index}"));
         }
         let (e, est) = report_estimate(&label, dis, &pair);
         if ci == 0 {

@@ -88,6 +88,20 @@ pub struct DisConfig {
     /// the call (on training pairs it changed the initial-goal EPE by
     /// 0.1 px). Near-goal pairs move ~15-25 px. Default 32.
     pub full_resolution_max_motion_px: f32,
+    /// On those large-motion cold calls, the patch search runs only at
+    /// levels at or below this (`Some(0)`: not at all; `None`: no cap).
+    /// Default `Some(0)`. Their flow comes from the sweeps and planes under
+    /// the epipolar geometry; translational patches, free to leave the
+    /// epipolar lines, and the variational step's smoothing then undo more
+    /// than they polish: on the 72 training initial-goal pairs (three
+    /// episodes of each training scene) capping both at 0 lowered the mean
+    /// EPE from 9.81 to 8.52 px (patches capped, variational at level 1
+    /// only: 8.27 px), and with the plane stage at level 1 and no minimum
+    /// gain (`epiplane_level`, `epiplane_min_gain_grey`) to 6.46 px,
+    /// Fl-all 29.1 -> 17.3%.
+    pub large_motion_coarsest_patch_level: Option<usize>,
+    /// The same cap for the variational refinement. Default `Some(0)`.
+    pub large_motion_coarsest_variational_level: Option<usize>,
     /// Finest variational level of warm-started calls. Default 1: half
     /// resolution keeps servoing steps cheap.
     pub warm_finest_variational_level: usize,
@@ -203,7 +217,9 @@ pub struct DisConfig {
     /// pairs it lowered the mean EPE from 19.5 to 18.0 px and Fl-all from
     /// 40.0 to 37.7%, for about 25 ms per cold call.
     pub epiplane: bool,
-    /// Finest level of the plane stage. Default 2.
+    /// Finest level of the plane stage. Default 1 (2 before the large-motion
+    /// caps: at half resolution the planes replace the patches there; it
+    /// costs about 60 ms per cold call).
     pub epiplane_level: usize,
     /// Coarsest level of the plane stage (it runs on every level between).
     /// Default 3 (see `epiplane_propagation_rounds`).
@@ -214,7 +230,9 @@ pub struct DisConfig {
     /// Gauss-Newton iterations per block and start. Default 2: propagation
     /// tries many starts, each needs few (see `epiplane_propagation_rounds`).
     pub epiplane_iterations: usize,
-    /// Mean residual gain (grey) a plane needs to replace a pixel's flow. Default 0.5.
+    /// Mean residual gain (grey) a plane needs to replace a pixel's flow.
+    /// Default 0: with the large-motion caps, training initial-goal pairs
+    /// went 6.96 (0.5) -> 6.79 (0.25) -> 6.46 px (0), 1 grey 7.71 px.
     pub epiplane_min_gain_grey: f32,
     /// Rounds of plane propagation between neighbouring blocks (each round
     /// moves a plane one block; 1 = neighbours of the first fit only).
@@ -318,6 +336,8 @@ impl Default for DisConfig {
             finest_patch_level: 1,
             finest_variational_level: 0,
             full_resolution_max_motion_px: 32.0,
+            large_motion_coarsest_patch_level: Some(0),
+            large_motion_coarsest_variational_level: Some(0),
             warm_finest_variational_level: 1,
             variational_alpha: 10.0,
             variational_gamma: 10.0,
@@ -359,11 +379,11 @@ impl Default for DisConfig {
             search_affine: true,
             search_all_matches: false,
             epiplane: true,
-            epiplane_level: 2,
+            epiplane_level: 1,
             epiplane_coarsest_level: 3,
             epiplane_block_px: 12,
             epiplane_iterations: 2,
-            epiplane_min_gain_grey: 0.5,
+            epiplane_min_gain_grey: 0.0,
             epiplane_propagation_rounds: 10,
             sgm: true,
             sgm_level: 3,
@@ -1781,14 +1801,15 @@ impl DisFlow {
                 }
                 stats.search_ms += ms_since(t);
             }
-            if l >= cfg.finest_patch_level {
+            let capped = |cap: Option<usize>| large_motion && cap.is_some_and(|c| l > c);
+            if l >= cfg.finest_patch_level && !capped(cfg.large_motion_coarsest_patch_level) {
                 let t = Instant::now();
                 let (f, its) = patch_stage(la, lb, &flow, cfg);
                 flow = f;
                 stats.patch_iterations += its;
                 stats.patch_ms += ms_since(t);
             }
-            if l >= finest_variational {
+            if l >= finest_variational && !capped(cfg.large_motion_coarsest_variational_level) {
                 let t = Instant::now();
                 let hess = Hessians::of(lb);
                 variational::refine(la, lb, &hess, &mut flow, &vp);
@@ -1959,6 +1980,32 @@ mod tests {
         assert_eq!(backward, fresh(&pair.b, &pair.a));
         let again = dis.estimate(&pair.a, &pair.b, None).expect("estimate");
         assert_eq!(again, forward);
+    }
+
+    /// Cold calls whose matches move far skip the patch search and the
+    /// variational step (their caps default to none of either); small
+    /// motions and warm calls still run both.
+    #[test]
+    fn large_motion_cold_calls_skip_the_patch_and_variational_stages() {
+        let k = Intrinsics::default();
+        let config = DisConfig {
+            intrinsics: Some(k),
+            ..DisConfig::default()
+        };
+        let mut dis = DisFlow::new(config).expect("valid");
+        let large = super::super::synthetic::room_pair(&k, 1);
+        let cold = dis.estimate(&large.a, &large.b, None).expect("estimate");
+        let stats = dis.last_stats().clone();
+        assert!(stats.inlier_matches > 0, "a feature-seeded call");
+        assert_eq!(stats.patch_iterations, 0);
+        assert_eq!(stats.variational_ms, 0.0);
+        dis.estimate(&large.a, &large.b, Some(&cold.flow))
+            .expect("estimate");
+        assert!(dis.last_stats().patch_iterations > 0, "warm calls polish");
+        let small = super::super::synthetic::small_motion_pair(&k);
+        dis.estimate(&small.a, &small.b, None).expect("estimate");
+        assert!(dis.last_stats().patch_iterations > 0);
+        assert!(dis.last_stats().variational_ms > 0.0);
     }
 
     #[test]
