@@ -88,7 +88,8 @@ pub struct DisConfig {
     /// the call (on training pairs it changed the initial-goal EPE by
     /// 0.1 px). Near-goal pairs move ~15-25 px. Default 32.
     pub full_resolution_max_motion_px: f32,
-    /// On those large-motion cold calls, the patch search runs only at
+    /// On those large-motion cold calls, when they have an epipolar
+    /// geometry to sweep and fit planes under, the patch search runs only at
     /// levels at or below this (`Some(0)`: not at all; `None`: no cap).
     /// Default `Some(0)`. Their flow comes from the sweeps and planes under
     /// the epipolar geometry; translational patches, free to leave the
@@ -1801,7 +1802,11 @@ impl DisFlow {
                 }
                 stats.search_ms += ms_since(t);
             }
-            let capped = |cap: Option<usize>| large_motion && cap.is_some_and(|c| l > c);
+            // Only where the epipolar stages ran: without a geometry the
+            // patches and the variational step are all the refinement there is.
+            let capped = |cap: Option<usize>| {
+                large_motion && conditioned.is_some() && cap.is_some_and(|c| l > c)
+            };
             if l >= cfg.finest_patch_level && !capped(cfg.large_motion_coarsest_patch_level) {
                 let t = Instant::now();
                 let (f, its) = patch_stage(la, lb, &flow, cfg);
