@@ -41,7 +41,9 @@ pub(crate) struct DensifyParams {
     pub ransac_threshold_px: f32,
     pub max_models: usize,
     pub min_inliers: usize,
-    pub fundamental_threshold_px: f32,
+    /// Inlier threshold of the epipolar fit: Sampson distance (px) to the
+    /// fundamental or the essential matrix.
+    pub epipolar_threshold_px: f32,
     pub neighbours: usize,
     pub distance_floor_px: f32,
 }
@@ -351,7 +353,7 @@ pub(crate) fn epipolar_inliers(
         return (all, None);
     }
     let (centre, pts) = normalised_pairs(matches, width, height);
-    let thr = f64::from(params.fundamental_threshold_px) / NORMALISATION_PX;
+    let thr = f64::from(params.epipolar_threshold_px) / NORMALISATION_PX;
     let thr_sq = thr * thr;
     let inliers_of = |f: &Matrix3<f64>| -> Vec<usize> {
         (0..pts.len())
@@ -435,7 +437,7 @@ pub(crate) fn essential_inliers(
     let rays: Vec<PointPair> = matches.iter().map(|m| (ray(m.a), ray(m.b))).collect();
     let frame = ModuleFrame::of(centre, camera);
     let to_module = |e: &Matrix3<f64>| frame.to_module(e);
-    let thr = f64::from(params.fundamental_threshold_px) / NORMALISATION_PX;
+    let thr = f64::from(params.epipolar_threshold_px) / NORMALISATION_PX;
     let thr_sq = thr * thr;
     // The truncated (MSAC) cost of a model and its inlier count, abandoned
     // (`None`) once the sum reaches `bound`: its terms are non-negative, so a
@@ -948,7 +950,7 @@ mod tests {
             ransac_threshold_px: 2.0,
             max_models: 1,
             min_inliers: 10,
-            fundamental_threshold_px: 2.0,
+            epipolar_threshold_px: 2.0,
             neighbours: 4,
             distance_floor_px: 8.0,
         };
@@ -1016,7 +1018,7 @@ mod tests {
             ransac_threshold_px: 2.0,
             max_models: 1,
             min_inliers: 10,
-            fundamental_threshold_px: 1.0,
+            epipolar_threshold_px: 1.0,
             neighbours: 4,
             distance_floor_px: 8.0,
         };
@@ -1085,7 +1087,7 @@ mod tests {
             ransac_threshold_px: 1.0,
             max_models: 1,
             min_inliers: 1,
-            fundamental_threshold_px: 1.0,
+            epipolar_threshold_px: 1.0,
             neighbours: 1,
             distance_floor_px: 1.0,
         };

@@ -86,7 +86,10 @@ pub struct DisConfig {
     /// resolution px) stop the variational refinement at level 1: their
     /// errors are pixels, not tenths, and full resolution costs a fifth of
     /// the call (on training pairs it changed the initial-goal EPE by
-    /// 0.1 px). Near-goal pairs move ~15-25 px. Default 32.
+    /// 0.1 px). Near-goal pairs move ~15-25 px. Default 32. With an
+    /// epipolar geometry such calls are also capped by the two
+    /// `large_motion_coarsest_*` levels below, which by default leave them
+    /// no patch or variational step at all.
     pub full_resolution_max_motion_px: f32,
     /// On those large-motion cold calls, when they have an epipolar
     /// geometry to sweep and fit planes under, the patch search runs only at
@@ -1196,7 +1199,7 @@ fn feature_init(
         ransac_threshold_px: cfg.ransac_threshold_px,
         max_models: cfg.max_models,
         min_inliers: cfg.min_model_inliers,
-        fundamental_threshold_px: match cfg.intrinsics {
+        epipolar_threshold_px: match cfg.intrinsics {
             Some(_) => cfg.essential_threshold_px,
             None => cfg.fundamental_threshold_px,
         },
@@ -1736,6 +1739,18 @@ impl DisFlow {
             .as_ref()
             .filter(|sd| sd.median_motion_px >= cfg.epipolar_min_motion_px)
             .and_then(|sd| sd.epipolar.as_ref());
+        // Large motions with a geometry: the epipolar stages do the work, and
+        // the patches and the variational step run only up to their caps
+        // (without a geometry they are all the refinement there is).
+        let (patch_cap, variational_cap) = if large_motion && conditioned.is_some() {
+            (
+                cfg.large_motion_coarsest_patch_level,
+                cfg.large_motion_coarsest_variational_level,
+            )
+        } else {
+            (None, None)
+        };
+        let below = |cap: Option<usize>, l: usize| cap.is_none_or(|c| l <= c);
         for l in (finest..=start).rev() {
             let (la, lb) = (&pa.levels[l], &pb.levels[l]);
             if l < start {
@@ -1802,19 +1817,14 @@ impl DisFlow {
                 }
                 stats.search_ms += ms_since(t);
             }
-            // Only where the epipolar stages ran: without a geometry the
-            // patches and the variational step are all the refinement there is.
-            let capped = |cap: Option<usize>| {
-                large_motion && conditioned.is_some() && cap.is_some_and(|c| l > c)
-            };
-            if l >= cfg.finest_patch_level && !capped(cfg.large_motion_coarsest_patch_level) {
+            if l >= cfg.finest_patch_level && below(patch_cap, l) {
                 let t = Instant::now();
                 let (f, its) = patch_stage(la, lb, &flow, cfg);
                 flow = f;
                 stats.patch_iterations += its;
                 stats.patch_ms += ms_since(t);
             }
-            if l >= finest_variational && !capped(cfg.large_motion_coarsest_variational_level) {
+            if l >= finest_variational && below(variational_cap, l) {
                 let t = Instant::now();
                 let hess = Hessians::of(lb);
                 variational::refine(la, lb, &hess, &mut flow, &vp);
