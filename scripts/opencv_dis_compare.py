@@ -10,9 +10,9 @@ then run with /usr/bin/python3; or `pip install opencv-python-headless`).
 For every scene the PNGs and the exact flow are written by the `mpcvs` CLI into
 DIR/<scene>/{initial,goal,exact} (re-used when present). With `--ours` the
 script also asks the CLI for our `dis` estimate and scores it on the same
-pixels. Our estimate's .flo marks pixels it does not trust as unknown; those
-are scored as zero flow, so for our estimator prefer the numbers of
-`cargo test ... flow_eval -- benchmark_report` (which score every pixel).
+pixels. An estimate's .flo holds a value at every pixel (its confidence is in
+valid.png), so this scores what `mpcvs flow-bench` and
+`cargo test ... flow_eval -- benchmark_report` score.
 """
 
 import argparse

@@ -113,6 +113,48 @@ fn render_flow_and_episode_write_their_files() {
     assert!(grid.width >= 3 * 512);
 }
 
+/// An estimator's `flow.flo` holds its estimate at every pixel (what the
+/// benchmark scores); its confidence goes to `valid.png` only.
+#[test]
+fn estimated_flow_file_is_dense_and_close_to_the_exact_one() {
+    let scene = first_test_scene();
+    let dir = temp_dir("flow-dis");
+    let (exact_dir, dis_dir) = (dir.join("exact"), dir.join("dis"));
+    for (estimator, out_dir) in [("exact", &exact_dir), ("dis", &dis_dir)] {
+        let out = mpcvs(&[
+            "flow",
+            "--scene",
+            &scene,
+            "--estimator",
+            estimator,
+            "--out",
+            out_dir.to_str().unwrap(),
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let exact = mpcvs_env::io::read_flo(&exact_dir.join("flow.flo")).unwrap();
+    let dis = mpcvs_env::io::read_flo(&dis_dir.join("flow.flo")).unwrap();
+    assert!(
+        dis.valid.iter().all(|v| *v),
+        "every estimated pixel is known"
+    );
+    assert!(dis_dir.join("valid.png").exists());
+    let errors: Vec<f64> = (0..exact.flow_px.len())
+        .filter(|&i| exact.valid[i])
+        .map(|i| {
+            let (e, d) = (exact.flow_px[i], dis.flow_px[i]);
+            f64::from(e[0] - d[0]).hypot(f64::from(e[1] - d[1]))
+        })
+        .collect();
+    let epe_px = errors.iter().sum::<f64>() / errors.len() as f64;
+    // Zero flow scores over 100 px on these pairs; the estimate about 7.
+    assert!(epe_px < 15.0, "mean EPE {epe_px:.2} px");
+}
+
 fn assert_fails_mentioning(args: &[&str], needles: &[&str]) {
     let out = mpcvs(args);
     assert!(!out.status.success(), "{args:?} should fail");

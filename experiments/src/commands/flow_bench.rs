@@ -20,7 +20,9 @@ use crate::resolve::resolve;
 use crate::runner::write_atomic;
 
 /// Estimators the bench knows.
-pub const ESTIMATORS: [&str; 2] = ["exact", "dis"];
+/// The renderer's privileged flow, an oracle.
+pub const EXACT_ESTIMATOR: &str = "exact";
+pub const ESTIMATORS: [&str; 2] = [EXACT_ESTIMATOR, "dis"];
 /// Consecutive frames: one control period of this twist (0.2 m/s, 0.2 rad/s).
 const CONSECUTIVE_TWIST: [f64; 6] = [0.12, -0.08, 0.14, 0.1, -0.12, 0.1];
 /// Near-goal pairs: this far from the goal (m, rad about a fixed axis).
@@ -70,7 +72,7 @@ struct Pair {
 
 fn make_estimator(name: &str, k: &Intrinsics) -> Result<Option<DisFlow>, CliError> {
     match name {
-        "exact" => Ok(None),
+        EXACT_ESTIMATOR => Ok(None),
         // The benchmark camera is calibrated, as a robot's would be.
         "dis" => DisFlow::new(DisConfig {
             intrinsics: Some(*k),
@@ -202,7 +204,7 @@ pub fn run(args: &FlowBenchArgs) -> Result<(), CliError> {
                     if cells.is_empty() {
                         cells.push(thumbnail(&flow_to_color(&truth, Some(max)), 256));
                     }
-                    if name != "exact" {
+                    if name != EXACT_ESTIMATOR {
                         cells.push(thumbnail(&flow_to_color(&est, Some(max)), 256));
                     }
                 }

@@ -30,7 +30,7 @@ enum Command {
     Scenes(scenes::ScenesArgs),
     /// Render the initial or goal view: rgb.png, depth.pfm, depth.png, pose.json.
     Render(render::RenderArgs),
-    /// Exact flow from the initial to the goal view: flow.flo, flow.png, valid.png.
+    /// Flow from the initial to the goal view (exact or estimated): flow.flo, flow.png, valid.png.
     Flow(render::FlowArgs),
     /// A PNG grid of an episode: initial, goal, |initial - goal|.
     Episode(render::EpisodeArgs),

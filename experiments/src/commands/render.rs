@@ -5,9 +5,10 @@ use mpcvs_env::io::{
     abs_diff, depth_to_color, flow_to_color, image_grid, save_mask_png, save_png, write_flo,
     write_pfm,
 };
-use mpcvs_env::{Intrinsics, Renderer};
+use mpcvs_env::{FlowField, Intrinsics, Renderer};
 use serde::Serialize;
 
+use crate::commands::flow_bench::EXACT_ESTIMATOR;
 use crate::error::CliError;
 use crate::resolve::{Resolved, resolve};
 
@@ -118,7 +119,23 @@ pub fn run_flow(args: &FlowArgs) -> Result<(), CliError> {
         &k,
     )?;
     create_dir(&args.out)?;
-    write_flo(&args.out.join("flow.flo"), &flow)?;
+    // The oracle's invalid pixels have no correspondence, so .flo marks them
+    // unknown. An estimator's mask is a confidence: its flow is an estimate at
+    // every pixel and is written whole, so external scripts score what the
+    // benchmark scores; the confidence goes to valid.png.
+    let written = if args.estimator == EXACT_ESTIMATOR {
+        flow.clone()
+    } else {
+        FlowField {
+            valid: flow
+                .flow_px
+                .iter()
+                .map(|f| f[0].is_finite() && f[1].is_finite())
+                .collect(),
+            ..flow.clone()
+        }
+    };
+    write_flo(&args.out.join("flow.flo"), &written)?;
     save_png(&args.out.join("flow.png"), &flow_to_color(&flow, None))?;
     save_mask_png(
         &args.out.join("valid.png"),
@@ -126,12 +143,13 @@ pub fn run_flow(args: &FlowArgs) -> Result<(), CliError> {
         flow.height,
         &flow.valid,
     )?;
-    let valid = flow.valid.iter().filter(|v| **v).count() as f64 / flow.valid.len() as f64;
+    let fraction = |mask: &[bool]| mask.iter().filter(|v| **v).count() as f64 / mask.len() as f64;
     println!(
-        "wrote {} (scene {}, {:.1}% of pixels have valid flow)",
+        "wrote {} (scene {}, {:.1}% of pixels in flow.flo, {:.1}% marked valid)",
         args.out.display(),
         r.label,
-        100.0 * valid
+        100.0 * fraction(&written.valid),
+        100.0 * fraction(&flow.valid)
     );
     Ok(())
 }
