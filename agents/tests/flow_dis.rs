@@ -275,3 +275,44 @@ fn wide_vector_loops_give_the_same_bits() {
     assert!(bits(&baseline.1) == bits(&wide.1), "warm estimates differ");
     assert_eq!(baseline.0.flow.valid, wide.0.flow.valid);
 }
+
+/// A built-in training room 0.1 m and 3 deg from the goal (the acceptance's
+/// bound for near-goal pairs). A wall of periodic stripes there gives no
+/// feature match, so its seed is an extrapolation and the line search can
+/// take a wrong period; a sweep one level finer than large-motion calls'
+/// (`DisConfig::small_motion_sgm_level`) mends it: 0.34 px, against 1.41 px
+/// with the large-motion level and margin (1/8 resolution blurs the stripes
+/// away).
+#[test]
+fn near_goal_pair_with_a_striped_wall_is_within_half_a_pixel() {
+    use mpcvs_env::episodes::builtin_episode;
+    use mpcvs_env::{Renderer, exact_flow};
+    use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+
+    let k = k();
+    let ep = builtin_episode("train-bedroom-01", 2, &k).unwrap();
+    let renderer = Renderer::new(&ep.scene).unwrap();
+    let goal = ep.episode.poses.world_from_goal;
+    let near = goal
+        * Isometry3::from_parts(
+            Translation3::from(Vector3::new(0.6, -0.5, 0.62).normalize() * 0.1),
+            UnitQuaternion::from_axis_angle(
+                &Unit::new_normalize(Vector3::new(0.3, 1.0, -0.4)),
+                3.0f64.to_radians(),
+            ),
+        );
+    let (a, b) = (renderer.render(&near, &k), renderer.render(&goal, &k));
+    let truth = exact_flow(&a.depth, &near, &b.depth, &goal, &k).unwrap();
+    let mut dis = DisFlow::new(DisConfig {
+        intrinsics: Some(k),
+        ..DisConfig::default()
+    })
+    .unwrap();
+    let est = dis.estimate(&a.rgb, &b.rgb, None).unwrap();
+    assert_eq!(
+        dis.last_stats().sweep_level,
+        Some(DisConfig::default().small_motion_sgm_level)
+    );
+    let e = flow_error(&est.flow, &truth).unwrap();
+    assert!(e.mean_epe_px <= 0.5, "EPE {:.2} px", e.mean_epe_px);
+}

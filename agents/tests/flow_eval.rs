@@ -52,8 +52,9 @@ fn config() -> DisConfig {
 
 fn brief(s: &mpcvs_agents::perception::DisStats) -> String {
     format!(
-        "start {} kp {:?} matches {} inl {} models {} its {} | pyr {:.1} feat {:.1} (det {:.1} match {:.1}) search {:.1} patch {:.1} var {:.1} valid {:.1} ms",
+        "start {} sweep {:?} kp {:?} matches {} inl {} models {} its {} | pyr {:.1} feat {:.1} (det {:.1} match {:.1}) search {:.1} patch {:.1} var {:.1} valid {:.1} ms",
         s.start_level,
+        s.sweep_level,
         s.keypoints,
         s.matches,
         s.inlier_matches,
@@ -323,7 +324,7 @@ fn command_angle_deg(
     cos.clamp(-1.0, 1.0).acos().to_degrees()
 }
 
-/// Initial-goal, near-goal (0.07 m, 2 deg) and consecutive (2 mm, 0.1 deg)
+/// Initial-goal, near-goal (0.1 m, 3 deg: the bound) and consecutive (2 mm, 0.1 deg)
 /// pairs of one built-in episode, added to `sums`.
 fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSums) {
     use mpcvs_env::episodes::builtin_episode;
@@ -345,14 +346,27 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
         );
         p * d
     };
+    // `FLOW_NEAR_GOAL=m,deg` moves the near-goal pair (default 0.1 m, 3 deg).
+    let near: Vec<f64> = std::env::var("FLOW_NEAR_GOAL")
+        .ok()
+        .map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect())
+        .unwrap_or_default();
+    let (near_m, near_deg) = match near[..] {
+        [m, deg] => (m, deg),
+        _ => (0.1, 3.0),
+    };
     let cases = [
         (pi, pg),
-        (perturb(&pg, 0.07, 2.0), pg),
+        (perturb(&pg, near_m, near_deg), pg),
         (pi, perturb(&pi, 0.002, 0.1)),
     ];
+    // `FLOW_CASES=0,1` (indices into CASE_LABELS) runs only those cases.
+    let only: Option<Vec<usize>> = std::env::var("FLOW_CASES")
+        .ok()
+        .map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect());
     let only_initial = std::env::var("FLOW_ONLY_INITIAL").is_ok();
     for (ci, (pa, pb)) in cases.iter().enumerate() {
-        if only_initial && ci > 0 {
+        if (only_initial && ci > 0) || only.as_ref().is_some_and(|o| !o.contains(&ci)) {
             continue;
         }
         let fa = r.render(pa, &k);
@@ -395,7 +409,7 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
             }
         }
         if let Ok(dir) = std::env::var("FLOW_DUMP") {
-            // Every pixel, for error images (the CLI's .flo drops invalid ones).
+            // Both fields and images, for error images.
             let dir = std::path::Path::new(&dir).join(format!("{scene}-{index}-{ci}"));
             std::fs::create_dir_all(&dir).unwrap();
             let mut est = dis.estimate(&pair.a, &pair.b, None).unwrap().flow;
@@ -405,7 +419,7 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
             mpcvs_env::io::save_png(&dir.join("a.png"), &pair.a).unwrap();
             mpcvs_env::io::save_png(&dir.join("b.png"), &pair.b).unwrap();
         }
-        if ci == 0 && std::env::var("FLOW_BREAKDOWN").is_ok() {
+        if std::env::var("FLOW_BREAKDOWN").is_ok() {
             let est = dis.estimate(&pair.a, &pair.b, None).unwrap();
             breakdown("final", &est.flow, &pair);
             for (name, search) in [("search", true), ("seed", false)] {
@@ -466,7 +480,7 @@ fn selected(scene: &str) -> bool {
 }
 
 /// The 10 benchmark initial-goal pairs (a = initial, b = goal), plus pairs near
-/// the goal (0.07 m, 2 deg) and consecutive frames (2 mm, 0.1 deg). Measure
+/// the goal (0.1 m, 3 deg) and consecutive frames (2 mm, 0.1 deg). Measure
 /// only: parameters are tuned on `training_report`.
 #[test]
 #[ignore]

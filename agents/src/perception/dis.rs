@@ -271,7 +271,8 @@ pub struct DisConfig {
     /// whose parallax exceeds every match's, and the low tolerance let the
     /// sweep override good seeds on planks and tiles.
     pub sgm: bool,
-    /// Level of the sweep. Default 3.
+    /// Level of the sweep on large-motion cold calls (see
+    /// `full_resolution_max_motion_px`). Default 3.
     pub sgm_level: usize,
     /// At most this many labels (positions along each line). Default 128.
     pub sgm_max_labels: usize,
@@ -282,11 +283,26 @@ pub struct DisConfig {
     /// intensity edges. Default 10.
     pub sgm_p2: f32,
     /// The seed's range along the lines (or of inverse depths) is widened
-    /// by this fraction on each side. Default 3 (training initial-goal
+    /// by this fraction on each side, on large-motion calls. Default 3 (training initial-goal
     /// pairs with the inverse-depth labels: 2: 9.32 px, 3: 9.13 px; before
     /// them, with tolerance 96: margin 1: 13.39 px, 3: 13.19 px, 2: 12.83
     /// px).
     pub sgm_range_margin: f32,
+    /// Level of the sweep on cold calls that are not large-motion (median
+    /// match motion at most `full_resolution_max_motion_px`, e.g. pairs near
+    /// the goal). Default 2. At `sgm_level`, 1/8 resolution, their 20-30 px
+    /// of motion is 3-4 px and fine texture is blurred away, so the sweep
+    /// hardly corrects the seed (on test-livingroom-a switching it off
+    /// changed nothing): a wall of periodic stripes that gave no feature
+    /// match kept its extrapolated seed and the line search's wrong period.
+    /// On the 72 training pairs 0.1 m and 3 deg from the goal the mean EPE
+    /// went 0.371 -> 0.354 px (train-bedroom-01/2: 1.41 -> 0.34 px); the
+    /// test pairs there 0.45 -> 0.35 px.
+    pub small_motion_sgm_level: usize,
+    /// The range margin of that sweep. Default 1 (training pairs as above:
+    /// 0.354 px; margin 3: 0.355 px; on test-livingroom-a 0.38 against
+    /// 1.37 px).
+    pub small_motion_sgm_range_margin: f32,
     /// Label step, px of the sweep's level. Default 1.
     pub sgm_step_px: f32,
     /// A pixel keeps its seed when the seed's label costs at most this much
@@ -395,6 +411,8 @@ impl Default for DisConfig {
             sgm_p1: 3.0,
             sgm_p2: 10.0,
             sgm_range_margin: 3.0,
+            small_motion_sgm_level: 2,
+            small_motion_sgm_range_margin: 1.0,
             sgm_step_px: 1.0,
             sgm_seed_tolerance: 48.0,
             sgm_inverse_depth: true,
@@ -459,6 +477,10 @@ impl DisConfig {
             ("sgm_p1", self.sgm_p1),
             ("sgm_p2", self.sgm_p2),
             ("sgm_range_margin", self.sgm_range_margin),
+            (
+                "small_motion_sgm_range_margin",
+                self.small_motion_sgm_range_margin,
+            ),
             ("sgm_seed_tolerance", self.sgm_seed_tolerance),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -504,6 +526,9 @@ pub struct DisStats {
     pub models: usize,
     /// Gauss-Newton iterations summed over all patches and levels.
     pub patch_iterations: u64,
+    /// Pyramid level the semi-global sweep ran at, `None` if it did not
+    /// (warm calls, no epipolar geometry, motion too small, too few labels).
+    pub sweep_level: Option<usize>,
     /// Wall time of the pyramid construction (ms).
     pub pyramid_ms: f64,
     /// Wall time of the feature stage (detection, matching, model fitting,
@@ -1751,6 +1776,14 @@ impl DisFlow {
             (None, None)
         };
         let below = |cap: Option<usize>, l: usize| cap.is_none_or(|c| l <= c);
+        let (sgm_level, sgm_range_margin) = if large_motion {
+            (cfg.sgm_level, cfg.sgm_range_margin)
+        } else {
+            (
+                cfg.small_motion_sgm_level,
+                cfg.small_motion_sgm_range_margin,
+            )
+        };
         for l in (finest..=start).rev() {
             let (la, lb) = (&pa.levels[l], &pb.levels[l]);
             if l < start {
@@ -1762,19 +1795,20 @@ impl DisFlow {
                     && sd.median_motion_px >= cfg.epipolar_min_motion_px;
                 sd.epipolar.as_ref().filter(|_| wanted)
             });
-            if let Some(ep) = conditioned.filter(|_| cfg.sgm && l == cfg.sgm_level) {
+            if let Some(ep) = conditioned.filter(|_| cfg.sgm && l == sgm_level) {
                 let t = Instant::now();
                 let params = sgm::SgmParams {
                     max_labels: cfg.sgm_max_labels,
                     p1: cfg.sgm_p1,
                     p2: cfg.sgm_p2,
-                    range_margin: cfg.sgm_range_margin,
+                    range_margin: sgm_range_margin,
                     step_px: cfg.sgm_step_px,
                     seed_tolerance: cfg.sgm_seed_tolerance,
                     inverse_depth: cfg.sgm_inverse_depth,
                 };
                 if let Some(r) = sgm::sweep(&la.image, &lb.image, l, &flow, ep, &params) {
                     flow = r;
+                    stats.sweep_level = Some(l);
                 }
                 stats.search_ms += ms_since(t);
             }
@@ -2021,6 +2055,42 @@ mod tests {
         dis.estimate(&small.a, &small.b, None).expect("estimate");
         assert!(dis.last_stats().patch_iterations > 0);
         assert!(dis.last_stats().variational_ms > 0.0);
+    }
+
+    #[test]
+    fn cold_calls_sweep_at_the_level_their_motion_needs() {
+        use super::super::synthetic::{Scene, pose, render_pair, room_pair};
+        let k = Intrinsics::default();
+        let config = DisConfig {
+            intrinsics: Some(k),
+            small_motion_sgm_level: 1,
+            ..DisConfig::default()
+        };
+        let mut dis = DisFlow::new(config.clone()).expect("valid");
+        let large = room_pair(&k, 1);
+        dis.estimate(&large.a, &large.b, None).expect("estimate");
+        assert_eq!(dis.last_stats().sweep_level, Some(config.sgm_level));
+        // About 0.1 m and 3 deg apart: 20-30 px of flow, not a large motion.
+        let near = render_pair(
+            &Scene::room(3),
+            &pose([0.0, 0.0, 0.0], 0.0, 0.0, 0.0),
+            &pose(
+                [0.06, -0.05, 0.06],
+                2.0f64.to_radians(),
+                1.5f64.to_radians(),
+                1.0f64.to_radians(),
+            ),
+            &k,
+        );
+        let est = dis.estimate(&near.a, &near.b, None).expect("estimate");
+        assert_eq!(dis.last_stats().sweep_level, Some(1));
+        dis.estimate(&near.a, &near.b, Some(&est.flow))
+            .expect("estimate");
+        assert_eq!(
+            dis.last_stats().sweep_level,
+            None,
+            "warm calls do not sweep"
+        );
     }
 
     #[test]

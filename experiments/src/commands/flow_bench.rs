@@ -25,9 +25,10 @@ pub const EXACT_ESTIMATOR: &str = "exact";
 pub const ESTIMATORS: [&str; 2] = [EXACT_ESTIMATOR, "dis"];
 /// Consecutive frames: one control period of this twist (0.2 m/s, 0.2 rad/s).
 const CONSECUTIVE_TWIST: [f64; 6] = [0.12, -0.08, 0.14, 0.1, -0.12, 0.1];
-/// Near-goal pairs: this far from the goal (m, rad about a fixed axis).
-const NEAR_GOAL_M: f64 = 0.07;
-const NEAR_GOAL_DEG: f64 = 2.0;
+/// Near-goal pairs: this far from the goal (m, and deg about a fixed axis),
+/// the bound of the acceptance's "within 0.1 m and 3 deg".
+const NEAR_GOAL_M: f64 = 0.1;
+const NEAR_GOAL_DEG: f64 = 3.0;
 /// Flow depth bench: a pure 0.2 m/s translation.
 const FLOW_DEPTH_TWIST: [f64; 6] = [0.12, 0.0, 0.16, 0.0, 0.0, 0.0];
 
