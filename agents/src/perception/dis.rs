@@ -283,10 +283,10 @@ pub struct DisConfig {
     /// intensity edges. Default 10.
     pub sgm_p2: f32,
     /// The seed's range along the lines (or of inverse depths) is widened
-    /// by this fraction on each side, on large-motion calls. Default 3 (training initial-goal
-    /// pairs with the inverse-depth labels: 2: 9.32 px, 3: 9.13 px; before
-    /// them, with tolerance 96: margin 1: 13.39 px, 3: 13.19 px, 2: 12.83
-    /// px).
+    /// by this fraction on each side, on large-motion calls. Default 3
+    /// (training initial-goal pairs with the inverse-depth labels: 2: 9.32
+    /// px, 3: 9.13 px; before them, with tolerance 96: margin 1: 13.39 px,
+    /// 3: 13.19 px, 2: 12.83 px).
     pub sgm_range_margin: f32,
     /// Level of the sweep on cold calls that are not large-motion (median
     /// match motion at most `full_resolution_max_motion_px`, e.g. pairs near
