@@ -285,22 +285,15 @@ fn wide_vector_loops_give_the_same_bits() {
 /// away).
 #[test]
 fn near_goal_pair_with_a_striped_wall_is_within_half_a_pixel() {
+    use mpcvs_agents::perception::synthetic::oblique_offset;
     use mpcvs_env::episodes::builtin_episode;
     use mpcvs_env::{Renderer, exact_flow};
-    use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 
     let k = k();
     let ep = builtin_episode("train-bedroom-01", 2, &k).unwrap();
     let renderer = Renderer::new(&ep.scene).unwrap();
     let goal = ep.episode.poses.world_from_goal;
-    let near = goal
-        * Isometry3::from_parts(
-            Translation3::from(Vector3::new(0.6, -0.5, 0.62).normalize() * 0.1),
-            UnitQuaternion::from_axis_angle(
-                &Unit::new_normalize(Vector3::new(0.3, 1.0, -0.4)),
-                3.0f64.to_radians(),
-            ),
-        );
+    let near = goal * oblique_offset(0.1, 3.0);
     let (a, b) = (renderer.render(&near, &k), renderer.render(&goal, &k));
     let truth = exact_flow(&a.depth, &near, &b.depth, &goal, &k).unwrap();
     let mut dis = DisFlow::new(DisConfig {

@@ -336,16 +336,8 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
     let r = Renderer::new(&ep.scene).unwrap();
     let pi = ep.episode.poses.world_from_initial;
     let pg = ep.episode.poses.world_from_goal;
-    let perturb = |p: &Isometry3<f64>, t_m: f64, r_deg: f64| {
-        let d = Isometry3::from_parts(
-            Translation3::from(Vector3::new(0.6, -0.5, 0.62).normalize() * t_m),
-            UnitQuaternion::from_axis_angle(
-                &nalgebra::Unit::new_normalize(Vector3::new(0.3, 1.0, -0.4)),
-                r_deg.to_radians(),
-            ),
-        );
-        p * d
-    };
+    let perturb =
+        |p: &Isometry3<f64>, t_m: f64, r_deg: f64| p * synthetic::oblique_offset(t_m, r_deg);
     // `FLOW_NEAR_GOAL=m,deg` moves the near-goal pair (default 0.1 m, 3 deg).
     let near: Vec<f64> = std::env::var("FLOW_NEAR_GOAL")
         .ok()
@@ -360,13 +352,14 @@ fn episode_report(dis: &mut DisFlow, scene: &str, index: u32, sums: &mut CaseSum
         (perturb(&pg, near_m, near_deg), pg),
         (pi, perturb(&pi, 0.002, 0.1)),
     ];
-    // `FLOW_CASES=0,1` (indices into CASE_LABELS) runs only those cases.
-    let only: Option<Vec<usize>> = std::env::var("FLOW_CASES")
-        .ok()
-        .map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect());
-    let only_initial = std::env::var("FLOW_ONLY_INITIAL").is_ok();
+    // `FLOW_CASES=0,1` (indices into CASE_LABELS) runs only those cases;
+    // `FLOW_ONLY_INITIAL` is `FLOW_CASES=0`.
+    let only: Option<Vec<usize>> = match std::env::var("FLOW_CASES") {
+        Ok(v) => Some(v.split(',').filter_map(|x| x.parse().ok()).collect()),
+        Err(_) => std::env::var("FLOW_ONLY_INITIAL").is_ok().then(|| vec![0]),
+    };
     for (ci, (pa, pb)) in cases.iter().enumerate() {
-        if (only_initial && ci > 0) || only.as_ref().is_some_and(|o| !o.contains(&ci)) {
+        if only.as_ref().is_some_and(|o| !o.contains(&ci)) {
             continue;
         }
         let fa = r.render(pa, &k);

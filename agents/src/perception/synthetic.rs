@@ -251,6 +251,20 @@ pub fn pose(
     )
 }
 
+/// A camera-frame offset of `translation_m` along a fixed oblique direction
+/// and `rotation_deg` about a fixed oblique axis: how the flow tests place a
+/// view near another (near-goal pairs, consecutive frames), so that every
+/// test moves the same way.
+pub fn oblique_offset(translation_m: f64, rotation_deg: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::from(Vector3::new(0.6, -0.5, 0.62).normalize() * translation_m),
+        UnitQuaternion::from_axis_angle(
+            &nalgebra::Unit::new_normalize(Vector3::new(0.3, 1.0, -0.4)),
+            rotation_deg.to_radians(),
+        ),
+    )
+}
+
 /// A rendered pair with its ground truth.
 #[derive(Clone, Debug)]
 pub struct SyntheticPair {

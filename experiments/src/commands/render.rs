@@ -123,19 +123,21 @@ pub fn run_flow(args: &FlowArgs) -> Result<(), CliError> {
     // unknown. An estimator's mask is a confidence: its flow is an estimate at
     // every pixel and is written whole, so external scripts score what the
     // benchmark scores; the confidence goes to valid.png.
+    let dense;
     let written = if args.estimator == EXACT_ESTIMATOR {
-        flow.clone()
+        &flow
     } else {
-        FlowField {
+        dense = FlowField {
             valid: flow
                 .flow_px
                 .iter()
                 .map(|f| f[0].is_finite() && f[1].is_finite())
                 .collect(),
             ..flow.clone()
-        }
+        };
+        &dense
     };
-    write_flo(&args.out.join("flow.flo"), &written)?;
+    write_flo(&args.out.join("flow.flo"), written)?;
     save_png(&args.out.join("flow.png"), &flow_to_color(&flow, None))?;
     save_mask_png(
         &args.out.join("valid.png"),
