@@ -95,7 +95,57 @@ fn limits_saturate_and_are_reported() {
 }
 
 #[test]
-fn reward_is_minus_photometric_error_and_goal_converges() {
+fn reward_is_the_decrease_of_the_photometric_error() {
+    let mut env = make_env(small_config());
+    let threshold = env.config().convergence_threshold;
+    let (_, info) = env.reset(0);
+    let mut previous = info.photometric_error;
+    let mut total = 0.0;
+    for _ in 0..5 {
+        let s = env
+            .step(&Twist::from_array([0.3, 0.0, 0.2, 0.0, 0.1, 0.0]))
+            .unwrap();
+        let e = s.info.photometric_error;
+        assert_eq!(s.reward, (previous - e) / threshold);
+        total += s.reward;
+        previous = e;
+    }
+    // The return telescopes to the error removed.
+    assert!((total - (info.photometric_error - previous) / threshold).abs() < 1e-9);
+}
+
+#[test]
+fn step_before_reset_is_an_error() {
+    let mut env = make_env(small_config());
+    let e = env.step(&Twist::ZERO).unwrap_err();
+    assert!(e.to_string().contains("reset"), "{e}");
+}
+
+#[test]
+fn collision_terminates_with_its_reason() {
+    let mut env = make_env(EnvConfig {
+        max_steps: 100_000,
+        ..small_config()
+    });
+    env.reset(0);
+    // Straight ahead at the actuator limit until something is hit.
+    let forward = Twist::from_array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
+    let last = loop {
+        let s = env.step(&forward).unwrap();
+        if s.terminated || s.truncated {
+            break s;
+        }
+    };
+    assert_eq!(last.info.reason, Some(StopReason::Collision));
+    assert!(
+        last.terminated && !last.truncated,
+        "a collision is terminal"
+    );
+    assert!(last.info.collided);
+}
+
+#[test]
+fn goal_converges_and_terminates() {
     let e = builtin_episode(&first_test_scene(), 0, &Intrinsics::default()).unwrap();
     // Start at the goal: converged on the first step.
     let mut poses = e.episode.poses;
@@ -106,7 +156,7 @@ fn reward_is_minus_photometric_error_and_goal_converges() {
     let s = env.step(&Twist::ZERO).unwrap();
     assert!(s.terminated && !s.truncated);
     assert_eq!(s.info.reason, Some(StopReason::Converged));
-    assert_eq!(s.reward, -s.info.photometric_error);
+    assert_eq!(s.reward, 0.0, "no error removed: it was zero already");
     assert!(
         env.step(&Twist::ZERO).is_err(),
         "stepping after the end is an error"

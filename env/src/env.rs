@@ -1,4 +1,17 @@
-//! The gym-like environment: `reset(seed)` and `step(&Twist)`.
+//! The gym-like environment: `reset(seed)` and `step(&Twist)`, with
+//! Gymnasium's meaning of the step's flags.
+//!
+//! - `terminated`: the episode reached a terminal state of the task: the
+//!   photometric error fell below the convergence threshold, or the camera
+//!   collided with the scene. [`Info::reason`] says which.
+//! - `truncated`: the step limit cut the episode short.
+//! - `reward`: the decrease of the photometric error `E` (mean squared RGB
+//!   difference to the goal image, in grey levels squared) over the step,
+//!   in units of the convergence threshold:
+//!   `r_t = (E_{t-1} - E_t) / convergence_threshold`. An episode's return is
+//!   the error it removed, so a controller that converges from `E_0` earns
+//!   a little more than `E_0 / convergence_threshold - 1`; it is the same
+//!   number in Rust and in the Python package.
 
 use std::sync::Arc;
 
@@ -134,7 +147,9 @@ pub struct Observation {
     pub privileged: Privileged,
 }
 
-/// Why an episode ended.
+/// Why an episode ended. `Converged` and `Collision` terminate it,
+/// `StepLimit` truncates it; `NonFiniteCommand` is what a runner records
+/// when it stops on a command the environment refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum StopReason {
@@ -181,11 +196,11 @@ pub struct Info {
 #[derive(Clone, Debug)]
 pub struct Step {
     pub observation: Observation,
-    /// Minus the photometric error.
+    /// `(E_{t-1} - E_t) / convergence_threshold` (see the module docs).
     pub reward: f64,
-    /// The goal was reached.
+    /// A terminal state: converged or collided ([`Info::reason`] says which).
     pub terminated: bool,
-    /// Stopped for another reason (step limit, collision).
+    /// The step limit ended the episode.
     pub truncated: bool,
     pub info: Info,
 }
@@ -201,6 +216,9 @@ pub struct Env {
     noise: Normal<f64>,
     rng: StdRng,
     step: usize,
+    /// The photometric error of the last observation, for the reward; None
+    /// before the first reset.
+    last_photometric: Option<f64>,
     done: bool,
 }
 
@@ -226,6 +244,7 @@ impl Env {
             noise,
             rng: StdRng::seed_from_u64(0),
             step: 0,
+            last_photometric: None,
             done: false,
         })
     }
@@ -250,6 +269,7 @@ impl Env {
         self.step = 0;
         self.done = false;
         let (observation, photometric) = self.observe(None);
+        self.last_photometric = Some(photometric);
         let pose = self.body.pose();
         let (t_error_m, r_error_deg) = pose_error(&pose, &self.poses.world_from_goal);
         let info = Info {
@@ -272,6 +292,11 @@ impl Env {
     /// Apply a body twist for one control period. A non-finite command is an
     /// error and leaves the state unchanged.
     pub fn step(&mut self, command: &Twist) -> Result<Step, EnvError> {
+        let Some(previous_photometric) = self.last_photometric else {
+            return Err(EnvError::State(
+                "the episode has not started; call reset before the first step".into(),
+            ));
+        };
         if self.done {
             return Err(EnvError::State(
                 "the episode has ended; call reset before step".into(),
@@ -299,8 +324,7 @@ impl Env {
         let (observation, photometric) = self.observe(Some(limited));
         let pose = outcome.world_from_camera;
         let (t_error_m, r_error_deg) = pose_error(&pose, &self.poses.world_from_goal);
-        let terminated = photometric < self.config.convergence_threshold;
-        let reason = if terminated {
+        let reason = if photometric < self.config.convergence_threshold {
             Some(StopReason::Converged)
         } else if outcome.collided {
             Some(StopReason::Collision)
@@ -309,11 +333,14 @@ impl Env {
         } else {
             None
         };
-        let truncated = !terminated && reason.is_some();
+        let terminated = matches!(reason, Some(StopReason::Converged | StopReason::Collision));
+        let truncated = reason == Some(StopReason::StepLimit);
         self.done = reason.is_some();
+        let reward = (previous_photometric - photometric) / self.config.convergence_threshold;
+        self.last_photometric = Some(photometric);
         Ok(Step {
             observation,
-            reward: -photometric,
+            reward,
             terminated,
             truncated,
             info: Info {
