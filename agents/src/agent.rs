@@ -9,6 +9,27 @@ use mpcvs_env::{Observation, Twist};
 use crate::AgentError;
 use crate::agents;
 
+/// Which parts of [`mpcvs_env::Privileged`] an agent reads. The simulator
+/// always provides them; a caller that does not (the Python package's
+/// environment without `privileged=True`, a robot) asks an agent this
+/// before calling [`Agent::act`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PrivilegedInputs {
+    /// The rendered depth of the current view (`privileged.depth`).
+    pub depth: bool,
+    /// The exact flow to the goal (`privileged.flow_to_goal`).
+    pub flow_to_goal: bool,
+    /// The camera pose (`privileged.world_from_camera`).
+    pub pose: bool,
+}
+
+impl PrivilegedInputs {
+    /// True if the agent reads nothing privileged.
+    pub fn none(&self) -> bool {
+        !(self.depth || self.flow_to_goal || self.pose)
+    }
+}
+
 /// A visual-servoing controller: one command per observation.
 pub trait Agent: Send {
     /// The registered name, e.g. `"dfvs"`.
@@ -19,6 +40,11 @@ pub trait Agent: Send {
     fn act(&mut self, observation: &Observation) -> Result<Twist, AgentError>;
     /// The configuration in effect (for writing beside results).
     fn config(&self) -> toml::Table;
+    /// What the agent reads of `Observation::privileged`; an agent that reads
+    /// any of it must say so here. Nothing, unless overridden.
+    fn privileged_inputs(&self) -> PrivilegedInputs {
+        PrivilegedInputs::default()
+    }
 }
 
 /// How to build an agent from a (possibly partial) TOML configuration.
@@ -58,17 +84,52 @@ pub fn build_agent(name: &str, config: &toml::Table) -> Result<Box<dyn Agent>, A
     (entry.build)(config)
 }
 
-/// Deserialize an agent's config from a TOML table, naming the agent on error.
+/// Deserialize an agent's config from a TOML table, naming the agent and
+/// the offending key (with its table, e.g. `perception.flow`) on error.
 pub fn parse_config<C: serde::de::DeserializeOwned>(
     agent: &str,
     table: &toml::Table,
 ) -> Result<C, AgentError> {
-    toml::Value::Table(table.clone())
-        .try_into()
-        .map_err(|e: toml::de::Error| AgentError::Config {
-            field: agent.to_string(),
+    // Through text, so that an error carries the position of its key.
+    let text = toml::to_string(table).map_err(|e| AgentError::Config {
+        field: agent.to_string(),
+        message: e.to_string(),
+    })?;
+    toml::from_str(&text).map_err(|e: toml::de::Error| {
+        let key = e.span().map(|span| key_at(&text, span.start));
+        AgentError::Config {
+            field: match key {
+                Some(k) if !k.is_empty() => format!("{agent}.{k}"),
+                _ => agent.to_string(),
+            },
             message: e.message().to_string(),
+        }
+    })
+}
+
+/// The dotted key whose line holds byte `at` of TOML `text`: the last
+/// `[table]` header before it and the line's own key.
+fn key_at(text: &str, at: usize) -> String {
+    let before = &text[..at.min(text.len())];
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let line = text[line_start..].lines().next().unwrap_or("");
+    let own = line.split('=').next().unwrap_or("").trim();
+    let own = if own.starts_with('[') { "" } else { own };
+    let table = before[..line_start]
+        .lines()
+        .rev()
+        .find_map(|l| {
+            let l = l.trim();
+            l.strip_prefix('[')
+                .and_then(|l| l.strip_suffix(']'))
+                .map(str::to_string)
         })
+        .unwrap_or_default();
+    match (table.is_empty(), own.is_empty()) {
+        (true, _) => own.to_string(),
+        (false, true) => table,
+        (false, false) => format!("{table}.{own}"),
+    }
 }
 
 /// Serialize an agent's config into a TOML table.
@@ -84,5 +145,30 @@ pub fn finite_command(t: Twist, agent: &str) -> Result<Twist, AgentError> {
         Err(AgentError::Degenerate(format!(
             "{agent} computed a non-finite command"
         )))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_errors_name_the_key_and_its_table() {
+        let bad = |text: &str| {
+            let t: toml::Table = text.parse().unwrap();
+            match build_agent("dfvs", &t) {
+                Err(AgentError::Config { field, message }) => format!("{field}: {message}"),
+                Err(e) => format!("other error {e}"),
+                Ok(_) => "built".to_string(),
+            }
+        };
+        let e = bad("lambda_per_s = \"fast\"");
+        assert!(e.starts_with("dfvs.lambda_per_s:"), "{e}");
+        let e = bad("[perception]\nflow = \"magic\"");
+        assert!(e.starts_with("dfvs.perception.flow:"), "{e}");
+        let e = bad("[perception.depth]\nkind = \"guess\"");
+        assert!(e.starts_with("dfvs.perception.depth.kind:"), "{e}");
+        let e = bad("lambda_per_sec = 3.0");
+        assert!(e.contains("lambda_per_sec"), "{e}");
     }
 }

@@ -15,5 +15,5 @@ pub mod percept;
 pub mod perception;
 pub mod posenet;
 
-pub use agent::{Agent, AgentEntry, REGISTRY, agent_names, build_agent};
+pub use agent::{Agent, AgentEntry, PrivilegedInputs, REGISTRY, agent_names, build_agent};
 pub use error::AgentError;

@@ -355,6 +355,10 @@ impl<N: ControlNetwork + 'static> crate::Agent for MpcAgent<N> {
     fn config(&self) -> toml::Table {
         self.config_table.clone()
     }
+
+    fn privileged_inputs(&self) -> crate::PrivilegedInputs {
+        self.perception.privileged_inputs()
+    }
 }
 
 #[cfg(test)]

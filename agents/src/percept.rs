@@ -5,11 +5,11 @@ use mpcvs_env::{FlowField, Intrinsics, Observation, Twist, exact_flow};
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
-use crate::AgentError;
 use crate::depth::{DepthConfig, DepthEstimate, DepthKind, flow_depth, heuristic_depth};
 use crate::interaction::FlowQuadraticForm;
 use crate::perception::visibility::visible_mask_from_flows;
 use crate::perception::{DisConfig, DisFlow, FlowEstimator, fuse_by_residual, grey_image};
+use crate::{AgentError, PrivilegedInputs};
 
 /// Which flow an agent servoes on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -124,6 +124,22 @@ impl Perception {
 
     pub fn config(&self) -> &PerceptionConfig {
         &self.config
+    }
+
+    /// What this perception reads of the privileged observation: the exact
+    /// flow and depth when configured, and with the exact flow and a
+    /// motion-based depth also the depth and pose, from which the exact flow
+    /// to the previous frame is computed.
+    pub fn privileged_inputs(&self) -> PrivilegedInputs {
+        let exact_flow = self.config.flow == FlowKind::Exact;
+        let kind = self.config.depth.kind;
+        let exact_flow_to_previous =
+            exact_flow && matches!(kind, DepthKind::FlowDepth | DepthKind::Heuristic);
+        PrivilegedInputs {
+            depth: kind == DepthKind::Exact || exact_flow_to_previous,
+            flow_to_goal: exact_flow,
+            pose: exact_flow_to_previous,
+        }
     }
 
     pub fn reset(&mut self) {

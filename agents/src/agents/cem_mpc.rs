@@ -15,11 +15,11 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::AgentError;
 use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
 use crate::interaction::FlowQuadraticForm;
 use crate::mpc::LossMetric;
 use crate::percept::{Perception, PerceptionConfig};
+use crate::{AgentError, PrivilegedInputs};
 
 pub const NAME: &str = "cem-mpc";
 
@@ -185,5 +185,9 @@ impl Agent for CemMpc {
 
     fn config(&self) -> toml::Table {
         config_table(&self.config)
+    }
+
+    fn privileged_inputs(&self) -> PrivilegedInputs {
+        self.perception.privileged_inputs()
     }
 }

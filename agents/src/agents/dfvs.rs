@@ -5,9 +5,9 @@ use mpcvs_env::{Observation, Twist};
 use nalgebra::{Matrix6, Vector6};
 use serde::{Deserialize, Serialize};
 
-use crate::AgentError;
 use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
 use crate::percept::{Perception, PerceptionConfig};
+use crate::{AgentError, PrivilegedInputs};
 
 pub const NAME: &str = "dfvs";
 
@@ -100,5 +100,9 @@ impl Agent for Dfvs {
 
     fn config(&self) -> toml::Table {
         config_table(&self.config)
+    }
+
+    fn privileged_inputs(&self) -> PrivilegedInputs {
+        self.perception.privileged_inputs()
     }
 }

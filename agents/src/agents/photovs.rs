@@ -8,12 +8,12 @@ use mpcvs_env::{Observation, Twist};
 use nalgebra::{Matrix6, Vector6};
 use serde::{Deserialize, Serialize};
 
-use crate::AgentError;
 use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
 use crate::agents::dfvs::damped_solve;
 use crate::depth::{DepthConfig, DepthEstimate, DepthKind};
 use crate::interaction::interaction_rows;
 use crate::percept::PerceptionConfig;
+use crate::{AgentError, PrivilegedInputs};
 
 pub const NAME: &str = "photovs";
 
@@ -153,5 +153,12 @@ impl Agent for PhotoVs {
 
     fn config(&self) -> toml::Table {
         config_table(&self.config)
+    }
+
+    fn privileged_inputs(&self) -> PrivilegedInputs {
+        PrivilegedInputs {
+            depth: self.config.perception.depth.kind == DepthKind::Exact,
+            ..PrivilegedInputs::default()
+        }
     }
 }
