@@ -84,21 +84,27 @@ impl ExperimentConfig {
     /// An agent's table with the experiment-wide flow and depth filled in
     /// where the agent's own config does not set them.
     pub fn agent_table(&self, run: &AgentRun) -> toml::Table {
-        let mut t = run.config.clone();
-        let perception = t
-            .entry("perception")
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        if let Some(p) = perception.as_table_mut() {
-            p.entry("flow")
-                .or_insert_with(|| toml::Value::String(self.flow.clone()));
-            let depth = p
-                .entry("depth")
-                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-            if let Some(d) = depth.as_table_mut() {
-                d.entry("kind")
-                    .or_insert_with(|| toml::Value::String(self.depth.clone()));
-            }
-        }
-        t
+        with_perception_defaults(&run.config, &self.flow, &self.depth)
     }
+}
+
+/// `table` with `perception.flow` and `perception.depth.kind` set to `flow`
+/// and `depth` where it does not set them itself.
+pub fn with_perception_defaults(table: &toml::Table, flow: &str, depth: &str) -> toml::Table {
+    let mut t = table.clone();
+    let perception = t
+        .entry("perception")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    if let Some(p) = perception.as_table_mut() {
+        p.entry("flow")
+            .or_insert_with(|| toml::Value::String(flow.to_string()));
+        let d = p
+            .entry("depth")
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        if let Some(d) = d.as_table_mut() {
+            d.entry("kind")
+                .or_insert_with(|| toml::Value::String(depth.to_string()));
+        }
+    }
+    t
 }

@@ -15,6 +15,10 @@ pub enum CliError {
     },
     #[error("{0}")]
     Usage(String),
+    /// A controller stopped the run (an exception in user code, an
+    /// interrupt); the episode it was in is not recorded.
+    #[error("run stopped: {0}")]
+    Aborted(String),
 }
 
 impl CliError {

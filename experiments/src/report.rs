@@ -1,12 +1,13 @@
 //! Tables and figures of a finished benchmark run.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use mpcvs_env::io::{abs_diff, flow_to_color, image_grid, load_png, save_png};
 use mpcvs_env::{Intrinsics, Renderer, RgbImage, exact_flow};
 
-use crate::config::ExperimentConfig;
+use mpcvs_scenes::builtin;
+
 use crate::error::CliError;
 use crate::plot::{Chart, PALETTE, Series, render};
 use crate::resolve::resolve;
@@ -15,17 +16,12 @@ use crate::runner::{StepRecord, Summary, read_summary, write_atomic};
 /// Thumbnails in image grids are downsampled to at most this width.
 const THUMB_MAX_WIDTH_PX: u32 = 160;
 
-/// Everything recorded for one agent label.
+/// Everything recorded for one approach label, in scene order.
 struct AgentRuns {
     summaries: Vec<Summary>,
     steps: Vec<Vec<StepRecord>>,
-}
-
-fn scene_dir(scene: &str) -> String {
-    Path::new(scene)
-        .file_stem()
-        .map(|s| s.to_string_lossy().to_string())
-        .unwrap_or_else(|| scene.to_string())
+    /// The episodes' directories.
+    dirs: Vec<PathBuf>,
 }
 
 fn load_steps(dir: &Path) -> Vec<StepRecord> {
@@ -35,24 +31,94 @@ fn load_steps(dir: &Path) -> Vec<StepRecord> {
     r.deserialize().filter_map(Result::ok).collect()
 }
 
-fn collect(c: &ExperimentConfig, out: &Path) -> BTreeMap<String, AgentRuns> {
-    c.agents
-        .keys()
-        .map(|label| {
-            let mut runs = AgentRuns {
-                summaries: Vec::new(),
-                steps: Vec::new(),
-            };
-            for scene in &c.scenes {
-                let dir = out.join("runs").join(label).join(scene_dir(scene));
-                if let Some(s) = read_summary(&dir) {
-                    runs.summaries.push(s);
-                    runs.steps.push(load_steps(&dir));
-                }
-            }
-            (label.clone(), runs)
-        })
-        .collect()
+fn sorted_subdirs(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
+    v.sort();
+    v
+}
+
+/// Built-in scenes in the suite's order, then the rest by name.
+fn scene_order(name: &str) -> (usize, String) {
+    let suite = builtin::suite();
+    let pos = suite
+        .iter()
+        .position(|s| s.name == name)
+        .unwrap_or(suite.len());
+    (pos, name.to_string())
+}
+
+/// Every finished episode under `out/runs/<label>/<scene>/`.
+fn collect(out: &Path) -> BTreeMap<String, AgentRuns> {
+    let mut runs = BTreeMap::new();
+    for label_dir in sorted_subdirs(&out.join("runs")) {
+        let mut found: Vec<(Summary, PathBuf)> = sorted_subdirs(&label_dir)
+            .into_iter()
+            .filter_map(|d| read_summary(&d).map(|s| (s, d)))
+            .collect();
+        if found.is_empty() {
+            continue;
+        }
+        found.sort_by_key(|(s, _)| scene_order(&s.scene));
+        let label = label_dir
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
+        let steps = found.iter().map(|(_, d)| load_steps(d)).collect();
+        let (summaries, dirs) = found.into_iter().unzip();
+        runs.insert(
+            label,
+            AgentRuns {
+                summaries,
+                steps,
+                dirs,
+            },
+        );
+    }
+    runs
+}
+
+/// One scene of the report: its name, where it came from, its camera.
+struct SceneRef {
+    name: String,
+    source: String,
+    intrinsics: Option<Intrinsics>,
+}
+
+fn scenes_of(runs: &BTreeMap<String, AgentRuns>) -> Vec<SceneRef> {
+    let mut scenes: BTreeMap<(usize, String), SceneRef> = BTreeMap::new();
+    for s in runs.values().flat_map(|r| r.summaries.iter()) {
+        scenes
+            .entry(scene_order(&s.scene))
+            .or_insert_with(|| SceneRef {
+                name: s.scene.clone(),
+                source: if s.scene_source.is_empty() {
+                    s.scene.clone()
+                } else {
+                    s.scene_source.clone()
+                },
+                intrinsics: s.intrinsics,
+            });
+    }
+    scenes.into_values().collect()
+}
+
+/// The value every run shares, or `mixed`.
+fn common(values: impl Iterator<Item = String>) -> String {
+    let mut v: Vec<String> = values.collect();
+    v.sort();
+    v.dedup();
+    match v.as_slice() {
+        [] => "-".into(),
+        [one] if one.is_empty() => "-".into(),
+        [one] => one.clone(),
+        _ => "mixed".into(),
+    }
 }
 
 fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
@@ -76,22 +142,53 @@ struct TableRow {
     iterations: Option<f64>,
     ms_per_iter_controller: Option<f64>,
     ms_per_iter_total: Option<f64>,
+    flow: String,
+    depth: String,
+    noise_sigma: String,
+    size_px: String,
 }
 
-pub fn write_reports(c: &ExperimentConfig, out: &Path) -> Result<(), CliError> {
-    let runs = collect(c, out);
-    write_table(c, out, &runs)?;
-    write_error_plot(out, &runs, &c.scenes)?;
-    write_trajectories(out, &runs, &c.scenes)?;
-    write_image_grids(c, out, &runs)?;
-    Ok(())
+/// What a report covers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReportSummary {
+    /// Approach labels, in table order.
+    pub approaches: Vec<String>,
+    /// Scenes, in table order.
+    pub scenes: Vec<String>,
+    /// Finished episodes.
+    pub episodes: usize,
 }
 
-fn write_table(
-    c: &ExperimentConfig,
-    out: &Path,
-    runs: &BTreeMap<String, AgentRuns>,
-) -> Result<(), CliError> {
+/// Write `table.md`, `table.csv` and the figures into `out` from every
+/// finished episode under `out/runs/<label>/<scene>/`, whichever command or
+/// language ran it. An error if there is none.
+pub fn write_reports(out: &Path) -> Result<ReportSummary, CliError> {
+    let runs = collect(out);
+    if runs.is_empty() {
+        return Err(CliError::Usage(format!(
+            "{} holds no finished episode (runs/<approach>/<scene>/summary.json)",
+            out.join("runs").display()
+        )));
+    }
+    let scenes = scenes_of(&runs);
+    write_table(out, &runs)?;
+    write_error_plot(out, &runs, &scenes)?;
+    write_trajectories(out, &runs, &scenes)?;
+    write_image_grids(out, &runs, &scenes)?;
+    Ok(ReportSummary {
+        approaches: runs.keys().cloned().collect(),
+        scenes: scenes.into_iter().map(|s| s.name).collect(),
+        episodes: runs.values().map(|r| r.summaries.len()).sum(),
+    })
+}
+
+fn size_of(s: &Summary) -> String {
+    s.intrinsics
+        .map(|k| format!("{}x{}", k.width, k.height))
+        .unwrap_or_default()
+}
+
+fn write_table(out: &Path, runs: &BTreeMap<String, AgentRuns>) -> Result<(), CliError> {
     let any: Vec<&Summary> = runs.values().flat_map(|r| r.summaries.iter()).collect();
     let mut per_scene_init: BTreeMap<String, (f64, f64, usize)> = BTreeMap::new();
     for s in &any {
@@ -116,18 +213,27 @@ fn write_table(
             iterations: mean(conv.iter().map(|s| s.iterations as f64)),
             ms_per_iter_controller: mean(r.summaries.iter().map(|s| s.ms_per_iter_controller)),
             ms_per_iter_total: mean(r.summaries.iter().map(|s| s.ms_per_iter_total)),
+            flow: common(r.summaries.iter().map(|s| s.flow.clone())),
+            depth: common(r.summaries.iter().map(|s| s.depth.clone())),
+            noise_sigma: common(r.summaries.iter().map(|s| s.noise_sigma.to_string())),
+            size_px: common(r.summaries.iter().map(size_of)),
         });
     }
+    let header = |f: &dyn Fn(&TableRow) -> String| common(rows.iter().map(f));
+    let (flow, depth, noise, size) = (
+        header(&|r| r.flow.clone()),
+        header(&|r| r.depth.clone()),
+        header(&|r| r.noise_sigma.clone()),
+        header(&|r| r.size_px.clone()),
+    );
     let mut md = String::new();
     md.push_str(&format!(
-        "# Benchmark: {} scenes, flow `{}`, depth `{}`, noise sigma {}, {}x{} px\n\n",
-        c.scenes.len(),
-        c.flow,
-        c.depth,
-        c.env.noise_sigma,
-        c.env.intrinsics.width,
-        c.env.intrinsics.height
+        "# Benchmark: {} scenes, flow `{flow}`, depth `{depth}`, noise sigma {noise}, {size} px\n\n",
+        per_scene_init.len(),
     ));
+    if [&flow, &depth, &noise, &size].iter().any(|v| *v == "mixed") {
+        md.push_str("The approaches ran with different settings: `table.csv` lists each one's flow, depth, noise and image size.\n\n");
+    }
     md.push_str("Errors, trajectory length and iterations are means over the converged episodes only; times are means over all episodes.\n\n");
     md.push_str("| approach | converged | T. error (m) | R. error (deg) | traj. length (m) | iterations | controller ms/iter | total ms/iter |\n");
     md.push_str("| --- | --- | --- | --- | --- | --- | --- | --- |\n");
@@ -207,7 +313,7 @@ fn save(out: &Path, name: &str, img: &RgbImage) -> Result<(), CliError> {
 fn write_error_plot(
     out: &Path,
     runs: &BTreeMap<String, AgentRuns>,
-    scenes: &[String],
+    scenes: &[SceneRef],
 ) -> Result<(), CliError> {
     let mut panels = Vec::new();
     let mut mean_chart = Chart::new("PHOTOMETRIC ERROR, MEAN OVER SCENES", "iteration", "E");
@@ -234,11 +340,11 @@ fn write_error_plot(
     }
     panels.push(render(&mean_chart));
     for scene in scenes {
-        let name = scene_dir(scene);
-        let mut chart = Chart::new(&name, "iteration", "E");
+        let name = &scene.name;
+        let mut chart = Chart::new(name, "iteration", "E");
         chart.log_y = true;
         for (k, (label, r)) in runs.iter().enumerate() {
-            if let Some(i) = r.summaries.iter().position(|s| scene_dir(&s.scene) == name) {
+            if let Some(i) = r.summaries.iter().position(|s| &s.scene == name) {
                 chart.series.push(Series {
                     label: label.clone(),
                     rgb: PALETTE[k % PALETTE.len()],
@@ -259,11 +365,11 @@ fn write_error_plot(
 fn write_trajectories(
     out: &Path,
     runs: &BTreeMap<String, AgentRuns>,
-    scenes: &[String],
+    scenes: &[SceneRef],
 ) -> Result<(), CliError> {
     let mut panels = Vec::new();
     for scene in scenes {
-        let name = scene_dir(scene);
+        let name = &scene.name;
         for (view, (ax, ay)) in [
             ("FROM ABOVE", ("x (m)", "y (m)")),
             ("FROM THE SIDE", ("x (m)", "z (m)")),
@@ -273,7 +379,7 @@ fn write_trajectories(
             chart.width_px = 420;
             chart.height_px = 360;
             for (k, (label, r)) in runs.iter().enumerate() {
-                if let Some(i) = r.summaries.iter().position(|s| scene_dir(&s.scene) == name) {
+                if let Some(i) = r.summaries.iter().position(|s| &s.scene == name) {
                     let pts = r.steps[i]
                         .iter()
                         .map(|s| (s.x_m, if view == "FROM ABOVE" { s.y_m } else { s.z_m }))
@@ -321,42 +427,54 @@ pub fn thumbnail(img: &RgbImage, max_w: u32) -> RgbImage {
 }
 
 /// `final_error_grid.png` and `flow_examples.png` in one pass: each scene is
-/// resolved and its textures baked once, and its goal view rendered once.
+/// resolved and its textures baked once, and its goal view rendered once. A
+/// scene that no longer resolves (an episode file moved away) gets blank
+/// cells and a warning, not an error: the table does not need it.
 fn write_image_grids(
-    c: &ExperimentConfig,
     out: &Path,
     runs: &BTreeMap<String, AgentRuns>,
+    scenes: &[SceneRef],
 ) -> Result<(), CliError> {
-    let k: Intrinsics = c.env.intrinsics;
     let mut final_cells = Vec::new();
     let mut flow_cells = Vec::new();
-    for scene in &c.scenes {
-        let r = resolve(scene, &k)?;
-        let renderer = Renderer::new(&r.scene)?;
-        let a = renderer.render(&r.poses.world_from_initial, &k);
-        let b = renderer.render(&r.poses.world_from_goal, &k);
+    let blank = || RgbImage::new(1, 1);
+    for scene in scenes {
+        let k = scene.intrinsics.unwrap_or_default();
+        let views = resolve(&scene.source, &k).and_then(|r| {
+            let renderer = Renderer::new(&r.scene)?;
+            let k = r.intrinsics;
+            let a = renderer.render(&r.poses.world_from_initial, &k);
+            let b = renderer.render(&r.poses.world_from_goal, &k);
+            let flow = exact_flow(
+                &a.depth,
+                &r.poses.world_from_initial,
+                &b.depth,
+                &r.poses.world_from_goal,
+                &k,
+            )?;
+            Ok((a, b, flow))
+        });
+        let (a, b, flow) = match views {
+            Ok(v) => v,
+            Err(e) => {
+                eprintln!("mpcvs: warning: no images of `{}`: {e}", scene.name);
+                final_cells.extend((0..=runs.len()).map(|_| blank()));
+                flow_cells.extend((0..3).map(|_| blank()));
+                continue;
+            }
+        };
         final_cells.push(thumbnail(&b.rgb, THUMB_MAX_WIDTH_PX));
-        for label in runs.keys() {
-            let p = out
-                .join("runs")
-                .join(label)
-                .join(scene_dir(scene))
-                .join("final.png");
-            let cell = match load_png(&p) {
-                Ok(img) => abs_diff(&img, &b.rgb)
-                    .map(|d| thumbnail(&d, THUMB_MAX_WIDTH_PX))
-                    .unwrap_or_else(|_| RgbImage::new(1, 1)),
-                Err(_) => RgbImage::new(1, 1),
-            };
+        for r in runs.values() {
+            let final_png = r
+                .summaries
+                .iter()
+                .position(|s| s.scene == scene.name)
+                .and_then(|i| load_png(&r.dirs[i].join("final.png")).ok());
+            let cell = final_png
+                .and_then(|img| abs_diff(&img, &b.rgb).ok())
+                .map_or_else(blank, |d| thumbnail(&d, THUMB_MAX_WIDTH_PX));
             final_cells.push(cell);
         }
-        let flow = exact_flow(
-            &a.depth,
-            &r.poses.world_from_initial,
-            &b.depth,
-            &r.poses.world_from_goal,
-            &k,
-        )?;
         flow_cells.push(thumbnail(&a.rgb, THUMB_MAX_WIDTH_PX * 2));
         flow_cells.push(thumbnail(&b.rgb, THUMB_MAX_WIDTH_PX * 2));
         flow_cells.push(thumbnail(

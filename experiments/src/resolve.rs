@@ -19,16 +19,36 @@ pub struct Resolved {
     pub intrinsics: Intrinsics,
 }
 
-/// Resolve a built-in scene name or a path to an episode TOML file.
-pub fn resolve(arg: &str, default_k: &Intrinsics) -> Result<Resolved, CliError> {
-    let path = Path::new(arg);
-    if path
+/// True if `arg` names an episode file (`.toml`) rather than a built-in scene.
+pub fn is_episode_file(arg: &str) -> bool {
+    Path::new(arg)
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("toml"))
-    {
-        return resolve_file(path, default_k);
+}
+
+/// Resolve a built-in scene name or a path to an episode TOML file: the
+/// benchmark episode of a built-in scene, the one episode of a file.
+pub fn resolve(arg: &str, default_k: &Intrinsics) -> Result<Resolved, CliError> {
+    resolve_episode(arg, 0, default_k)
+}
+
+/// Like [`resolve`], with the `index`-th episode the built-in sampler draws
+/// for the scene (index 0 is the benchmark episode; training scenes have as
+/// many as asked). An episode file holds one episode, index 0.
+pub fn resolve_episode(
+    arg: &str,
+    index: u32,
+    default_k: &Intrinsics,
+) -> Result<Resolved, CliError> {
+    if is_episode_file(arg) {
+        if index != 0 {
+            return Err(CliError::Usage(format!(
+                "{arg} is an episode file, which holds one episode (index 0), not episode {index}"
+            )));
+        }
+        return resolve_file(Path::new(arg), default_k);
     }
-    let e = builtin_episode(arg, 0, default_k)?;
+    let e = builtin_episode(arg, index, default_k)?;
     Ok(Resolved {
         label: e.info.name.clone(),
         scene: e.scene,

@@ -1,16 +1,22 @@
-//! Run one agent through one episode and record everything a table or a plot
-//! needs. Files are written atomically (temporary name, then rename), so an
-//! interrupted experiment never leaves a half-written episode behind.
+//! Run a controller through an episode and record everything a table or a
+//! plot needs; run a list of episodes, resumably and in parallel. Files are
+//! written atomically (temporary name, then rename), so an interrupted
+//! experiment never leaves a half-written episode behind.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use mpcvs_agents::Agent;
 use mpcvs_env::se3::pose_error;
-use mpcvs_env::{Env, EnvError, StopReason};
+use mpcvs_env::{Env, EnvConfig, EnvError, Info, Intrinsics, Observation, StopReason, Twist};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::CliError;
+use crate::resolve::resolve;
 
 /// One row of `steps.csv`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -57,6 +63,22 @@ pub struct Summary {
     /// limits (see [`lower_bound_steps`]).
     pub lower_bound_steps: usize,
     pub seed: u64,
+    /// The scene as it was given: a built-in name or an episode file's path
+    /// (what [`crate::resolve::resolve`] takes), so reports can render it.
+    #[serde(default)]
+    pub scene_source: String,
+    /// The flow the controller was given (`exact`, `dis`), if it perceives.
+    #[serde(default)]
+    pub flow: String,
+    /// The depth source the controller was given, if it perceives.
+    #[serde(default)]
+    pub depth: String,
+    /// Standard deviation of the actuation noise, per twist component.
+    #[serde(default)]
+    pub noise_sigma: f64,
+    /// The camera of the episode.
+    #[serde(default)]
+    pub intrinsics: Option<Intrinsics>,
 }
 
 pub struct EpisodeResult {
@@ -66,10 +88,61 @@ pub struct EpisodeResult {
     pub final_rgb: mpcvs_env::RgbImage,
 }
 
-/// Run until the episode ends. An agent error ends the episode with reason
-/// `agent-error` (the message goes to the summary's reason).
-pub fn run_episode(agent: &mut dyn Agent, env: &mut Env, scene: &str, seed: u64) -> EpisodeResult {
-    agent.reset(seed);
+/// Why a controller gave no command.
+#[derive(Debug)]
+pub enum ActError {
+    /// The controller failed on this input: the episode ends and is recorded
+    /// with reason `agent-error: <message>`, as a benchmark result.
+    Episode(String),
+    /// The run must stop (an exception in user code, an interrupt): nothing
+    /// of this episode is recorded.
+    Abort(String),
+}
+
+/// What the runner drives: every Rust [`Agent`], and controllers from
+/// elsewhere (the Python package's policies), which also see the step's
+/// [`Info`] as a Gymnasium policy sees `info`.
+pub trait Controller {
+    /// The registered or chosen name, written to `summary.json`.
+    fn name(&self) -> String;
+    /// A new episode begins; `seed` seeds any randomness.
+    fn reset(&mut self, seed: u64) -> Result<(), ActError>;
+    /// The next command for `observation`; `info` is what the environment
+    /// reported with it (after `reset` or the last step).
+    fn act(&mut self, observation: &Observation, info: &Info) -> Result<Twist, ActError>;
+}
+
+/// A Rust agent sees the observation only.
+impl Controller for Box<dyn Agent> {
+    fn name(&self) -> String {
+        self.as_ref().name().to_string()
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<(), ActError> {
+        self.as_mut().reset(seed);
+        Ok(())
+    }
+
+    fn act(&mut self, observation: &Observation, _info: &Info) -> Result<Twist, ActError> {
+        self.as_mut()
+            .act(observation)
+            .map_err(|e| ActError::Episode(e.to_string()))
+    }
+}
+
+/// Run until the episode ends. A controller's [`ActError::Episode`] ends the
+/// episode with reason `agent-error` (the message goes to the summary's
+/// reason); an [`ActError::Abort`] is returned as [`CliError::Aborted`].
+pub fn run_episode<C: Controller + ?Sized>(
+    controller: &mut C,
+    env: &mut Env,
+    scene: &str,
+    seed: u64,
+) -> Result<EpisodeResult, CliError> {
+    let abort = |e: ActError| match e {
+        ActError::Abort(m) | ActError::Episode(m) => CliError::Aborted(m),
+    };
+    controller.reset(seed).map_err(abort)?;
     let (mut obs, info) = env.reset(seed);
     let (init_t, init_r) = pose_error(
         &env.poses().world_from_initial,
@@ -82,14 +155,15 @@ pub fn run_episode(agent: &mut dyn Agent, env: &mut Env, scene: &str, seed: u64)
     let (mut controller_total_ms, mut total_ms) = (0.0, 0.0);
     loop {
         let t0 = Instant::now();
-        let command = agent.act(&obs);
+        let command = controller.act(&obs, &last);
         let controller_ms = t0.elapsed().as_secs_f64() * 1e3;
         let command = match command {
             Ok(c) => c,
-            Err(e) => {
+            Err(ActError::Episode(e)) => {
                 reason = format!("agent-error: {e}");
                 break;
             }
+            Err(e @ ActError::Abort(_)) => return Err(abort(e)),
         };
         let step = match env.step(&command) {
             Ok(s) => s,
@@ -136,7 +210,7 @@ pub fn run_episode(agent: &mut dyn Agent, env: &mut Env, scene: &str, seed: u64)
         if let Some(r) = i.reason {
             reason = r.as_str().into();
         }
-        last = step.info.clone();
+        last = step.info;
         obs = step.observation;
         if done {
             break;
@@ -150,9 +224,9 @@ pub fn run_episode(agent: &mut dyn Agent, env: &mut Env, scene: &str, seed: u64)
             0.0
         }
     };
-    EpisodeResult {
+    Ok(EpisodeResult {
         summary: Summary {
-            agent: agent.name().to_string(),
+            agent: controller.name(),
             scene: scene.to_string(),
             converged: reason == StopReason::Converged.as_str(),
             reason,
@@ -167,10 +241,15 @@ pub fn run_episode(agent: &mut dyn Agent, env: &mut Env, scene: &str, seed: u64)
             final_photometric_error: last.photometric_error,
             lower_bound_steps: lower_bound_steps(env),
             seed,
+            scene_source: scene.to_string(),
+            flow: String::new(),
+            depth: String::new(),
+            noise_sigma: env.config().noise_sigma,
+            intrinsics: Some(env.config().intrinsics),
         },
         steps,
         final_rgb: obs.rgb,
-    }
+    })
 }
 
 /// The actuator-limited lower bound on the iterations of an episode: the
@@ -218,4 +297,198 @@ pub fn write_episode(dir: &Path, result: &EpisodeResult) -> Result<(), CliError>
 pub fn read_summary(dir: &Path) -> Option<Summary> {
     let text = std::fs::read_to_string(dir.join("summary.json")).ok()?;
     serde_json::from_str(&text).ok()
+}
+
+/// One episode of a benchmark run: the approach's label (its row in the
+/// table), the scene and the directory its files go to.
+#[derive(Clone, Debug)]
+pub struct Job {
+    pub label: String,
+    /// A built-in scene name or an episode file.
+    pub scene: String,
+    pub dir: PathBuf,
+}
+
+/// The directory name of a scene: a built-in name, or an episode file's stem.
+pub fn scene_dir_name(scene: &str) -> String {
+    Path::new(scene)
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| scene.to_string())
+}
+
+impl Job {
+    /// The job of `label` on `scene`, under `out/runs/<label>/<scene>`.
+    pub fn new(out: &Path, label: &str, scene: &str) -> Self {
+        Job {
+            label: label.to_string(),
+            scene: scene.to_string(),
+            dir: out.join("runs").join(label).join(scene_dir_name(scene)),
+        }
+    }
+
+    /// True if the episode finished in an earlier run.
+    pub fn finished(&self) -> bool {
+        read_summary(&self.dir).is_some()
+    }
+}
+
+/// What every episode of a run shares.
+#[derive(Clone, Debug)]
+pub struct RunSettings {
+    pub env: EnvConfig,
+    /// The seed of every episode (controller and actuation noise).
+    pub seed: u64,
+    /// The flow and depth the controllers perceive with, for the records.
+    pub flow: String,
+    pub depth: String,
+    /// Draw progress bars on stderr.
+    pub progress: bool,
+}
+
+/// Builds the controller of a job.
+pub type MakeController<'a> =
+    dyn Fn(&Job) -> Result<Box<dyn Controller + Send>, CliError> + Sync + 'a;
+
+/// Run `jobs` and write each episode to its directory. With `workers` > 1 the
+/// episodes run in parallel on a pool of that many threads (each episode's
+/// own parallel loops then share it); with 1 they run one after another on
+/// the calling thread's pool. The results do not depend on either. The first
+/// error stops the jobs not yet started and is returned.
+pub fn run_jobs(
+    jobs: &[Job],
+    settings: &RunSettings,
+    workers: usize,
+    make: &MakeController<'_>,
+) -> Result<usize, CliError> {
+    let multi = MultiProgress::new();
+    if !settings.progress {
+        multi.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let overall = multi.add(ProgressBar::new(jobs.len() as u64));
+    overall.set_style(
+        ProgressStyle::with_template("episodes {bar:30} {pos}/{len} [{elapsed_precise}] eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let multi = Arc::new(multi);
+    let failed = AtomicBool::new(false);
+    let one = |job: &Job| -> Result<(), CliError> {
+        if failed.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        let bar = multi.add(ProgressBar::new(settings.env.max_steps as u64));
+        bar.set_style(
+            ProgressStyle::with_template("{msg:40} {bar:20} {pos} steps")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        bar.set_message(format!("{} / {}", job.label, job.scene));
+        let r = run_job(job, settings, make);
+        bar.finish_and_clear();
+        overall.inc(1);
+        if r.is_err() {
+            failed.store(true, Ordering::Relaxed);
+        }
+        r
+    };
+    let results: Vec<Result<(), CliError>> = if workers <= 1 {
+        let mut out = Vec::new();
+        for job in jobs {
+            let r = one(job);
+            let stop = r.is_err();
+            out.push(r);
+            if stop {
+                break;
+            }
+        }
+        out
+    } else {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(workers)
+            .build()
+            .map_err(|e| CliError::Usage(format!("cannot start {workers} workers: {e}")))?;
+        pool.install(|| jobs.par_iter().map(one).collect())
+    };
+    overall.finish();
+    for r in results {
+        r?;
+    }
+    Ok(jobs.len())
+}
+
+fn run_job(job: &Job, settings: &RunSettings, make: &MakeController<'_>) -> Result<(), CliError> {
+    let r = resolve(&job.scene, &settings.env.intrinsics)?;
+    let mut controller = make(job)?;
+    let config = EnvConfig {
+        intrinsics: r.intrinsics,
+        ..settings.env.clone()
+    };
+    let mut env = Env::new(&r.scene, r.poses, config)?;
+    let mut result = run_episode(controller.as_mut(), &mut env, &r.label, settings.seed)?;
+    let s = &mut result.summary;
+    s.agent.clone_from(&job.label);
+    s.scene_source.clone_from(&job.scene);
+    s.flow.clone_from(&settings.flow);
+    s.depth.clone_from(&settings.depth);
+    write_episode(&job.dir, &result)
+}
+
+/// Refuse approach labels that are not one directory name.
+pub fn check_label(label: &str) -> Result<(), CliError> {
+    let ok = !label.is_empty()
+        && label != "."
+        && label != ".."
+        && !label.contains(['/', '\\', '\0'])
+        && label.trim() == label;
+    if ok {
+        Ok(())
+    } else {
+        Err(CliError::Usage(format!(
+            "approach name `{label}` must be one directory name (no slashes, not empty)"
+        )))
+    }
+}
+
+/// The jobs of one approach, `label`, on `scenes` under `out`, for a
+/// controller the runner cannot rebuild from a configuration file (a Python
+/// policy). `record` describes the run's settings and is kept beside the
+/// episodes in `runs/<label>/settings.json`. With `resume`, finished
+/// episodes are kept, provided the record matches the one they ran with;
+/// without, every episode of `label` on these scenes runs again, and their
+/// old summaries are removed first, so that an interrupted rerun never
+/// mixes old and new results.
+pub fn approach_jobs(
+    out: &Path,
+    label: &str,
+    scenes: &[String],
+    record: &serde_json::Value,
+    resume: bool,
+) -> Result<Vec<Job>, CliError> {
+    check_label(label)?;
+    let dir = out.join("runs").join(label);
+    std::fs::create_dir_all(&dir).map_err(|e| CliError::io(&dir, e))?;
+    let path = dir.join("settings.json");
+    let text = serde_json::to_string_pretty(record)
+        .map_err(|e| CliError::Usage(format!("cannot encode the settings: {e}")))?;
+    let jobs: Vec<Job> = scenes.iter().map(|s| Job::new(out, label, s)).collect();
+    if resume {
+        if let Ok(old) = std::fs::read_to_string(&path)
+            && old != text
+            && jobs.iter().any(Job::finished)
+        {
+            return Err(CliError::Usage(format!(
+                "{} holds episodes of `{label}` run with other settings ({}); rerun without resume, or use another name",
+                dir.display(),
+                path.display()
+            )));
+        }
+    } else {
+        for j in &jobs {
+            let s = j.dir.join("summary.json");
+            if s.exists() {
+                std::fs::remove_file(&s).map_err(|e| CliError::io(&s, e))?;
+            }
+        }
+    }
+    write_atomic(&path, text.as_bytes())?;
+    Ok(jobs.into_iter().filter(|j| !j.finished()).collect())
 }

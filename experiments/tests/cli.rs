@@ -191,5 +191,6 @@ fn bad_input_exits_non_zero_with_a_message() {
         &["garbage.toml"],
     );
     assert_fails_mentioning(&["scenes", "--bogus"], &["--bogus"]);
+    assert_fails_mentioning(&["report", "--out", d], &["no finished episode"]);
     let _ = Path::new(d);
 }

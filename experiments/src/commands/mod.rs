@@ -3,11 +3,14 @@
 mod flow_bench;
 mod noise_sweep;
 mod render;
+mod report;
 pub mod reproduce;
 pub mod run;
 mod scenes;
 mod train;
 mod tune;
+
+use std::ffi::OsString;
 
 use clap::{Parser, Subcommand};
 
@@ -38,6 +41,8 @@ enum Command {
     Run(run::RunArgs),
     /// Every agent on every benchmark episode: table.md/csv and figures (resumable).
     Reproduce(reproduce::ReproduceArgs),
+    /// Rebuild table.md/csv and the figures from every finished episode under DIR/runs.
+    Report(report::ReportArgs),
     /// Flow estimators against the exact flow, and flow depth: flow_bench.md/csv.
     FlowBench(flow_bench::FlowBenchArgs),
     /// The actuation-noise robustness sweep: noise.md/csv/png.
@@ -59,6 +64,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Run(a) => run::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Reproduce(a) => reproduce::run(&a),
+        Command::Report(a) => report::run(&a),
         Command::FlowBench(a) => flow_bench::run(&a),
         Command::Tune(a) => tune::run(&a),
         Command::NoiseSweep(a) => noise_sweep::run(&a),
@@ -67,6 +73,31 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 println!("{:<16} {}", e.name, e.summary);
             }
             Ok(())
+        }
+    }
+}
+
+/// The `mpcvs` command line on `args` (the program name first): parses, runs,
+/// prints errors as `mpcvs: error: ...`, and gives the process's exit code
+/// (0 success, 1 a failed command, 2 a command line clap refused).
+pub fn main<I, T>(args: I) -> u8
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => {
+            // Help and version go to stdout with success, misuse to stderr.
+            let _ = e.print();
+            return if e.use_stderr() { 2 } else { 0 };
+        }
+    };
+    match run(cli) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("mpcvs: error: {e}");
+            1
         }
     }
 }

@@ -9,7 +9,7 @@ use clap::Args;
 use crate::commands::reproduce::{ReproduceArgs, resolve_config, run_all};
 use crate::error::CliError;
 use crate::plot::{Chart, PALETTE, Series, render};
-use crate::runner::{read_summary, write_atomic};
+use crate::runner::{Job, read_summary, write_atomic};
 
 #[derive(Args)]
 pub struct NoiseSweepArgs {
@@ -84,11 +84,7 @@ pub fn run(args: &NoiseSweepArgs) -> Result<(), CliError> {
             run_all(&c, &r.out, r.jobs, None, !r.no_progress)?;
             for label in c.agents.keys() {
                 for scene in &c.scenes {
-                    let stem = std::path::Path::new(scene)
-                        .file_stem()
-                        .map(|s| s.to_string_lossy().to_string())
-                        .unwrap_or_else(|| scene.clone());
-                    if let Some(s) = read_summary(&r.out.join("runs").join(label).join(stem)) {
+                    if let Some(s) = read_summary(&Job::new(&r.out, label, scene).dir) {
                         per_agent.entry(label.clone()).or_default().push(s);
                     }
                 }

@@ -2,20 +2,16 @@
 //! parallel, then the paper's table and figures.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use clap::Args;
-use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use mpcvs_agents::build_agent;
-use mpcvs_env::{Env, Intrinsics};
+use mpcvs_env::Intrinsics;
 use mpcvs_scenes::builtin::{self, Split};
-use rayon::prelude::*;
 
 use crate::config::{AgentRun, ExperimentConfig};
 use crate::error::CliError;
 use crate::report;
-use crate::resolve::resolve;
-use crate::runner::{read_summary, run_episode, write_atomic, write_episode};
+use crate::runner::{Controller, Job, RunSettings, run_jobs, write_atomic};
 
 /// `--quick`: images this small...
 const QUICK_SIZE_PX: (u32, u32) = (128, 96);
@@ -133,22 +129,6 @@ pub fn agent_table(c: &ExperimentConfig, run: &AgentRun) -> Result<toml::Table, 
     }
 }
 
-/// One episode to run.
-#[derive(Clone)]
-struct Job {
-    label: String,
-    run: AgentRun,
-    scene: String,
-    dir: PathBuf,
-}
-
-fn scene_dir_name(scene: &str) -> String {
-    Path::new(scene)
-        .file_stem()
-        .map(|s| s.to_string_lossy().to_string())
-        .unwrap_or_else(|| scene.to_string())
-}
-
 /// Run every missing episode of `c` under `out`; returns how many ran.
 pub fn run_all(
     c: &ExperimentConfig,
@@ -179,72 +159,36 @@ pub fn run_all(
         )));
     }
     write_atomic(&config_path, text.as_bytes())?;
-    let all: Vec<Job> = c
+    let mut todo: Vec<Job> = c
         .agents
-        .iter()
-        .flat_map(|(label, run)| {
-            c.scenes.iter().map(move |scene| Job {
-                label: label.clone(),
-                run: run.clone(),
-                scene: scene.clone(),
-                dir: out.join("runs").join(label).join(scene_dir_name(scene)),
-            })
+        .keys()
+        .flat_map(|label| {
+            c.scenes
+                .iter()
+                .map(move |scene| Job::new(out, label, scene))
         })
-        .collect();
-    let mut todo: Vec<Job> = all
-        .into_iter()
-        .filter(|j| read_summary(&j.dir).is_none())
+        .filter(|j| !j.finished())
         .collect();
     if let Some(n) = stop_after {
         todo.truncate(n);
     }
-    let multi = MultiProgress::new();
-    if !progress {
-        multi.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
-    let overall = multi.add(ProgressBar::new(todo.len() as u64));
-    overall.set_style(
-        ProgressStyle::with_template("episodes {bar:30} {pos}/{len} [{elapsed_precise}] eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let multi = Arc::new(multi);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.max(1))
-        .build()
-        .map_err(|e| CliError::Usage(format!("cannot start {jobs} workers: {e}")))?;
-    let results: Vec<Result<(), CliError>> = pool.install(|| {
-        todo.par_iter()
-            .map(|job| {
-                let bar = multi.add(ProgressBar::new(c.env.max_steps as u64));
-                bar.set_style(
-                    ProgressStyle::with_template("{msg:40} {bar:20} {pos} steps")
-                        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-                );
-                bar.set_message(format!("{} / {}", job.label, job.scene));
-                let r = run_job(c, job, &bar);
-                bar.finish_and_clear();
-                overall.inc(1);
-                r
-            })
-            .collect()
-    });
-    overall.finish();
-    for r in results {
-        r?;
-    }
-    Ok(todo.len())
-}
-
-fn run_job(c: &ExperimentConfig, job: &Job, bar: &ProgressBar) -> Result<(), CliError> {
-    let r = resolve(&job.scene, &c.env.intrinsics)?;
-    let table = agent_table(c, &job.run)?;
-    let mut agent = build_agent(&job.run.agent, &table)
-        .map_err(|e| CliError::Usage(format!("agent `{}`: {e}", job.label)))?;
-    let mut env = Env::new(&r.scene, r.poses, c.env.clone())?;
-    let mut result = run_episode(agent.as_mut(), &mut env, &r.label, c.seed);
-    bar.set_position(result.steps.len() as u64);
-    result.summary.agent.clone_from(&job.label);
-    write_episode(&job.dir, &result)
+    let settings = RunSettings {
+        env: c.env.clone(),
+        seed: c.seed,
+        flow: c.flow.clone(),
+        depth: c.depth.clone(),
+        progress,
+    };
+    let make = |job: &Job| -> Result<Box<dyn Controller + Send>, CliError> {
+        let run = c
+            .agents
+            .get(&job.label)
+            .ok_or_else(|| CliError::Usage(format!("no agent labelled `{}`", job.label)))?;
+        let agent = build_agent(&run.agent, &agent_table(c, run)?)
+            .map_err(|e| CliError::Usage(format!("agent `{}`: {e}", job.label)))?;
+        Ok(Box::new(agent))
+    };
+    run_jobs(&todo, &settings, jobs, &make)
 }
 
 pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
@@ -255,7 +199,7 @@ pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
         println!("stopped after {ran} episodes (as asked)");
         return Ok(());
     }
-    report::write_reports(&c, &args.out)?;
+    report::write_reports(&args.out)?;
     println!(
         "ran {ran} episodes in {:.1} s; wrote {}",
         t0.elapsed().as_secs_f64(),

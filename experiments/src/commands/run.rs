@@ -111,7 +111,19 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         ..EnvConfig::default()
     };
     let mut env = Env::new(&r.scene, r.poses, config)?;
-    let result = run_episode(agent.as_mut(), &mut env, &r.label, args.seed);
+    let mut result = run_episode(&mut agent, &mut env, &r.label, args.seed)?;
+    result.summary.scene_source.clone_from(&args.scene);
+    let perception = agent.config();
+    let perception = perception.get("perception").and_then(|p| p.as_table());
+    let flow = perception
+        .and_then(|p| p.get("flow"))
+        .and_then(|f| f.as_str());
+    let depth = perception
+        .and_then(|p| p.get("depth"))
+        .and_then(|d| d.get("kind"))
+        .and_then(|k| k.as_str());
+    result.summary.flow = flow.unwrap_or_default().to_string();
+    result.summary.depth = depth.unwrap_or_default().to_string();
     write_episode(&args.out, &result)?;
     let s = &result.summary;
     println!(

@@ -219,7 +219,7 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
                     ..EnvConfig::default()
                 };
                 let mut env = Env::new(&e.scene, e.episode.poses, config)?;
-                let r = run_episode(agent.as_mut(), &mut env, s, 0);
+                let r = run_episode(&mut agent, &mut env, s, 0)?;
                 eprintln!(
                     "{a} {label} {s}: {} in {}",
                     r.summary.reason, r.summary.iterations

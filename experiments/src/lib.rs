@@ -1,0 +1,20 @@
+//! The experiment runner of mpcvs: resolving scenes and episodes, running a
+//! controller through an episode, the benchmark suite, tables and figures.
+//!
+//! The `mpcvs` binary is [`commands::main`]; the Python package drives the
+//! same [`runner`] and [`report`] for controllers written in Python.
+//!
+//! Every file is written atomically (a temporary name, then a rename), and an
+//! episode's directory holds a finished episode exactly when it holds a
+//! `summary.json`, which is written last: interrupted runs resume.
+
+pub mod commands;
+pub mod config;
+pub mod error;
+mod font;
+mod plot;
+pub mod report;
+pub mod resolve;
+pub mod runner;
+
+pub use error::CliError;
