@@ -115,6 +115,35 @@ fn reward_is_the_decrease_of_the_photometric_error() {
 }
 
 #[test]
+fn invalid_depth_and_flow_are_zero() {
+    let mut env = make_env(small_config());
+    let (mut obs, _) = env.reset(0);
+    for _ in 0..3 {
+        let p = &obs.privileged;
+        let flow = p.flow_to_goal.as_ref().unwrap();
+        assert!(
+            flow.valid.iter().any(|&v| !v),
+            "some pixels leave the goal's view"
+        );
+        for (f, &ok) in flow.flow_px.iter().zip(&flow.valid) {
+            assert!(ok || *f == [0.0, 0.0]);
+        }
+        for (d, &ok) in p.depth.depth_m.iter().zip(&p.depth.valid) {
+            assert!(if ok { *d > 0.0 } else { *d == 0.0 });
+        }
+        obs = env
+            .step(&Twist::from_array([0.0, 0.0, 0.0, 0.0, 1.0, 0.0]))
+            .unwrap()
+            .observation;
+    }
+    // Looking away from the room, from outside it: nothing to see.
+    let away = nalgebra::Isometry3::translation(100.0, 100.0, 100.0);
+    let frame = env.renderer().render(&away, &env.config().intrinsics);
+    assert!(frame.depth.valid.iter().all(|&v| !v));
+    assert!(frame.depth.depth_m.iter().all(|&d| d == 0.0));
+}
+
+#[test]
 fn step_before_reset_is_an_error() {
     let mut env = make_env(small_config());
     let e = env.step(&Twist::ZERO).unwrap_err();

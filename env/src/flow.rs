@@ -51,7 +51,8 @@ fn check_depth(name: &str, d: &DepthImage, k: &Intrinsics) -> Result<(), EnvErro
 }
 
 /// Exact forward flow `F(a, b)` from view a's depth and the two poses, with an
-/// occlusion test against view b's depth (see the module docs).
+/// occlusion test against view b's depth (see the module docs). The flow is
+/// exactly `[0, 0]` wherever `valid` is false.
 ///
 /// Errors when the depth images do not both match the intrinsics' size, or the
 /// intrinsics are degenerate.

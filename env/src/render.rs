@@ -307,7 +307,8 @@ impl Renderer {
         self.triangles.len()
     }
 
-    /// Render RGB and depth from `world_from_camera`.
+    /// Render RGB and depth from `world_from_camera`. The depth is exactly 0
+    /// wherever `valid` is false (callers may hand the buffer on as is).
     pub fn render(&self, world_from_camera: &Isometry3<f64>, k: &Intrinsics) -> Frame {
         let (rgb, depth) = self.render_impl(world_from_camera, k, true, true);
         Frame { rgb, depth }

@@ -142,7 +142,10 @@ fn quick_reproduce_writes_everything_and_resumes() {
     std::fs::remove_file(dir.join("table.md")).unwrap();
     let out = mpcvs(&["report", "--out", d]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("table.md"));
-    assert_eq!(std::fs::read_to_string(dir.join("table.md")).unwrap(), table);
+    assert_eq!(
+        std::fs::read_to_string(dir.join("table.md")).unwrap(),
+        table
+    );
     // Another configuration into the same directory is refused.
     let out = Command::new(env!("CARGO_BIN_EXE_mpcvs"))
         .args([
