@@ -216,7 +216,7 @@ impl PyAgent {
         info: &Bound<'py, PyDict>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         check_inputs(&self.name, &self.needs, obs, info)?;
-        let observation = observation_from_dicts(obs, info, &self.needs)?;
+        let observation = guard(|| observation_from_dicts(obs, info, &self.needs))??;
         let pool = pool()?;
         let twist = py
             .detach(|| {

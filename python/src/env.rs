@@ -227,7 +227,7 @@ impl PyEnv {
                 })
             })
         })??;
-        self.to_python(py, outcome)
+        guard(|| self.to_python(py, outcome))?
     }
 
     /// One control period with the body twist `action` (float64, shape (6,)):

@@ -1,15 +1,14 @@
 //! `mpcvs._core`: the Rust side of the mpcvs Python package.
 //!
-//! Thin wrappers over the Rust crates: [`env::PyEnv`] over `mpcvs_env::Env`,
-//! [`agent::PyAgent`] over the agents' registry, [`bench::benchmark`] and
-//! [`bench::report`] over the experiment runner, [`cli`] over the `mpcvs`
-//! command line. The Python package (`python/mpcvs/`) adds the Gymnasium
+//! Thin wrappers over the Rust crates: `Env` over `mpcvs_env::Env`, `Agent`
+//! over the agents' registry, `benchmark` and `report` over the experiment
+//! runner, `cli` over the `mpcvs` command line. The Python package (`python/mpcvs/`) adds the Gymnasium
 //! environment, its spaces and its input checks.
 //!
 //! Guarantees: every call releases the GIL while Rust renders, steps or
 //! thinks; no panic crosses into Python (it becomes a `RuntimeError`); the
 //! same seed and actions give the same observations, bit for bit, whatever
-//! the thread count (see [`pool`]).
+//! the thread count (the `pool` module says how forked processes stay safe).
 
 mod agent;
 mod bench;
@@ -67,6 +66,13 @@ fn cli(py: Python<'_>, argv: Vec<String>) -> PyResult<u8> {
     py.detach(|| guard(|| mpcvs_experiments::commands::main(argv)))
 }
 
+/// Panic with `message` inside the same guard every call uses: the tests'
+/// proof that a Rust panic reaches Python as a `RuntimeError`.
+#[pyfunction]
+fn _panic(py: Python<'_>, message: String) -> PyResult<()> {
+    py.detach(|| guard(|| -> () { panic!("{message}") }))
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -78,5 +84,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bench::benchmark, m)?)?;
     m.add_function(wrap_pyfunction!(bench::report, m)?)?;
     m.add_function(wrap_pyfunction!(cli, m)?)?;
+    m.add_function(wrap_pyfunction!(_panic, m)?)?;
     Ok(())
 }

@@ -189,3 +189,10 @@ def test_agent_inputs_of_the_wrong_kind():
         agent.act([obs], info)
     # The valid call still works after the refusals.
     assert agent.act(obs, info).shape == (6,)
+
+
+def test_a_rust_panic_arrives_as_runtime_error():
+    with pytest.raises(RuntimeError, match="internal error in mpcvs.*boom"):
+        mpcvs._core._panic("boom")
+    # The module still works afterwards.
+    assert "dfvs" in mpcvs.agents()

@@ -1,4 +1,4 @@
-//! Subcommands. Adding one is a file here and one line in [`Command`].
+//! Subcommands. Adding one is a file here and one line in `Command`.
 
 mod flow_bench;
 mod noise_sweep;
