@@ -52,6 +52,11 @@ pub struct EnvConfig {
     pub convergence_threshold: f64,
     /// Compute the privileged exact flow to the goal at every step.
     pub privileged_flow: bool,
+    /// A collision ends the episode (terminated, reason `collision`).
+    /// Default true; with false the camera, which cannot enter the geometry,
+    /// slides along it and the episode goes on (as in the original code,
+    /// whose kinematic camera never stopped).
+    pub terminate_on_collision: bool,
     pub dynamics: DynamicsConfig,
 }
 
@@ -66,6 +71,7 @@ impl Default for EnvConfig {
             noise_sigma: 0.0,
             convergence_threshold: DEFAULT_CONVERGENCE_THRESHOLD,
             privileged_flow: true,
+            terminate_on_collision: true,
             dynamics: DynamicsConfig::default(),
         }
     }
@@ -326,7 +332,7 @@ impl Env {
         let (t_error_m, r_error_deg) = pose_error(&pose, &self.poses.world_from_goal);
         let reason = if photometric < self.config.convergence_threshold {
             Some(StopReason::Converged)
-        } else if outcome.collided {
+        } else if outcome.collided && self.config.terminate_on_collision {
             Some(StopReason::Collision)
         } else if self.step >= self.config.max_steps {
             Some(StopReason::StepLimit)

@@ -10,15 +10,45 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::CliError;
 
-/// One agent column of the table: a registered agent with a configuration.
+/// Whose settings a row of the table runs with.
+pub const ORIGIN_PAPER: &str = "paper";
+/// This toolkit's settings (tuned on training scenes, `docs/tuning.md`).
+pub const ORIGIN_MPCVS: &str = "mpcvs";
+
+/// One agent row of the table: a registered agent with a configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AgentRun {
     /// The registered agent name (see `mpcvs agents`).
     pub agent: String,
+    /// Whose settings these are: `paper` (the paper's, or the original
+    /// code's where the paper is silent) or `mpcvs` (this toolkit's);
+    /// shown in the table's `settings` column. Default `mpcvs`.
+    #[serde(default = "default_origin")]
+    pub origin: String,
     /// Configuration keys; missing keys take the agent's defaults.
     #[serde(default)]
     pub config: toml::Table,
+}
+
+fn default_origin() -> String {
+    ORIGIN_MPCVS.to_string()
+}
+
+/// The paper's rows, with the source of every value (`presets/paper.toml`).
+pub const PAPER_PRESET: &str = include_str!("../presets/paper.toml");
+
+/// The rows of [`PAPER_PRESET`].
+pub fn paper_agents() -> BTreeMap<String, AgentRun> {
+    #[derive(Deserialize)]
+    struct Preset {
+        agents: BTreeMap<String, AgentRun>,
+    }
+    // The file is part of the build and parsed by a test; an error here
+    // would be a broken build, so an empty table is never shipped silently.
+    toml::from_str::<Preset>(PAPER_PRESET)
+        .map(|p| p.agents)
+        .unwrap_or_default()
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -38,18 +68,19 @@ pub struct ExperimentConfig {
     pub env: EnvConfig,
 }
 
-/// The tuned defaults live here (see README for the tuning procedure).
+/// The default rows: mpcvs's tuned settings (the agents' own defaults, see
+/// `docs/tuning.md`) and the paper's ([`PAPER_PRESET`]).
 fn default_agents() -> BTreeMap<String, AgentRun> {
     let run = |agent: &str, config: &str| AgentRun {
         agent: agent.into(),
+        origin: default_origin(),
         config: config.parse::<toml::Table>().unwrap_or_default(),
     };
-    let mut m = BTreeMap::new();
+    let mut m = paper_agents();
     m.insert("mpc-lstm".into(), run("mpc-lstm", ""));
     m.insert("mpc-mlp".into(), run("mpc-mlp", ""));
     m.insert("cem-mpc".into(), run("cem-mpc", ""));
     m.insert("dfvs".into(), run("dfvs", "lambda_per_s = 30.0"));
-    m.insert("dfvs-paper".into(), run("dfvs", "lambda_per_s = 1.0"));
     m.insert("photovs".into(), run("photovs", ""));
     // Loads the committed weights; never retrained by the benchmark.
     m.insert("pose-regression".into(), run("pose-regression", ""));
@@ -107,4 +138,31 @@ pub fn with_perception_defaults(table: &toml::Table, flow: &str, depth: &str) ->
         }
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_preset_parses_and_every_row_builds() {
+        let paper = paper_agents();
+        let labels: Vec<&str> = paper.keys().map(String::as_str).collect();
+        assert_eq!(
+            labels,
+            [
+                "cem-mpc-paper",
+                "dfvs-paper",
+                "mpc-lstm-paper",
+                "mpc-mlp-paper"
+            ]
+        );
+        for (label, run) in &paper {
+            assert_eq!(run.origin, ORIGIN_PAPER, "{label}");
+            mpcvs_agents::build_agent(&run.agent, &run.config)
+                .unwrap_or_else(|e| panic!("{label}: {e}"));
+        }
+        let all = ExperimentConfig::default().agents;
+        assert!(all["mpc-lstm"].origin == ORIGIN_MPCVS && all.len() == 10);
+    }
 }

@@ -12,6 +12,7 @@ pub mod commands;
 pub mod config;
 pub mod error;
 mod font;
+pub mod paper;
 mod plot;
 pub mod report;
 pub mod resolve;

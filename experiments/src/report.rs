@@ -9,6 +9,7 @@ use mpcvs_env::{Intrinsics, Renderer, RgbImage, exact_flow};
 use mpcvs_scenes::builtin;
 
 use crate::error::CliError;
+use crate::paper;
 use crate::plot::{Chart, PALETTE, Series, render};
 use crate::resolve::resolve;
 use crate::runner::{StepRecord, Summary, read_summary, write_atomic};
@@ -134,6 +135,8 @@ fn fmt(v: Option<f64>, digits: usize) -> String {
 #[derive(serde::Serialize)]
 struct TableRow {
     approach: String,
+    /// Whose settings: `paper`, `mpcvs`, `python`.
+    settings: String,
     converged: usize,
     episodes: usize,
     t_error_m: Option<f64>,
@@ -205,6 +208,7 @@ fn write_table(out: &Path, runs: &BTreeMap<String, AgentRuns>) -> Result<(), Cli
         let conv: Vec<&Summary> = r.summaries.iter().filter(|s| s.converged).collect();
         rows.push(TableRow {
             approach: label.clone(),
+            settings: common(r.summaries.iter().map(|s| s.origin.clone())),
             converged: conv.len(),
             episodes: r.summaries.len(),
             t_error_m: mean(conv.iter().map(|s| s.t_error_m)),
@@ -234,22 +238,23 @@ fn write_table(out: &Path, runs: &BTreeMap<String, AgentRuns>) -> Result<(), Cli
     if [&flow, &depth, &noise, &size].iter().any(|v| *v == "mixed") {
         md.push_str("The approaches ran with different settings: `table.csv` lists each one's flow, depth, noise and image size.\n\n");
     }
-    md.push_str("Errors, trajectory length and iterations are means over the converged episodes only; times are means over all episodes.\n\n");
-    md.push_str("| approach | converged | T. error (m) | R. error (deg) | traj. length (m) | iterations | controller ms/iter | total ms/iter |\n");
-    md.push_str("| --- | --- | --- | --- | --- | --- | --- | --- |\n");
+    md.push_str("Errors, trajectory length and iterations are means over the converged episodes only; times are means over all episodes. `settings`: `paper` rows run with the paper's settings (or the original code's where the paper is silent; `presets/paper.toml` gives the source of each), `mpcvs` rows with this toolkit's, tuned on training scenes (`docs/tuning.md`).\n\n");
+    md.push_str("| approach | settings | converged | T. error (m) | R. error (deg) | traj. length (m) | iterations | controller ms/iter | total ms/iter |\n");
+    md.push_str("| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n");
     md.push_str(&format!(
-        "| initial pose error | - | {} | {} | - | - | - | - |\n",
+        "| initial pose error | - | - | {} | {} | - | - | - | - |\n",
         fmt(init_t, 4),
         fmt(init_r, 4)
     ));
     md.push_str(&format!(
-        "| lower bound (actuator limits) | - | - | - | - | {} | - | - |\n",
+        "| lower bound (actuator limits) | - | - | - | - | - | {} | - | - |\n",
         fmt(bound, 1)
     ));
     for r in &rows {
         md.push_str(&format!(
-            "| {} | {}/{} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {}/{} | {} | {} | {} | {} | {} | {} |\n",
             r.approach,
+            r.settings,
             r.converged,
             r.episodes,
             fmt(r.t_error_m, 4),
@@ -259,6 +264,23 @@ fn write_table(out: &Path, runs: &BTreeMap<String, AgentRuns>) -> Result<(), Cli
             fmt(r.ms_per_iter_controller, 2),
             fmt(r.ms_per_iter_total, 2)
         ));
+    }
+    let measured = |label: &str| {
+        let r = rows.iter().find(|r| r.approach == label)?;
+        let by_scene = runs.get(label)?.summaries.iter().filter(|s| s.converged);
+        Some(paper::Measured {
+            converged: r.converged,
+            episodes: r.episodes,
+            t_error_m: r.t_error_m,
+            r_error_deg: r.r_error_deg,
+            traj_length_m: r.traj_length_m,
+            iterations: r.iterations,
+            iterations_by_scene: by_scene.map(|s| (s.scene.clone(), s.iterations)).collect(),
+        })
+    };
+    let comparison = paper::comparison(&measured);
+    if let Some(c) = &comparison {
+        md.push_str(&paper::markdown(c, &measured));
     }
     // Per-scene iterations, with the per-episode references.
     md.push_str("\n## Iterations per scene (`-` = did not converge: reason in runs/)\n\n| scene | init (m, deg) | lower bound |");
@@ -300,7 +322,24 @@ fn write_table(out: &Path, runs: &BTreeMap<String, AgentRuns>) -> Result<(), Cli
     let bytes = w
         .into_inner()
         .map_err(|e| CliError::Usage(format!("cannot encode the table: {e}")))?;
-    write_atomic(&out.join("table.csv"), &bytes)
+    write_atomic(&out.join("table.csv"), &bytes)?;
+    let path = out.join("paper_vs_mpcvs.csv");
+    match comparison {
+        Some(rows) => {
+            let mut w = csv::Writer::from_writer(Vec::new());
+            for r in &rows {
+                w.serialize(r)
+                    .map_err(|e| CliError::Usage(format!("cannot encode the comparison: {e}")))?;
+            }
+            let bytes = w
+                .into_inner()
+                .map_err(|e| CliError::Usage(format!("cannot encode the comparison: {e}")))?;
+            write_atomic(&path, &bytes)
+        }
+        // A stale comparison from another report would mislead.
+        None if path.exists() => std::fs::remove_file(&path).map_err(|e| CliError::io(&path, e)),
+        None => Ok(()),
+    }
 }
 
 fn save(out: &Path, name: &str, img: &RgbImage) -> Result<(), CliError> {

@@ -79,6 +79,10 @@ pub struct Summary {
     /// The camera of the episode.
     #[serde(default)]
     pub intrinsics: Option<Intrinsics>,
+    /// Whose settings the controller ran with: `paper`, `mpcvs`, or
+    /// `python` for a Python policy (the table's `settings` column).
+    #[serde(default)]
+    pub origin: String,
 }
 
 pub struct EpisodeResult {
@@ -246,6 +250,7 @@ pub fn run_episode<C: Controller + ?Sized>(
             depth: String::new(),
             noise_sigma: env.config().noise_sigma,
             intrinsics: Some(env.config().intrinsics),
+            origin: String::new(),
         },
         steps,
         final_rgb: obs.rgb,
@@ -307,6 +312,8 @@ pub struct Job {
     /// A built-in scene name or an episode file.
     pub scene: String,
     pub dir: PathBuf,
+    /// Whose settings the controller runs with (see [`Summary::origin`]).
+    pub origin: String,
 }
 
 /// The directory name of a scene: a built-in name, or an episode file's stem.
@@ -324,7 +331,14 @@ impl Job {
             label: label.to_string(),
             scene: scene.to_string(),
             dir: out.join("runs").join(label).join(scene_dir_name(scene)),
+            origin: String::new(),
         }
+    }
+
+    /// The same job, recording whose settings it runs with.
+    pub fn with_origin(mut self, origin: &str) -> Self {
+        self.origin = origin.to_string();
+        self
     }
 
     /// True if the episode finished in an earlier run.
@@ -429,6 +443,7 @@ fn run_job(job: &Job, settings: &RunSettings, make: &MakeController<'_>) -> Resu
     s.scene_source.clone_from(&job.scene);
     s.flow.clone_from(&settings.flow);
     s.depth.clone_from(&settings.depth);
+    s.origin.clone_from(&job.origin);
     write_episode(&job.dir, &result)
 }
 
@@ -469,7 +484,10 @@ pub fn approach_jobs(
     let path = dir.join("settings.json");
     let text = serde_json::to_string_pretty(record)
         .map_err(|e| CliError::Usage(format!("cannot encode the settings: {e}")))?;
-    let jobs: Vec<Job> = scenes.iter().map(|s| Job::new(out, label, s)).collect();
+    let jobs: Vec<Job> = scenes
+        .iter()
+        .map(|s| Job::new(out, label, s).with_origin("python"))
+        .collect();
     if resume {
         if let Ok(old) = std::fs::read_to_string(&path)
             && old != text

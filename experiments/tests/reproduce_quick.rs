@@ -227,3 +227,65 @@ fn quick_noise_sweep_writes_its_table_and_plot() {
     assert!(png.width > 100);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn paper_preset_runs_the_paper_rows_and_compares_them_with_table_1() {
+    let dir = temp_dir("paper");
+    let d = dir.to_str().unwrap();
+    mpcvs(&[
+        "reproduce",
+        "--quick",
+        "--preset",
+        "paper",
+        "--out",
+        d,
+        "--no-progress",
+    ]);
+    let mut labels: Vec<String> = std::fs::read_dir(dir.join("runs"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    labels.sort();
+    assert_eq!(
+        labels,
+        [
+            "cem-mpc-paper",
+            "dfvs-paper",
+            "mpc-lstm-paper",
+            "mpc-mlp-paper"
+        ]
+    );
+    let table = std::fs::read_to_string(dir.join("table.md")).unwrap();
+    assert!(table.contains("| mpc-lstm-paper | paper |"), "{table}");
+    assert!(table.contains("## Paper vs mpcvs"));
+    assert!(table.contains("| LSTM + MPC | paper (Table 1) | paper | - | 0.0296 |"));
+    assert!(table.contains("- the paper: 557.4 / 1009.2 = 0.55"));
+    let csv = std::fs::read_to_string(dir.join("paper_vs_mpcvs.csv")).unwrap();
+    assert!(csv.lines().count() > 4);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn quick_fidelity_runs_both_sides_of_an_item() {
+    let dir = temp_dir("fidelity");
+    let out = mpcvs(&[
+        "fidelity",
+        "--quick",
+        "--items",
+        "executed velocity,scenes",
+        "--no-progress",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("2 deviations, 2 runs"));
+    let md = std::fs::read_to_string(dir.join("fidelity.md")).unwrap();
+    assert!(md.contains("| MPC executed velocity | mpc-lstm | "), "{md}");
+    assert!(md.contains("| Scenes | - |"), "{md}");
+    assert!(md.contains("### MPC executed velocity"));
+    let rows = csv::Reader::from_path(dir.join("fidelity.csv"))
+        .unwrap()
+        .records()
+        .count();
+    assert_eq!(rows, 2);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,5 +1,6 @@
 //! Subcommands. Adding one is a file here and one line in `Command`.
 
+mod fidelity;
 mod flow_bench;
 mod noise_sweep;
 mod render;
@@ -43,6 +44,8 @@ enum Command {
     Reproduce(reproduce::ReproduceArgs),
     /// Rebuild table.md/csv and the figures from every finished episode under DIR/runs.
     Report(report::ReportArgs),
+    /// Every deviation from the paper, each measured by an ablation: fidelity.md/csv.
+    Fidelity(fidelity::FidelityArgs),
     /// Flow estimators against the exact flow, and flow depth: flow_bench.md/csv.
     FlowBench(flow_bench::FlowBenchArgs),
     /// The actuation-noise robustness sweep: noise.md/csv/png.
@@ -65,6 +68,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Train(a) => train::run(&a),
         Command::Reproduce(a) => reproduce::run(&a),
         Command::Report(a) => report::run(&a),
+        Command::Fidelity(a) => fidelity::run(&a),
         Command::FlowBench(a) => flow_bench::run(&a),
         Command::Tune(a) => tune::run(&a),
         Command::NoiseSweep(a) => noise_sweep::run(&a),

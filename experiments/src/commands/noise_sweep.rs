@@ -73,6 +73,7 @@ pub fn run(args: &NoiseSweepArgs) -> Result<(), CliError> {
                 flow: args.flow.clone(),
                 depth: None,
                 agents: args.agents.clone(),
+                preset: None,
                 scenes: args.scenes.clone(),
                 jobs: args.jobs,
                 noise: Some(sigma),

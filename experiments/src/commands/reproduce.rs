@@ -39,6 +39,10 @@ pub struct ReproduceArgs {
     /// Comma-separated agent labels (a subset of the configuration's).
     #[arg(long, value_delimiter = ',')]
     pub agents: Option<Vec<String>>,
+    /// Only the rows with the paper's settings (`paper`: the paper's table),
+    /// only mpcvs's (`mpcvs`), or all of them (`all`, the default).
+    #[arg(long, value_parser = ["all", "paper", "mpcvs"])]
+    pub preset: Option<String>,
     /// Comma-separated scene names or episode files.
     #[arg(long, value_delimiter = ',')]
     pub scenes: Option<Vec<String>>,
@@ -90,6 +94,9 @@ pub fn resolve_config(args: &ReproduceArgs) -> Result<ExperimentConfig, CliError
     if c.scenes.is_empty() {
         c.scenes = test_scenes();
     }
+    if let Some(preset) = args.preset.as_deref().filter(|p| *p != "all") {
+        c.agents.retain(|_, run| run.origin == preset);
+    }
     if let Some(list) = &args.agents {
         for a in list {
             if !c.agents.contains_key(a) {
@@ -100,6 +107,11 @@ pub fn resolve_config(args: &ReproduceArgs) -> Result<ExperimentConfig, CliError
             }
         }
         c.agents.retain(|k, _| list.contains(k));
+    }
+    if c.agents.is_empty() {
+        return Err(CliError::Usage(
+            "no agent left to run (check --preset and --agents)".into(),
+        ));
     }
     c.env.validate()?;
     // Fail before running anything if an agent cannot be built.
