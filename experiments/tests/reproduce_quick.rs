@@ -256,7 +256,12 @@ fn paper_preset_runs_the_paper_rows_and_compares_them_with_table_1() {
         ]
     );
     let table = std::fs::read_to_string(dir.join("table.md")).unwrap();
-    assert!(table.contains("| mpc-lstm-paper | paper |"), "{table}");
+    assert!(
+        table
+            .lines()
+            .any(|l| l.starts_with("| mpc-lstm-paper | paper | ")),
+        "the main table says whose settings: {table}"
+    );
     assert!(table.contains("## Paper vs mpcvs"));
     assert!(table.contains("| LSTM + MPC | paper (Table 1) | paper | - | 0.0296 |"));
     assert!(table.contains("- the paper: 557.4 / 1009.2 = 0.55"));

@@ -173,11 +173,11 @@ pub fn run_all(
     write_atomic(&config_path, text.as_bytes())?;
     let mut todo: Vec<Job> = c
         .agents
-        .keys()
-        .flat_map(|label| {
+        .iter()
+        .flat_map(|(label, run)| {
             c.scenes
                 .iter()
-                .map(move |scene| Job::new(out, label, scene))
+                .map(move |scene| Job::new(out, label, scene).with_origin(&run.origin))
         })
         .filter(|j| !j.finished())
         .collect();
