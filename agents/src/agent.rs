@@ -84,14 +84,32 @@ pub fn build_agent(name: &str, config: &toml::Table) -> Result<Box<dyn Agent>, A
     (entry.build)(config)
 }
 
-/// Deserialize an agent's config from a TOML table, naming the agent and
-/// the offending key (with its table, e.g. `perception.flow`) on error.
-pub fn parse_config<C: serde::de::DeserializeOwned>(
-    agent: &str,
-    table: &toml::Table,
-) -> Result<C, AgentError> {
+/// `patch` written over `base`, key by key, into nested tables.
+pub fn merge_tables(base: &mut toml::Table, patch: &toml::Table) {
+    for (k, v) in patch {
+        match (base.get_mut(k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(p)) => merge_tables(b, p),
+            _ => {
+                base.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+/// Deserialize an agent's config from a TOML table written over the agent's
+/// defaults, naming the agent and the offending key (with its table, e.g.
+/// `perception.flow`) on error. Over the defaults, so that a nested table
+/// given in part keeps the agent's other values: `[mpc] horizon = 7` leaves
+/// MPC-LSTM's learning rate at its own default, not at the one `MpcConfig`
+/// has on its own.
+pub fn parse_config<C>(agent: &str, table: &toml::Table) -> Result<C, AgentError>
+where
+    C: serde::de::DeserializeOwned + serde::Serialize + Default,
+{
+    let mut full = config_table(&C::default());
+    merge_tables(&mut full, table);
     // Through text, so that an error carries the position of its key.
-    let text = toml::to_string(table).map_err(|e| AgentError::Config {
+    let text = toml::to_string(&full).map_err(|e| AgentError::Config {
         field: agent.to_string(),
         message: e.to_string(),
     })?;
@@ -170,5 +188,22 @@ mod tests {
         assert!(e.starts_with("dfvs.perception.depth.kind:"), "{e}");
         let e = bad("lambda_per_sec = 3.0");
         assert!(e.contains("lambda_per_sec"), "{e}");
+    }
+
+    #[test]
+    fn a_nested_table_given_in_part_keeps_the_agents_other_defaults() {
+        let t: toml::Table = "[mpc]\nhorizon = 7".parse().unwrap();
+        let agent = build_agent("mpc-lstm", &t).unwrap();
+        let config = agent.config();
+        assert_eq!(config["mpc"]["horizon"].as_integer(), Some(7));
+        let lr = config["mpc"]["adam"]["learning_rate"].as_float();
+        let default_lr = build_agent("mpc-lstm", &toml::Table::new())
+            .unwrap()
+            .config()["mpc"]["adam"]["learning_rate"]
+            .as_float();
+        assert_eq!(
+            lr, default_lr,
+            "the agent's own learning rate, not MpcConfig's"
+        );
     }
 }

@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use clap::Args;
+use mpcvs_agents::agent::merge_tables as merge;
 use mpcvs_agents::build_agent;
 use mpcvs_env::{EnvConfig, Intrinsics};
 use serde::{Deserialize, Serialize};
@@ -145,17 +146,6 @@ struct Row {
     episodes: Option<usize>,
     paired_delta_iterations: Option<f64>,
     paired_scenes: Option<usize>,
-}
-
-fn merge(base: &mut toml::Table, patch: &toml::Table) {
-    for (k, v) in patch {
-        match (base.get_mut(k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(p)) => merge(b, p),
-            _ => {
-                base.insert(k.clone(), v.clone());
-            }
-        }
-    }
 }
 
 /// FNV-1a, 64 bits: a stable name for a configuration's directory.
