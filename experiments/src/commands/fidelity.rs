@@ -13,7 +13,7 @@ use mpcvs_agents::build_agent;
 use mpcvs_env::{EnvConfig, Intrinsics};
 use serde::{Deserialize, Serialize};
 
-use crate::commands::reproduce::{agent_table, run_all, test_scenes};
+use crate::commands::reproduce::{agent_table, resolved, run_all, test_scenes};
 use crate::config::{AgentRun, ExperimentConfig};
 use crate::error::CliError;
 use crate::runner::{Job, Summary, read_summary, write_atomic};
@@ -252,9 +252,9 @@ pub fn run(args: &FidelityArgs) -> Result<(), CliError> {
         }
         let side = |paper| -> Result<_, CliError> {
             let (label, config) = experiment(item, paper, &defaults, args.quick)?;
-            let dir = args
-                .out
-                .join(format!("{label}-{:016x}", fnv1a(&config.to_toml()?)));
+            // Named for what runs: the agent's full configuration.
+            let full = resolved(&config)?.to_toml()?;
+            let dir = args.out.join(format!("{label}-{:016x}", fnv1a(&full)));
             Ok(Some(Side { dir, label, config }))
         };
         sides.push((side(false)?, side(true)?));

@@ -141,6 +141,19 @@ pub fn agent_table(c: &ExperimentConfig, run: &AgentRun) -> Result<toml::Table, 
     }
 }
 
+/// `c` with every agent's full configuration, defaults included (what
+/// `config.toml` beside the results holds), so that a change of defaults in
+/// the code is caught like a change of the file.
+pub fn resolved(c: &ExperimentConfig) -> Result<ExperimentConfig, CliError> {
+    let mut resolved = c.clone();
+    for (label, run) in resolved.agents.iter_mut() {
+        let agent = build_agent(&run.agent, &agent_table(c, run)?)
+            .map_err(|e| CliError::Usage(format!("agent `{label}`: {e}")))?;
+        run.config = agent.config();
+    }
+    Ok(resolved)
+}
+
 /// Run every missing episode of `c` under `out`; returns how many ran.
 pub fn run_all(
     c: &ExperimentConfig,
@@ -150,14 +163,7 @@ pub fn run_all(
     progress: bool,
 ) -> Result<usize, CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
-    // Every agent's full configuration, defaults included, so that a change
-    // of defaults in the code is caught like a change of the file.
-    let mut resolved = c.clone();
-    for (label, run) in resolved.agents.iter_mut() {
-        let agent = build_agent(&run.agent, &agent_table(c, run)?)
-            .map_err(|e| CliError::Usage(format!("agent `{label}`: {e}")))?;
-        run.config = agent.config();
-    }
+    let resolved = resolved(c)?;
     let c = &resolved;
     let config_path = out.join("config.toml");
     let text = c.to_toml()?;
