@@ -306,8 +306,28 @@ pub fn run(args: &FidelityArgs) -> Result<(), CliError> {
             "\n### {}\n\n- mpcvs: {}.\n- Paper / original code: {}.\n- Why: {}\n",
             item.name, item.mpcvs, item.paper, item.why
         ));
-        if let Some(m) = &item.measured {
-            details.push_str(&format!("- Measured: {m}\n"));
+        match (&item.measured, &a, &b) {
+            (Some(m), _, _) => details.push_str(&format!("- Measured: {m}\n")),
+            (None, Some(a), Some(b)) => details.push_str(&format!(
+                "- Measured: with the paper's choice {}/{} converged (mpcvs: {}/{}), {}; final error {} m / {} deg (mpcvs: {} m / {} deg).\n",
+                b.converged,
+                b.episodes,
+                a.converged,
+                a.episodes,
+                match delta {
+                    Some((d, n)) => format!(
+                        "{:.1} {} iterations on the {n} scenes both converged on",
+                        d.abs(),
+                        if d >= 0.0 { "more" } else { "fewer" }
+                    ),
+                    None => "no scene converged with both".into(),
+                },
+                fmt(b.t_error_m, 4),
+                fmt(b.r_error_deg, 3),
+                fmt(a.t_error_m, 4),
+                fmt(a.r_error_deg, 3),
+            )),
+            _ => {}
         }
         rows.push(Row {
             deviation: item.name.clone(),
