@@ -9,7 +9,8 @@
 //!   `[1/max_depth_m, 1/min_depth_m]`. Where the translation is too small to
 //!   observe (parallax `|a| rho` under [`DepthConfig::min_parallax_px`] at the
 //!   nominal depth) the previous estimate is kept, or the constant depth if
-//!   there is none: [`DepthEstimate::fallback`] says so.
+//!   there is none: [`DepthEstimate::fallback`] says so. The servo loop
+//!   fuses these per-frame estimates over time ([`crate::depth_filter`]).
 //! - `heuristic`: the original code's `1/Z = |F(I_t, I_{t-1})|` (pixels), for
 //!   fidelity comparisons only.
 //! - `constant`: `Z = constant_depth_m` everywhere.
@@ -77,6 +78,15 @@ pub struct DepthConfig {
     /// the time of level 1, the warm-started flow to the goal's level, with
     /// the same convergence on the test episodes (docs/results.md).
     pub flow_level: usize,
+    /// The fraction of its information a pixel's fused inverse depth keeps
+    /// from one control period to the next (`crate::depth_filter`): 0 uses
+    /// each frame's flow depth alone, 1 never forgets. Default 0 (`cem-mpc`
+    /// sets 0.9).
+    pub fusion_retention: f64,
+    /// Standard deviation of the flow to the previous frame that
+    /// `flow-depth` triangulates (px): weighs frames against each other in
+    /// the fusion. Default 0.5.
+    pub flow_noise_px: f64,
 }
 
 impl Default for DepthConfig {
@@ -88,13 +98,16 @@ impl Default for DepthConfig {
             max_depth_m: 15.0,
             min_parallax_px: 0.01,
             flow_level: 2,
+            fusion_retention: 0.0,
+            flow_noise_px: 0.5,
         }
     }
 }
 
 impl DepthConfig {
     /// Check ranges: depths finite and positive with `min_depth_m <
-    /// max_depth_m`, `min_parallax_px` finite and non-negative.
+    /// max_depth_m`, `min_parallax_px` finite and non-negative,
+    /// `fusion_retention` in [0, 1], `flow_noise_px` finite and positive.
     pub fn validate(&self) -> Result<(), PerceptionError> {
         let ok = |v: f64| v.is_finite() && v > 0.0;
         if !(ok(self.constant_depth_m)
@@ -107,6 +120,18 @@ impl DepthConfig {
             return Err(PerceptionError::Config {
                 field: "depth".into(),
                 message: format!("{self:?}: depths must be finite, > 0 and min < max"),
+            });
+        }
+        if !(0.0..=1.0).contains(&self.fusion_retention) {
+            return Err(PerceptionError::Config {
+                field: "depth.fusion_retention".into(),
+                message: format!("{} is not in [0, 1]", self.fusion_retention),
+            });
+        }
+        if !(self.flow_noise_px.is_finite() && self.flow_noise_px > 0.0) {
+            return Err(PerceptionError::Config {
+                field: "depth.flow_noise_px".into(),
+                message: format!("{} is not a positive number of pixels", self.flow_noise_px),
             });
         }
         Ok(())

@@ -32,6 +32,7 @@
 #![warn(missing_docs)]
 
 pub mod depth;
+pub mod depth_filter;
 mod dis;
 mod essential;
 pub mod eval;

@@ -7,7 +7,8 @@ use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
 use crate::PerceptionError;
-use crate::depth::{DepthConfig, DepthEstimate, DepthKind, flow_depth, heuristic_depth};
+use crate::depth::{DepthConfig, DepthEstimate, DepthKind, heuristic_depth};
+use crate::depth_filter::{FusedDepth, fuse_flow_depth};
 use crate::interaction::FlowQuadraticForm;
 use crate::visibility::visible_mask_from_flows;
 use crate::{DisConfig, DisFlow, FlowEstimator, fuse_by_residual, grey_image};
@@ -134,6 +135,8 @@ pub struct Perception {
     depth_dis: Option<DisFlow>,
     previous: Option<PreviousFrame>,
     previous_depth: Option<DepthEstimate>,
+    /// The variance of `previous_depth` when it came from the depth filter.
+    previous_depth_variance: Option<Vec<f32>>,
     last_timing: PerceptionTiming,
 }
 
@@ -173,6 +176,7 @@ impl Perception {
             depth_dis,
             previous: None,
             previous_depth: None,
+            previous_depth_variance: None,
             last_timing: PerceptionTiming::default(),
         })
     }
@@ -208,6 +212,7 @@ impl Perception {
     pub fn reset(&mut self) {
         self.previous = None;
         self.previous_depth = None;
+        self.previous_depth_variance = None;
     }
 
     /// Perceive `obs`. The motion since the previous observation is the
@@ -326,7 +331,21 @@ impl Perception {
                 if cfg.kind == DepthKind::Heuristic {
                     return Ok(heuristic_depth(&flow));
                 }
-                flow_depth(&flow, v, obs.dt_s, k, &cfg, self.previous_depth.as_ref())
+                // An estimate not from the filter (the first frame's constant
+                // depth) carries no information: infinite variance.
+                let previous = self.previous_depth.take().map(|estimate| {
+                    let variance_per_m2 = match self.previous_depth_variance.take() {
+                        Some(v) if v.len() == estimate.inverse_depth_per_m.len() => v,
+                        _ => vec![f32::INFINITY; estimate.inverse_depth_per_m.len()],
+                    };
+                    FusedDepth {
+                        estimate,
+                        variance_per_m2,
+                    }
+                });
+                let fused = fuse_flow_depth(&flow, v, obs.dt_s, k, &cfg, previous.as_ref())?;
+                self.previous_depth_variance = Some(fused.variance_per_m2);
+                Ok(fused.estimate)
             }
         }
     }
