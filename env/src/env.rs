@@ -58,6 +58,7 @@ use serde::{Deserialize, Serialize};
 use crate::clock::{Elapsed, Stopwatch};
 use crate::dynamics::{CameraBody, DynamicsConfig};
 use crate::metrics::photometric_error;
+use crate::perturb::{PerturbConfig, Perturbation};
 use crate::se3::pose_error;
 use crate::{DepthImage, EnvError, FlowField, Intrinsics, Renderer, RgbImage, Twist, exact_flow};
 
@@ -82,8 +83,9 @@ pub struct EnvConfig {
     pub linear_limit_mps: f64,
     /// Actuator limit per angular component, rad/s.
     pub angular_limit_radps: f64,
-    /// Standard deviation of the Gaussian actuation noise added to each of the
-    /// six commanded components (in their units) before integration.
+    /// Standard deviation of the i.i.d. Gaussian actuation noise added to each
+    /// of the six commanded components (m/s, rad/s) at every control period,
+    /// after the actuator limits. Default 0 (off).
     pub noise_sigma: f64,
     /// The episode converges when the photometric error falls below this
     /// (0..255 intensities squared, see [`crate::metrics::photometric_error`]).
@@ -97,6 +99,11 @@ pub struct EnvConfig {
     pub terminate_on_collision: bool,
     /// The camera body's physics parameters.
     pub dynamics: DynamicsConfig,
+    /// Perturbations of the actuation, the images and the calibration (see
+    /// [`crate::perturb`]). Default: none. A configuration file of an
+    /// unperturbed run does not list it.
+    #[serde(skip_serializing_if = "PerturbConfig::is_default")]
+    pub perturb: PerturbConfig,
 }
 
 impl Default for EnvConfig {
@@ -112,6 +119,7 @@ impl Default for EnvConfig {
             privileged_flow: true,
             terminate_on_collision: true,
             dynamics: DynamicsConfig::default(),
+            perturb: PerturbConfig::default(),
         }
     }
 }
@@ -178,7 +186,7 @@ impl EnvConfig {
                 format!("{} must be finite and > 0", self.convergence_threshold),
             );
         }
-        Ok(())
+        self.perturb.validate()
     }
 }
 
@@ -235,16 +243,18 @@ pub struct Observation {
     pub rgb: RgbImage,
     /// The goal view.
     pub goal_rgb: Arc<RgbImage>,
-    /// The camera both views are rendered with.
+    /// The camera both views are rendered with, as the agent is told it is:
+    /// off from the true one under `perturb.calibration_error`.
     pub intrinsics: Intrinsics,
     /// The control period the next command will be applied for, seconds.
     pub dt_s: f64,
     /// Steps taken so far in this episode.
     pub step: usize,
     /// The previous command as the actuator executed it: clamped to the
-    /// limits, without the actuation noise (which a robot cannot know). None
-    /// right after reset. Flow depth and warm starts need this, not the raw
-    /// command: a saturated command overstates the motion.
+    /// limits, without the actuation noise or any other actuation
+    /// perturbation (which a robot cannot know). None right after reset.
+    /// Flow depth and warm starts need this, not the raw command: a
+    /// saturated command overstates the motion.
     pub executed: Option<Twist>,
     /// What only a simulator knows (see [`Privileged`]).
     pub privileged: Privileged,
@@ -296,7 +306,9 @@ pub struct Info {
     pub commanded: Twist,
     /// The command after actuator limits, before noise.
     pub limited: Twist,
-    /// What the body actually flew (limited plus noise).
+    /// What the body actually flew: the limited command after the actuation
+    /// perturbations (latency, gain and bias, correlated noise) and the
+    /// i.i.d. noise.
     pub applied: Twist,
     /// True if any component hit its actuator limit.
     pub saturated: bool,
@@ -331,7 +343,11 @@ pub struct Env {
     poses: EpisodePoses,
     goal_rgb: Arc<RgbImage>,
     goal_depth: Arc<DepthImage>,
+    /// The goal image as the agent sees it (the rendered one unless the
+    /// images are perturbed).
+    goal_seen: Arc<RgbImage>,
     noise: Normal<f64>,
+    perturbation: Perturbation,
     rng: ChaCha12Rng,
     step: usize,
     /// The photometric error of the last observation, for the reward; None
@@ -354,14 +370,18 @@ impl Env {
             field: "noise_sigma".into(),
             message: e.to_string(),
         })?;
+        let perturbation = Perturbation::new(&config.perturb, config.dt_s, &config.intrinsics);
+        let goal_rgb = Arc::new(goal.rgb);
         Ok(Env {
             config,
             renderer,
             body,
             poses,
-            goal_rgb: Arc::new(goal.rgb),
+            goal_seen: Arc::clone(&goal_rgb),
+            goal_rgb,
             goal_depth: Arc::new(goal.depth),
             noise,
+            perturbation,
             rng: ChaCha12Rng::seed_from_u64(0),
             step: 0,
             last_photometric: None,
@@ -398,10 +418,18 @@ impl Env {
     }
 
     /// Start the episode again from the initial pose; `seed` seeds the
-    /// actuation noise.
+    /// actuation noise and every perturbation.
     pub fn reset(&mut self, seed: u64) -> (Observation, Info) {
         self.body.set_pose(self.poses.world_from_initial);
         self.rng = ChaCha12Rng::seed_from_u64(seed);
+        let c = &self.config;
+        let bounds = c.action_bounds().high.to_array();
+        self.perturbation.reset(seed, bounds, &c.intrinsics);
+        self.goal_seen = if self.perturbation.perturbs_images() {
+            Arc::new(self.perturbation.goal_image(&self.goal_rgb))
+        } else {
+            Arc::clone(&self.goal_rgb)
+        };
         self.step = 0;
         self.done = false;
         let (observation, photometric) = self.observe(None);
@@ -445,14 +473,15 @@ impl Env {
             self.config.linear_limit_mps,
             self.config.angular_limit_radps,
         );
+        let flown = self.perturbation.actuate(limited);
         let applied = if self.config.noise_sigma > 0.0 {
-            let mut a = limited.to_array();
+            let mut a = flown.to_array();
             for v in a.iter_mut() {
                 *v += self.noise.sample(&mut self.rng);
             }
             Twist::from_array(a)
         } else {
-            limited
+            flown
         };
         let before = self.body.pose();
         let outcome = self.body.step(&applied, self.config.dt_s)?;
@@ -515,12 +544,19 @@ impl Env {
         };
         self.last_render = clock.elapsed();
         // Both images come from the same intrinsics, so sizes always match.
+        // The clean views decide convergence: the task stays the benchmark's
+        // whatever the agent sees.
         let photometric = photometric_error(&frame.rgb, &self.goal_rgb).unwrap_or(f64::INFINITY);
+        let rgb = if self.perturbation.perturbs_images() {
+            self.perturbation.view(&frame.rgb)
+        } else {
+            frame.rgb
+        };
         (
             Observation {
-                rgb: frame.rgb,
-                goal_rgb: Arc::clone(&self.goal_rgb),
-                intrinsics: *k,
+                rgb,
+                goal_rgb: Arc::clone(&self.goal_seen),
+                intrinsics: self.perturbation.seen_intrinsics(),
                 dt_s: self.config.dt_s,
                 step: self.step,
                 executed,

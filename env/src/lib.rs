@@ -31,6 +31,7 @@ pub mod flow;
 pub mod image;
 pub mod io;
 pub mod metrics;
+pub mod perturb;
 pub mod render;
 pub mod se3;
 pub mod simd;
@@ -43,5 +44,6 @@ pub use env::{
 pub use error::EnvError;
 pub use flow::{FlowField, exact_flow, warp_backward};
 pub use image::{DepthImage, RgbImage};
+pub use perturb::PerturbConfig;
 pub use render::{Frame, Renderer};
 pub use se3::Twist;
