@@ -36,6 +36,15 @@ pub struct Series {
     pub mark_ends: bool,
 }
 
+/// A vertical error bar from `lo` to `hi` at `x`, with short caps.
+#[derive(Clone, Debug)]
+pub struct ErrorBar {
+    pub x: f64,
+    pub lo: f64,
+    pub hi: f64,
+    pub rgb: [u8; 3],
+}
+
 /// A chart description.
 #[derive(Clone, Debug)]
 pub struct Chart {
@@ -49,6 +58,8 @@ pub struct Chart {
     /// would otherwise be drawn on an arbitrary unit range when constant).
     pub y_range: Option<(f64, f64)>,
     pub series: Vec<Series>,
+    /// Drawn over the series; their ends count in the data's range.
+    pub error_bars: Vec<ErrorBar>,
     pub width_px: u32,
     pub height_px: u32,
 }
@@ -63,6 +74,7 @@ impl Chart {
             equal_axes: false,
             y_range: None,
             series: Vec::new(),
+            error_bars: Vec::new(),
             width_px: 640,
             height_px: 420,
         }
@@ -118,10 +130,16 @@ pub fn render(chart: &Chart) -> RgbImage {
         rgb: vec![255; w as usize * h as usize * 3],
     };
     let ty = |y: f64| if chart.log_y { y.max(1e-12).log10() } else { y };
+    let bar_ends: Vec<(f64, f64)> = chart
+        .error_bars
+        .iter()
+        .flat_map(|b| [(b.x, b.lo), (b.x, b.hi)])
+        .collect();
     let pts = chart
         .series
         .iter()
         .flat_map(|s| s.points.iter())
+        .chain(bar_ends.iter())
         .filter(|p| p.0.is_finite() && p.1.is_finite());
     let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (
         f64::INFINITY,
@@ -245,6 +263,17 @@ pub fn render(chart: &Chart) -> RgbImage {
             );
         }
     }
+    for b in &chart.error_bars {
+        if !(b.x.is_finite() && b.lo.is_finite() && b.hi.is_finite()) {
+            continue;
+        }
+        let (x, y_lo) = map(b.x, b.lo);
+        let (_, y_hi) = map(b.x, b.hi);
+        line(&mut img, (x, y_lo), (x, y_hi), b.rgb);
+        for y in [y_lo, y_hi] {
+            line(&mut img, (x - 4.0, y), (x + 4.0, y), b.rgb);
+        }
+    }
     // Labels and legend.
     draw_text(
         &mut img,
@@ -295,5 +324,39 @@ mod tests {
         let img = render(&c);
         let red = img.rgb.chunks_exact(3).filter(|p| p == &PALETTE[3]).count();
         assert!(red > 100, "{red} pixels of the series colour");
+    }
+
+    #[test]
+    fn error_bars_are_drawn_and_widen_the_range() {
+        let mut c = Chart::new("BARS", "X", "Y");
+        c.series.push(Series {
+            label: String::new(),
+            rgb: PALETTE[0],
+            points: vec![(0.0, 0.5), (1.0, 0.5)],
+            mark_ends: false,
+        });
+        let column = |img: &RgbImage, rgb: [u8; 3]| {
+            let w = img.width as usize;
+            // The rows of the bar's column (x = 1 maps to the right edge).
+            let x = w - MARGIN_RIGHT_PX as usize;
+            (0..img.height as usize)
+                .filter(|&y| img.rgb[3 * (y * w + x)..3 * (y * w + x) + 3] == rgb)
+                .count()
+        };
+        let before = column(&render(&c), PALETTE[2]);
+        c.error_bars.push(ErrorBar {
+            x: 1.0,
+            lo: 0.0,
+            hi: 1.0,
+            rgb: PALETTE[2],
+        });
+        let img = render(&c);
+        assert_eq!(before, 0);
+        // The bar spans the plot's height: the range grew from 0.5 to 0..1.
+        assert!(
+            column(&img, PALETTE[2]) > 250,
+            "{}",
+            column(&img, PALETTE[2])
+        );
     }
 }
