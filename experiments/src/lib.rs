@@ -19,6 +19,7 @@ mod plot;
 pub mod report;
 pub mod resolve;
 pub mod runner;
+pub mod stats;
 mod timing;
 
 pub use error::CliError;
