@@ -204,28 +204,69 @@ fn jobs_do_not_change_the_numbers() {
 #[test]
 fn quick_noise_sweep_writes_its_table_and_plot() {
     let dir = temp_dir("noise");
-    mpcvs(&[
-        "noise-sweep",
+    let d = dir.to_str().unwrap();
+    let common = [
         "--quick",
-        "--sigmas",
-        "0,0.1",
         "--seeds",
         "1",
         "--agents",
         "dfvs",
         "--no-progress",
         "--out",
-        dir.to_str().unwrap(),
-    ]);
+        d,
+    ];
+    // `--sigmas` is `--model iid --levels`.
+    let mut args = vec!["noise-sweep", "--sigmas", "0,0.1"];
+    args.extend(common);
+    mpcvs(&args);
+    assert!(dir.join("iid-0.1/seed-0/runs/dfvs").is_dir());
+    // Two more models into the same directory: the report covers all three.
+    let mut args = vec![
+        "noise-sweep",
+        "--model",
+        "latency",
+        "--levels",
+        "2",
+        "--model",
+        "image",
+        "--levels",
+        "10",
+    ];
+    args.extend(common);
+    let out = mpcvs(&args);
+    let md = std::fs::read_to_string(dir.join("noise.md")).unwrap();
+    assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), md.trim());
+    for section in ["## iid (", "## latency (", "## image ("] {
+        assert!(md.contains(section), "{section}: {md}");
+    }
+    assert!(md.contains("| 0.1 | dfvs | "), "{md}");
+    assert!(md.contains("95% Wilson score interval"));
     let mut r = csv::Reader::from_path(dir.join("noise.csv")).unwrap();
-    assert_eq!(r.records().count(), 2, "one row per agent and sigma");
-    assert!(
-        std::fs::read_to_string(dir.join("noise.md"))
-            .unwrap()
-            .contains("| dfvs | 0.1 |")
-    );
+    let headers = r.headers().unwrap().clone();
+    for h in [
+        "model",
+        "level",
+        "rate_ci95_lo",
+        "rate_ci95_hi",
+        "iterations_ci95",
+    ] {
+        assert!(headers.iter().any(|x| x == h), "{h}");
+    }
+    let rows: Vec<_> = r.records().map(|x| x.unwrap()).collect();
+    assert_eq!(rows.len(), 4, "one row per agent, model and level");
+    for row in &rows {
+        assert_eq!(&row[3], "2", "two scenes per cell: {row:?}");
+    }
+    // The image cell perceives from the images alone.
+    let config = std::fs::read_to_string(dir.join("image-10/seed-0/config.toml")).unwrap();
+    assert!(config.contains("flow = \"dis\""), "{config}");
+    assert!(config.contains("image_noise_std_grey = 10.0"), "{config}");
+    // An unperturbed cell's configuration lists no perturbation.
+    let config = std::fs::read_to_string(dir.join("iid-0/seed-0/config.toml")).unwrap();
+    assert!(!config.contains("perturb"), "{config}");
+    // Three panels side by side.
     let png = mpcvs_env::io::load_png(&dir.join("noise.png")).unwrap();
-    assert!(png.width > 100);
+    assert!(png.width > 3 * 600, "{}", png.width);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

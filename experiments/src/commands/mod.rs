@@ -2,7 +2,7 @@
 
 mod fidelity;
 mod flow_bench;
-mod noise_sweep;
+pub mod noise_sweep;
 mod render;
 mod report;
 pub mod reproduce;
@@ -50,7 +50,7 @@ enum Command {
     Fidelity(fidelity::FidelityArgs),
     /// Flow estimators against the exact flow, and flow depth: flow_bench.md/csv.
     FlowBench(flow_bench::FlowBenchArgs),
-    /// The actuation-noise robustness sweep: noise.md/csv/png.
+    /// The robustness sweep: perturbation models over levels and seeds: noise.md/csv/png.
     NoiseSweep(noise_sweep::NoiseSweepArgs),
     /// Tune every agent's main gain on training scenes, one procedure for all.
     Tune(tune::TuneArgs),
