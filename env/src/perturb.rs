@@ -30,9 +30,10 @@ use crate::{EnvError, Intrinsics, RgbImage, Twist};
 /// a drift that persists for about a tenth of a typical episode, long next
 /// to the 1/240 s control period, so that it does not average out.
 pub const DEFAULT_OU_TIME_CONSTANT_S: f64 = 0.5;
-/// The largest calibration error accepted: beyond it a focal length could
-/// reach half or less of the true one.
-pub const MAX_CALIBRATION_ERROR: f64 = 0.5;
+/// The largest calibration error accepted: a stress test, not a calibration
+/// anyone has (a focal length a tenth of the true one), yet every parameter
+/// stays positive and inside the image.
+pub const MAX_CALIBRATION_ERROR: f64 = 0.9;
 /// The largest contrast gain accepted (a factor 4 already saturates most of
 /// an image).
 pub const MAX_CONTRAST_GAIN: f64 = 4.0;
@@ -546,7 +547,7 @@ mod tests {
                 ..PerturbConfig::default()
             },
             PerturbConfig {
-                calibration_error: 0.6,
+                calibration_error: 0.95,
                 ..PerturbConfig::default()
             },
         ];

@@ -186,9 +186,9 @@ fn bad_models_and_levels_are_refused_before_anything_runs() {
         e.contains("`latency` level 2.5") && e.contains("whole number"),
         "{e}"
     );
-    let e = with(&["--model", "calibration", "--levels", "0.1,0.9"]);
+    let e = with(&["--model", "calibration", "--levels", "0.1,0.95"]);
     assert!(
-        e.contains("perturb.calibration_error") && e.contains("0.9"),
+        e.contains("perturb.calibration_error") && e.contains("0.95"),
         "{e}"
     );
     let e = with(&["--model", "ou", "--levels", "0.1,-1"]);

@@ -205,7 +205,7 @@ mod tests {
             (Model::Iid, -0.1, "finite and >= 0"),
             (Model::Ou, f64::NAN, "finite and >= 0"),
             (Model::Latency, 1.5, "whole number"),
-            (Model::Calibration, 0.7, "perturb.calibration_error"),
+            (Model::Calibration, 0.95, "perturb.calibration_error"),
             (Model::GainBias, 2.0, "perturb.gain_std"),
             (Model::Image, 300.0, "perturb.image_noise_std_grey"),
         ];
