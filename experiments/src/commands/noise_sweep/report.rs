@@ -210,13 +210,6 @@ fn panel(model: Model, rows: &[Row], agents: &[&str]) -> Chart {
     );
     chart.y_range = Some((0.0, 1.0));
     let borrow_baseline = model != Model::Image;
-    // An unlabelled point: the axis starts at level 0 whatever was run.
-    chart.series.push(Series {
-        label: String::new(),
-        rgb: [255; 3],
-        points: vec![(0.0, 0.0)],
-        mark_ends: false,
-    });
     let levels: Vec<f64> = rows
         .iter()
         .filter(|r| r.model == model)
@@ -224,6 +217,16 @@ fn panel(model: Model, rows: &[Row], agents: &[&str]) -> Chart {
         .collect();
     let lo = levels.iter().copied().fold(0.0, f64::min);
     let hi = levels.iter().copied().fold(0.0, f64::max);
+    // Unlabelled, undrawn points: the axis starts at level 0 whatever was
+    // run, and leaves room right of the strongest level's bars.
+    for x in [0.0, hi + 0.05 * (hi - lo)] {
+        chart.series.push(Series {
+            label: String::new(),
+            rgb: [255; 3],
+            points: vec![(x, 0.0)],
+            mark_ends: false,
+        });
+    }
     // Side by side, so that the bars of agents at one level do not overlap.
     let step = 0.012 * (hi - lo).max(1e-9);
     for (k, agent) in agents.iter().enumerate() {
@@ -254,6 +257,14 @@ fn panel(model: Model, rows: &[Row], agents: &[&str]) -> Chart {
             x: r.level + dx,
             lo: r.rate.lo,
             hi: r.rate.hi,
+            rgb,
+        }));
+        // A bar of no length is a dash: it marks the rate itself, which a
+        // single level's series would not show.
+        chart.error_bars.extend(sel.iter().map(|r| ErrorBar {
+            x: r.level + dx,
+            lo: r.rate(),
+            hi: r.rate(),
             rgb,
         }));
     }
