@@ -5,7 +5,7 @@
 //! implements [`Agent`] and a `pub const ENTRY: AgentEntry`, then add one line
 //! to [`crate::REGISTRY`] in `agents/src/agents/mod.rs`.
 
-use mpcvs_env::{Observation, PrivilegedInputs, Twist};
+use mpcvs_env::{FlowField, Observation, PrivilegedInputs, Twist};
 
 use mpcvs_perception::servo::{PerceptionConfig, PerceptionTiming};
 
@@ -75,6 +75,11 @@ pub trait Agent: Send {
     /// runner's per-stage timing. Zero, unless overridden.
     fn perception_timing(&self) -> PerceptionTiming {
         PerceptionTiming::default()
+    }
+    /// The flow to the goal the last `act` perceived, for visualisation
+    /// (episode videos). `None`, unless overridden.
+    fn perceived_flow_to_goal(&self) -> Option<&FlowField> {
+        None
     }
 }
 

@@ -386,6 +386,10 @@ impl<N: ControlNetwork + 'static> crate::Agent for MpcAgent<N> {
     fn perception_timing(&self) -> mpcvs_perception::servo::PerceptionTiming {
         self.perception.last_timing()
     }
+
+    fn perceived_flow_to_goal(&self) -> Option<&mpcvs_env::FlowField> {
+        self.perception.last_flow_to_goal()
+    }
 }
 
 #[cfg(test)]

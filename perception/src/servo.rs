@@ -208,6 +208,13 @@ impl Perception {
         self.last_timing
     }
 
+    /// The flow to the goal of the last successful [`Perception::perceive`]
+    /// (`None` before the first one of an episode), for showing what the
+    /// controller saw.
+    pub fn last_flow_to_goal(&self) -> Option<&FlowField> {
+        self.previous.as_ref().map(|p| &p.flow_to_goal)
+    }
+
     /// Forget the previous frame and depth, as at the start of an episode.
     pub fn reset(&mut self) {
         self.previous = None;

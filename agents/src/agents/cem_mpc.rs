@@ -222,4 +222,8 @@ impl Agent for CemMpc {
     fn perception_timing(&self) -> mpcvs_perception::servo::PerceptionTiming {
         self.perception.last_timing()
     }
+
+    fn perceived_flow_to_goal(&self) -> Option<&mpcvs_env::FlowField> {
+        self.perception.last_flow_to_goal()
+    }
 }

@@ -104,4 +104,8 @@ impl Agent for Dfvs {
     fn perception_timing(&self) -> mpcvs_perception::servo::PerceptionTiming {
         self.perception.last_timing()
     }
+
+    fn perceived_flow_to_goal(&self) -> Option<&mpcvs_env::FlowField> {
+        self.perception.last_flow_to_goal()
+    }
 }
