@@ -20,5 +20,6 @@ pub mod report;
 pub mod resolve;
 pub mod runner;
 mod timing;
+pub mod video;
 
 pub use error::CliError;
