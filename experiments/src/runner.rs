@@ -12,7 +12,8 @@ use mpcvs_agents::Agent;
 use mpcvs_env::clock::Stopwatch;
 use mpcvs_env::se3::pose_error;
 use mpcvs_env::{
-    Env, EnvConfig, EnvError, Info, Intrinsics, Observation, PrivilegedInputs, StopReason, Twist,
+    Env, EnvConfig, EnvError, FlowField, Info, Intrinsics, Observation, PrivilegedInputs,
+    StopReason, Twist,
 };
 use mpcvs_perception::servo::PerceptionTiming;
 use rayon::prelude::*;
@@ -20,6 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::CliError;
 use crate::resolve::resolve;
+use crate::video::{EpisodeVideo, VIDEO_FILE, check_every_steps};
 
 /// One row of `steps.csv`: the state after one control step.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -167,6 +169,9 @@ pub struct EpisodeResult {
     pub summary: Summary,
     /// The last observed image, for figures.
     pub final_rgb: mpcvs_env::RgbImage,
+    /// The episode as an animated GIF (`episode.gif`), if one was asked for
+    /// (see [`run_episode_with_video`]).
+    pub video_gif: Option<Vec<u8>>,
 }
 
 /// Why a controller gave no command.
@@ -206,6 +211,12 @@ pub trait Controller {
     fn perception_timing(&self) -> PerceptionTiming {
         PerceptionTiming::default()
     }
+    /// The flow to the goal the last `act` perceived, shown in episode
+    /// videos when the observation carries no exact flow. `None`, unless
+    /// overridden.
+    fn perceived_flow_to_goal(&self) -> Option<&FlowField> {
+        None
+    }
 }
 
 /// A Rust agent sees the observation only.
@@ -231,6 +242,10 @@ impl Controller for Box<dyn Agent> {
 
     fn perception_timing(&self) -> PerceptionTiming {
         self.as_ref().perception_timing()
+    }
+
+    fn perceived_flow_to_goal(&self) -> Option<&FlowField> {
+        self.as_ref().perceived_flow_to_goal()
     }
 }
 
@@ -273,11 +288,29 @@ pub fn run_episode<C: Controller + ?Sized>(
     scene: &str,
     seed: u64,
 ) -> Result<EpisodeResult, CliError> {
+    run_episode_with_video(controller, env, scene, seed, None)
+}
+
+/// [`run_episode`], and with `video_every_steps` also a video of the
+/// episode in [`EpisodeResult::video_gif`]: a frame every that many steps,
+/// the first and the last (see [`crate::video`]). Frames are taken outside
+/// the timed part of each step, and the controller and the environment see
+/// nothing of them: the episode is the same with and without a video.
+pub fn run_episode_with_video<C: Controller + ?Sized>(
+    controller: &mut C,
+    env: &mut Env,
+    scene: &str,
+    seed: u64,
+    video_every_steps: Option<usize>,
+) -> Result<EpisodeResult, CliError> {
     let abort = |e: ActError| match e {
         ActError::Abort(m) | ActError::Episode(m) => CliError::Aborted(m),
     };
     controller.reset(seed).map_err(abort)?;
     let (mut obs, info) = env.reset(seed);
+    let mut video = video_every_steps
+        .map(|k| EpisodeVideo::new(k, obs.rgb.width, obs.rgb.height, obs.dt_s))
+        .transpose()?;
     let (init_t, init_r) = pose_error(
         &env.poses().world_from_initial,
         &env.poses().world_from_goal,
@@ -362,12 +395,17 @@ pub fn run_episode<C: Controller + ?Sized>(
         if let Some(r) = i.reason {
             reason = r.as_str().into();
         }
+        if let Some(v) = video.as_mut() {
+            // `obs` is the observation the controller just acted on.
+            v.observe(&obs, &last, controller.perceived_flow_to_goal())?;
+        }
         last = step.info;
         obs = step.observation;
         if done {
             break;
         }
     }
+    let video_gif = video.map(|v| v.finish(&obs, &last, &reason)).transpose()?;
     let iterations = steps.len();
     let per = |t: f64| {
         if iterations > 0 {
@@ -407,6 +445,7 @@ pub fn run_episode<C: Controller + ?Sized>(
         },
         steps,
         final_rgb: obs.rgb,
+        video_gif,
     })
 }
 
@@ -430,8 +469,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
     std::fs::rename(&tmp, path).map_err(|e| CliError::io(path, e))
 }
 
-/// Write `steps.csv`, `final.png` and, last, `summary.json` into `dir`: a
-/// directory with a `summary.json` holds a finished episode.
+/// Write `steps.csv`, `final.png`, `episode.gif` if the result has a video,
+/// and, last, `summary.json` into `dir`: a directory with a `summary.json`
+/// holds a finished episode. Without a video, an `episode.gif` left there
+/// by an earlier run is removed, as it shows another episode.
 pub fn write_episode(dir: &Path, result: &EpisodeResult) -> Result<(), CliError> {
     std::fs::create_dir_all(dir).map_err(|e| CliError::io(dir, e))?;
     let mut w = csv::Writer::from_writer(Vec::new());
@@ -443,6 +484,12 @@ pub fn write_episode(dir: &Path, result: &EpisodeResult) -> Result<(), CliError>
     let png = dir.join("final.png");
     mpcvs_env::io::save_png(&dir.join("final.partial.png"), &result.final_rgb)?;
     std::fs::rename(dir.join("final.partial.png"), &png).map_err(|e| CliError::io(&png, e))?;
+    let gif = dir.join(VIDEO_FILE);
+    match &result.video_gif {
+        Some(bytes) => write_atomic(&gif, bytes)?,
+        None if gif.exists() => std::fs::remove_file(&gif).map_err(|e| CliError::io(&gif, e))?,
+        None => {}
+    }
     let json =
         serde_json::to_vec_pretty(&result.summary).map_err(|e| CliError::encode("summary", e))?;
     write_atomic(&dir.join("summary.json"), &json)
@@ -514,6 +561,9 @@ pub struct RunSettings {
     pub depth: String,
     /// Draw progress bars on stderr.
     pub progress: bool,
+    /// Write a video of each episode (`episode.gif`), a frame every this
+    /// many steps (at least 1); `None` for no video.
+    pub video_every_steps: Option<usize>,
 }
 
 /// Builds the controller of a job.
@@ -531,6 +581,9 @@ pub fn run_jobs(
     workers: usize,
     make: &MakeController<'_>,
 ) -> Result<usize, CliError> {
+    if let Some(k) = settings.video_every_steps {
+        check_every_steps(k)?;
+    }
     let multi = MultiProgress::new();
     if !settings.progress {
         multi.set_draw_target(indicatif::ProgressDrawTarget::hidden());
@@ -598,7 +651,13 @@ fn run_job(job: &Job, settings: &RunSettings, make: &MakeController<'_>) -> Resu
     }
     .for_inputs(controller.privileged_inputs());
     let mut env = Env::new(&r.scene, r.poses, config)?;
-    let mut result = run_episode(controller.as_mut(), &mut env, &r.label, settings.seed)?;
+    let mut result = run_episode_with_video(
+        controller.as_mut(),
+        &mut env,
+        &r.label,
+        settings.seed,
+        settings.video_every_steps,
+    )?;
     let s = &mut result.summary;
     s.agent.clone_from(&job.label);
     s.scene_source.clone_from(&job.scene);

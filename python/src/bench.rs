@@ -252,6 +252,7 @@ pub fn benchmark<'py>(
         flow,
         depth,
         progress,
+        video_every_steps: None,
     };
     let shared = Arc::new(Shared {
         cancel: AtomicBool::new(false),

@@ -263,7 +263,14 @@ pub fn run(args: &FidelityArgs) -> Result<(), CliError> {
     for (mpcvs, paper) in &sides {
         for side in [mpcvs, paper].into_iter().flatten() {
             if !done.contains(&side.dir) {
-                run_all(&side.config, &side.dir, args.jobs, None, !args.no_progress)?;
+                run_all(
+                    &side.config,
+                    &side.dir,
+                    args.jobs,
+                    None,
+                    !args.no_progress,
+                    None,
+                )?;
                 done.push(side.dir.clone());
             }
         }

@@ -40,7 +40,7 @@ enum Command {
     Flow(render::FlowArgs),
     /// A PNG grid of an episode: initial, goal, |initial - goal|.
     Episode(render::EpisodeArgs),
-    /// Run one agent on one episode: steps.csv, summary.json, final.png.
+    /// Run one agent on one episode: steps.csv, summary.json, final.png (and episode.gif with --video).
     Run(run::RunArgs),
     /// Every agent on every benchmark episode: table.md/csv and figures (resumable).
     Reproduce(reproduce::ReproduceArgs),

@@ -77,7 +77,7 @@ pub fn run(args: &NoiseSweepArgs) -> Result<(), CliError> {
                 seed: Some(seed),
                 ..ConfigOverrides::default()
             })?;
-            run_all(&c, &out, args.jobs, None, !args.no_progress)?;
+            run_all(&c, &out, args.jobs, None, !args.no_progress, None)?;
             for label in c.agents.keys() {
                 for scene in &c.scenes {
                     if let Some(s) = read_summary(&Job::new(&out, label, scene).dir) {

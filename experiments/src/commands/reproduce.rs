@@ -28,6 +28,9 @@ pub struct ReproduceArgs {
     /// Hide progress bars.
     #[arg(long)]
     pub no_progress: bool,
+    /// `--videos`: episode.gif for every episode that runs.
+    #[command(flatten)]
+    pub video: crate::video::VideoArgs,
 }
 
 /// Run every episode of the configuration not yet finished under `out`,
@@ -35,7 +38,15 @@ pub struct ReproduceArgs {
 pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
     let c = resolve_config(&args.overrides)?;
     let t0 = std::time::Instant::now();
-    let ran = run_all(&c, &args.out, args.jobs, args.stop_after, !args.no_progress)?;
+    let video = args.video.every_steps();
+    let ran = run_all(
+        &c,
+        &args.out,
+        args.jobs,
+        args.stop_after,
+        !args.no_progress,
+        video,
+    )?;
     if args.stop_after.is_some() {
         println!("stopped after {ran} episodes (as asked)");
         return Ok(());

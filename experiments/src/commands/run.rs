@@ -9,7 +9,8 @@ use mpcvs_env::{Env, EnvConfig, Intrinsics};
 use crate::commands::shared::{apply_perception_overrides, load_agent_table, parse_size};
 use crate::error::CliError;
 use crate::resolve::resolve;
-use crate::runner::{run_episode, write_episode};
+use crate::runner::{run_episode_with_video, write_episode};
+use crate::video::{VIDEO_FILE, VideoArgs};
 
 /// The arguments of `mpcvs run`.
 #[derive(Args)]
@@ -42,10 +43,13 @@ pub struct RunArgs {
     agent_config: Option<PathBuf>,
     #[arg(long)]
     out: PathBuf,
+    #[command(flatten)]
+    video: VideoArgs,
 }
 
-/// Build the agent, run the episode, write `steps.csv`, `final.png` and
-/// `summary.json` into `out` and print a one-line summary.
+/// Build the agent, run the episode, write `steps.csv`, `final.png`,
+/// `summary.json` and with `--video` `episode.gif` into `out` and print a
+/// one-line summary.
 pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let mut k = Intrinsics::default();
     if let Some((w, h)) = args.size {
@@ -65,7 +69,9 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     .for_inputs(agent.privileged_inputs());
     let mut env = Env::new(&r.scene, r.poses, config)?;
     // On a pool thread: see `runner::run_jobs`.
-    let mut result = rayon::scope(|_| run_episode(&mut agent, &mut env, &r.label, args.seed))?;
+    let every = args.video.every_steps();
+    let mut result =
+        rayon::scope(|_| run_episode_with_video(&mut agent, &mut env, &r.label, args.seed, every))?;
     result.summary.scene_source.clone_from(&args.scene);
     let perception = agent.config();
     let perception = perception.get("perception").and_then(|p| p.as_table());
@@ -100,5 +106,12 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         s.cpu_ms_per_iter_controller,
         s.cpu_ms_per_iter_total
     );
+    if let Some(gif) = &result.video_gif {
+        println!(
+            "video: {} ({:.1} MB)",
+            args.out.join(VIDEO_FILE).display(),
+            gif.len() as f64 / 1e6
+        );
+    }
     Ok(())
 }

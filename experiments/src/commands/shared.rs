@@ -151,12 +151,14 @@ pub fn resolved(c: &ExperimentConfig) -> Result<ExperimentConfig, CliError> {
 }
 
 /// Run every missing episode of `c` under `out`; returns how many ran.
+/// With `video_every_steps`, each writes a video too.
 pub fn run_all(
     c: &ExperimentConfig,
     out: &Path,
     jobs: usize,
     stop_after: Option<usize>,
     progress: bool,
+    video_every_steps: Option<usize>,
 ) -> Result<usize, CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
     let resolved = resolved(c)?;
@@ -192,6 +194,7 @@ pub fn run_all(
         flow: c.flow.clone(),
         depth: c.depth.clone(),
         progress,
+        video_every_steps,
     };
     let make = |job: &Job| -> Result<Box<dyn Controller + Send>, CliError> {
         let run = c
