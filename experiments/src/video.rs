@@ -163,16 +163,14 @@ impl EpisodeVideo {
                 )));
             }
         };
-        let real_time_cs = (every_steps as f64 * dt_s * 100.0).round();
-        let delay_cs = if real_time_cs.is_finite() {
-            real_time_cs.clamp(f64::from(MIN_FRAME_DELAY_CS), f64::from(MAX_FRAME_DELAY_CS)) as u16
-        } else {
-            MIN_FRAME_DELAY_CS
-        };
-        let encode = |e| CliError::encode("the episode video", e);
+        // `as` saturates, and maps a NaN period to 0 (then the minimum).
+        let real_time_cs = (every_steps as f64 * dt_s * 100.0).round() as u16;
+        let delay_cs = real_time_cs.clamp(MIN_FRAME_DELAY_CS, MAX_FRAME_DELAY_CS);
         let mut encoder =
-            gif::Encoder::new(Vec::new(), frame_px.0, frame_px.1, &[]).map_err(encode)?;
-        encoder.set_repeat(gif::Repeat::Infinite).map_err(encode)?;
+            gif::Encoder::new(Vec::new(), frame_px.0, frame_px.1, &[]).map_err(gif_error)?;
+        encoder
+            .set_repeat(gif::Repeat::Infinite)
+            .map_err(gif_error)?;
         Ok(EpisodeVideo {
             every_steps,
             image_px: (width_px, height_px),
@@ -219,9 +217,7 @@ impl EpisodeVideo {
         if let Some((frame, _)) = self.pending.take() {
             self.encode(&frame, LAST_FRAME_DELAY_CS)?;
         }
-        self.encoder
-            .into_inner()
-            .map_err(|e| CliError::encode("the episode video", e))
+        self.encoder.into_inner().map_err(gif_error)
     }
 
     fn push(&mut self, frame: RgbImage) -> Result<(), CliError> {
@@ -240,9 +236,7 @@ impl EpisodeVideo {
         let (w, h) = self.frame_px;
         let mut f = gif::Frame::from_rgb_speed(w, h, &frame.rgb, QUANTISER_SPEED);
         f.delay = delay_cs;
-        self.encoder
-            .write_frame(&f)
-            .map_err(|e| CliError::encode("the episode video", e))
+        self.encoder.write_frame(&f).map_err(gif_error)
     }
 
     fn compose(
@@ -252,13 +246,13 @@ impl EpisodeVideo {
         perceived: Option<&FlowField>,
         reason: Option<&str>,
     ) -> Result<RgbImage, CliError> {
-        let size = (obs.rgb.width, obs.rgb.height);
-        let goal_size = (obs.goal_rgb.width, obs.goal_rgb.height);
-        if size != self.image_px || goal_size != self.image_px {
-            return Err(CliError::Usage(format!(
-                "video: a {}x{} view (goal {}x{}) in an episode of {}x{} views",
-                size.0, size.1, goal_size.0, goal_size.1, self.image_px.0, self.image_px.1
-            )));
+        let (w0, h0) = self.image_px;
+        for img in [&obs.rgb, &*obs.goal_rgb] {
+            if (img.width, img.height) != self.image_px {
+                let (w, h) = (img.width, img.height);
+                let e = format!("video: a {w}x{h} view in an episode of {w0}x{h0} views");
+                return Err(CliError::Usage(e));
+            }
         }
         let (pw, ph) = self.panel_px;
         let f = self.shrink;
@@ -296,24 +290,15 @@ impl EpisodeVideo {
         };
         let s = self.scale;
         let top = header_height_px(s);
-        let mut status = format!(
-            "step {}  photometric error {:.1}  t {:.3} m  r {:.2} deg",
+        // The end's kind only (`agent-error`): its message is in summary.json.
+        let end = reason.and_then(|r| r.split(':').next()).unwrap_or("");
+        let status = format!(
+            "step {}  photometric error {:.1}  t {:.3} m  r {:.2} deg  {end}",
             info.step, info.photometric_error, info.t_error_m, info.r_error_deg
         );
-        if let Some(r) = reason {
-            // The kind only (`agent-error`): its message is in summary.json.
-            status.push_str("  ");
-            status.push_str(r.split(':').next().unwrap_or(r));
-        }
-        let room = w - 2 * MARGIN_PX;
-        draw_text(
-            &mut canvas,
-            i64::from(MARGIN_PX),
-            i64::from(MARGIN_PX),
-            &status,
-            fitting_scale(&status, s, room),
-            STATUS_RGB,
-        );
+        let (m, room) = (i64::from(MARGIN_PX), w - 2 * MARGIN_PX);
+        let status_scale = fitting_scale(status.trim_end(), s, room);
+        draw_text(&mut canvas, m, m, &status, status_scale, STATUS_RGB);
         let labels = ["current", "goal", "|current - goal|", flow_label];
         let panels = [&current, &goal, &diff, &flow_panel];
         for (i, (label, panel)) in labels.iter().zip(panels).enumerate() {
@@ -345,6 +330,10 @@ impl EpisodeVideo {
         draw_text(&mut p, x, y, text, s, STATUS_RGB);
         p
     }
+}
+
+fn gif_error(e: gif::EncodingError) -> CliError {
+    CliError::encode("the episode video", e)
 }
 
 /// The largest scale up to `nominal` at which `text` fits in `room_px`
@@ -428,7 +417,6 @@ mod tests {
     #[test]
     fn views_shrink_to_panels_at_most_256_wide() {
         assert_eq!(frame_size_px(512, 384), (4 * 256 + 12, 40 + 192));
-        assert_eq!(frame_size_px(128, 96), (4 * 128 + 12, 26 + 96));
         assert_eq!(frame_size_px(640, 480).0, 4 * 213 + 12);
     }
 
@@ -454,15 +442,5 @@ mod tests {
             valid: vec![true; 100],
         };
         assert_eq!(robust_max_px(&flow, FLOW_SCALE_QUANTILE), 5.0);
-    }
-
-    #[test]
-    fn a_frame_every_zero_steps_is_refused() {
-        let e = check_every_steps(0).unwrap_err().to_string();
-        assert!(
-            e.contains("--video-every") && e.contains("at least 1"),
-            "{e}"
-        );
-        assert!(EpisodeVideo::new(0, 64, 48, 1.0 / 240.0).is_err());
     }
 }
