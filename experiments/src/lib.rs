@@ -14,11 +14,14 @@ pub mod commands;
 pub mod config;
 pub mod error;
 mod font;
+pub mod merge;
 pub mod paper;
 mod plot;
+pub mod provenance;
 pub mod report;
 pub mod resolve;
 pub mod runner;
+pub mod shard;
 mod timing;
 
 pub use error::CliError;

@@ -160,6 +160,9 @@ pub struct ReportSummary {
     pub scenes: Vec<String>,
     /// Finished episodes.
     pub episodes: usize,
+    /// Episodes of the directory's `config.toml` not finished, as
+    /// `(approach, scene)` (empty without a configuration file).
+    pub missing: Vec<(String, String)>,
 }
 
 /// Write `table.md`, `table.csv`, `timing.md`, `timing.csv` and the
@@ -175,7 +178,13 @@ pub fn write_reports(out: &Path) -> Result<ReportSummary, CliError> {
         )));
     }
     let scenes = scenes_of(&runs);
-    write_table(out, &runs)?;
+    let missing = crate::merge::missing_episodes(out)?;
+    let machines = crate::merge::mixed_machines(
+        runs.iter()
+            .map(|(label, r)| (label.as_str(), &r.summaries[..])),
+    );
+    let notes = crate::merge::notes_markdown(missing.as_deref(), &machines);
+    write_table(out, &runs, &notes)?;
     crate::timing::write_timing(
         out,
         runs.iter()
@@ -188,6 +197,7 @@ pub fn write_reports(out: &Path) -> Result<ReportSummary, CliError> {
         approaches: runs.keys().cloned().collect(),
         scenes: scenes.into_iter().map(|s| s.name).collect(),
         episodes: runs.values().map(|r| r.summaries.len()).sum(),
+        missing: missing.unwrap_or_default(),
     })
 }
 
@@ -197,7 +207,12 @@ fn size_of(s: &Summary) -> String {
         .unwrap_or_default()
 }
 
-fn write_table(out: &Path, runs: &BTreeMap<String, AgentRuns>) -> Result<(), CliError> {
+/// `notes` (Markdown) follow the main table: missing episodes, mixed machines.
+fn write_table(
+    out: &Path,
+    runs: &BTreeMap<String, AgentRuns>,
+    notes: &str,
+) -> Result<(), CliError> {
     let any: Vec<&Summary> = runs.values().flat_map(|r| r.summaries.iter()).collect();
     let mut per_scene_init: BTreeMap<String, (f64, f64, usize)> = BTreeMap::new();
     for s in &any {
@@ -271,6 +286,7 @@ fn write_table(out: &Path, runs: &BTreeMap<String, AgentRuns>) -> Result<(), Cli
             fmt(r.ms_per_iter_total, 2)
         ));
     }
+    md.push_str(notes);
     let measured = |label: &str| {
         let r = rows.iter().find(|r| r.approach == label)?;
         let by_scene = runs.get(label)?.summaries.iter().filter(|s| s.converged);

@@ -19,6 +19,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::CliError;
+use crate::provenance::Provenance;
 use crate::resolve::resolve;
 
 /// One row of `steps.csv`: the state after one control step.
@@ -157,6 +158,9 @@ pub struct Summary {
     /// `python` for a Python policy (the table's `settings` column).
     #[serde(default)]
     pub origin: String,
+    /// The build, machine, thread count and start time of the episode.
+    #[serde(default)]
+    pub provenance: Provenance,
 }
 
 /// Everything [`run_episode`] records of one episode.
@@ -277,6 +281,7 @@ pub fn run_episode<C: Controller + ?Sized>(
         ActError::Abort(m) | ActError::Episode(m) => CliError::Aborted(m),
     };
     controller.reset(seed).map_err(abort)?;
+    let provenance = Provenance::here_and_now();
     let (mut obs, info) = env.reset(seed);
     let (init_t, init_r) = pose_error(
         &env.poses().world_from_initial,
@@ -404,6 +409,7 @@ pub fn run_episode<C: Controller + ?Sized>(
             noise_sigma: env.config().noise_sigma,
             intrinsics: Some(env.config().intrinsics),
             origin: String::new(),
+            provenance,
         },
         steps,
         final_rgb: obs.rgb,
@@ -425,9 +431,38 @@ pub fn lower_bound_steps(env: &Env) -> usize {
 
 /// Write `bytes` to `path` atomically.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
-    let tmp = path.with_extension("partial");
+    let tmp = unique_temporary(path);
     std::fs::write(&tmp, bytes).map_err(|e| CliError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| CliError::io(path, e))
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        CliError::io(path, e)
+    })
+}
+
+/// A temporary name beside `path` that no other writer uses: shards on
+/// several machines may write the same directory (the same `config.toml`)
+/// at once, so the name carries the host, the process and a counter.
+pub fn unique_temporary(path: &Path) -> PathBuf {
+    use std::sync::atomic::AtomicU64;
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let host: String = crate::provenance::host_name()
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .collect();
+    let stem = path
+        .file_stem()
+        .map(|f| f.to_string_lossy().to_string())
+        .unwrap_or_default();
+    // The extension stays last: image writers choose the format by it.
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    path.with_file_name(format!(
+        ".{stem}.{host}-{}-{n}.partial{ext}",
+        std::process::id()
+    ))
 }
 
 /// Write `steps.csv`, `final.png` and, last, `summary.json` into `dir`: a
@@ -441,8 +476,9 @@ pub fn write_episode(dir: &Path, result: &EpisodeResult) -> Result<(), CliError>
     let csv_bytes = w.into_inner().map_err(|e| CliError::encode("steps", e))?;
     write_atomic(&dir.join("steps.csv"), &csv_bytes)?;
     let png = dir.join("final.png");
-    mpcvs_env::io::save_png(&dir.join("final.partial.png"), &result.final_rgb)?;
-    std::fs::rename(dir.join("final.partial.png"), &png).map_err(|e| CliError::io(&png, e))?;
+    let tmp = unique_temporary(&png);
+    mpcvs_env::io::save_png(&tmp, &result.final_rgb)?;
+    std::fs::rename(&tmp, &png).map_err(|e| CliError::io(&png, e))?;
     let json =
         serde_json::to_vec_pretty(&result.summary).map_err(|e| CliError::encode("summary", e))?;
     write_atomic(&dir.join("summary.json"), &json)

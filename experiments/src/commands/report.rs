@@ -27,5 +27,17 @@ pub fn run(args: &ReportArgs) -> Result<(), CliError> {
         r.scenes.len(),
         args.out.join("table.md").display()
     );
+    if !r.missing.is_empty() {
+        println!(
+            "{} episode(s) of {} have not finished: {}",
+            r.missing.len(),
+            args.out.join("config.toml").display(),
+            r.missing
+                .iter()
+                .map(|(a, s)| format!("{a} on {s}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     Ok(())
 }

@@ -5,9 +5,10 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::commands::shared::{ConfigOverrides, resolve_config, run_all};
+use crate::commands::shared::{ConfigOverrides, ShardSelection, resolve_config, run_selected};
 use crate::error::CliError;
 use crate::report;
+use crate::shard::ShardArgs;
 
 /// The arguments of `mpcvs reproduce`.
 #[derive(Args)]
@@ -28,14 +29,39 @@ pub struct ReproduceArgs {
     /// Hide progress bars.
     #[arg(long)]
     pub no_progress: bool,
+    /// `--shard I/N`.
+    #[command(flatten)]
+    pub shard: ShardArgs,
 }
 
 /// Run every episode of the configuration not yet finished under `out`,
-/// then write the tables and figures (unless `stop_after` is given).
+/// then write the tables and figures (unless `stop_after` is given or this
+/// is one shard of several: `mpcvs report` merges shards).
 pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
     let c = resolve_config(&args.overrides)?;
+    let shard = args.shard.resolve()?;
     let t0 = std::time::Instant::now();
-    let ran = run_all(&c, &args.out, args.jobs, args.stop_after, !args.no_progress)?;
+    let selection = shard.map(|shard| ShardSelection {
+        shard,
+        first_index: 0,
+    });
+    let ran = run_selected(
+        &c,
+        &args.out,
+        args.jobs,
+        args.stop_after,
+        !args.no_progress,
+        selection,
+    )?;
+    if let Some(s) = shard {
+        println!(
+            "shard {s}: ran {ran} episodes in {:.1} s into {}; `mpcvs report --out {}` merges the shards",
+            t0.elapsed().as_secs_f64(),
+            args.out.display(),
+            args.out.display()
+        );
+        return Ok(());
+    }
     if args.stop_after.is_some() {
         println!("stopped after {ran} episodes (as asked)");
         return Ok(());

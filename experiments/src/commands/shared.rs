@@ -15,6 +15,7 @@ use nalgebra::Isometry3;
 use crate::config::{AgentRun, ExperimentConfig};
 use crate::error::CliError;
 use crate::runner::{Controller, Job, RunSettings, run_jobs, write_atomic};
+use crate::shard::Shard;
 
 /// `--quick`: images this small...
 const QUICK_SIZE_PX: (u32, u32) = (128, 96);
@@ -150,6 +151,22 @@ pub fn resolved(c: &ExperimentConfig) -> Result<ExperimentConfig, CliError> {
     Ok(resolved)
 }
 
+/// Which of a study's jobs this process runs: those of `shard`, in a job list
+/// where this configuration's jobs start at `first_index` (0 for
+/// `reproduce`; a noise study numbers its cells one after another).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ShardSelection {
+    /// The shard to run.
+    pub shard: Shard,
+    /// The study-wide index of this configuration's first job.
+    pub first_index: usize,
+}
+
+/// How many jobs `c` makes: one per agent and scene.
+pub fn job_count(c: &ExperimentConfig) -> usize {
+    c.agents.len() * c.scenes.len()
+}
+
 /// Run every missing episode of `c` under `out`; returns how many ran.
 pub fn run_all(
     c: &ExperimentConfig,
@@ -157,6 +174,20 @@ pub fn run_all(
     jobs: usize,
     stop_after: Option<usize>,
     progress: bool,
+) -> Result<usize, CliError> {
+    run_selected(c, out, jobs, stop_after, progress, None)
+}
+
+/// [`run_all`] restricted to one shard's jobs (all of them with `None`). The
+/// job list is agents in configuration order, then scenes, finished or not,
+/// so every shard numbers it the same way.
+pub fn run_selected(
+    c: &ExperimentConfig,
+    out: &Path,
+    jobs: usize,
+    stop_after: Option<usize>,
+    progress: bool,
+    selection: Option<ShardSelection>,
 ) -> Result<usize, CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
     let resolved = resolved(c)?;
@@ -181,6 +212,9 @@ pub fn run_all(
                 .iter()
                 .map(move |scene| Job::new(out, label, scene).with_origin(&run.origin))
         })
+        .enumerate()
+        .filter(|(i, _)| selection.is_none_or(|s| s.shard.selects(s.first_index + i)))
+        .map(|(_, j)| j)
         .filter(|j| !j.finished())
         .collect();
     if let Some(n) = stop_after {

@@ -1,0 +1,189 @@
+//! Shards: three `reproduce --shard I/3` processes started at once into one
+//! directory, then `report`, give the table of the unsharded run (timings
+//! aside); a missing shard is named by `report`; a re-submitted shard skips
+//! what is finished; a Slurm array's variables give the shard.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+
+/// A small study: 2 agents x 3 scenes at the quick profile's size.
+const STUDY: [&str; 6] = [
+    "--quick",
+    "--agents",
+    "dfvs,cem-mpc",
+    "--scenes",
+    "test-bedroom-a,test-kitchen-b,test-office-a",
+    "--no-progress",
+];
+
+fn mpcvs(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_mpcvs"));
+    c.args(args);
+    // The test itself may run inside a Slurm job.
+    for v in [
+        "SLURM_ARRAY_TASK_ID",
+        "SLURM_ARRAY_TASK_COUNT",
+        "SLURM_ARRAY_TASK_MIN",
+        "SLURM_ARRAY_TASK_MAX",
+    ] {
+        c.env_remove(v);
+    }
+    c
+}
+
+fn ok(out: Output, what: &str) -> String {
+    assert!(
+        out.status.success(),
+        "{what}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).to_string()
+}
+
+fn reproduce(out: &Path, extra: &[&str]) -> Command {
+    let mut args = vec!["reproduce", "--out", out.to_str().unwrap(), "--jobs", "1"];
+    args.extend_from_slice(&STUDY);
+    args.extend_from_slice(extra);
+    mpcvs(&args)
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mpcvs-shards-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// table.csv without the timing columns.
+fn table_without_timings(dir: &Path) -> Vec<Vec<String>> {
+    let mut r = csv::Reader::from_path(dir.join("table.csv")).unwrap();
+    let headers = r.headers().unwrap().clone();
+    let keep: Vec<usize> = headers
+        .iter()
+        .enumerate()
+        .filter(|(_, h)| !h.contains("ms_per_iter"))
+        .map(|(i, _)| i)
+        .collect();
+    r.records()
+        .map(|rec| {
+            let rec = rec.unwrap();
+            keep.iter().map(|&i| rec[i].to_string()).collect()
+        })
+        .collect()
+}
+
+fn finished(dir: &Path) -> usize {
+    let mut n = 0;
+    for agent in std::fs::read_dir(dir.join("runs"))
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        for scene in std::fs::read_dir(agent.path())
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            n += usize::from(scene.path().join("summary.json").exists());
+        }
+    }
+    n
+}
+
+#[test]
+fn three_shards_at_once_merge_into_the_unsharded_table() {
+    let whole = temp_dir("whole");
+    ok(reproduce(&whole, &[]).output().unwrap(), "unsharded");
+
+    let sharded = temp_dir("sharded");
+    let children: Vec<Child> = (0..3)
+        .map(|i| {
+            reproduce(&sharded, &["--shard", &format!("{i}/3")])
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for (i, c) in children.into_iter().enumerate() {
+        let text = ok(c.wait_with_output().unwrap(), &format!("shard {i}/3"));
+        assert!(
+            text.contains(&format!("shard {i}/3: ran 2 episodes")),
+            "{text}"
+        );
+    }
+    // A shard writes no report; and no temporary file is left behind.
+    assert!(!sharded.join("table.md").exists());
+    assert_eq!(finished(&sharded), 6);
+    let leftovers: Vec<_> = walk(&sharded)
+        .into_iter()
+        .filter(|p| p.to_string_lossy().contains(".partial"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+
+    let text = ok(
+        mpcvs(&["report", "--out", sharded.to_str().unwrap()])
+            .output()
+            .unwrap(),
+        "report",
+    );
+    assert!(!text.contains("not finished"), "{text}");
+    assert_eq!(
+        table_without_timings(&sharded),
+        table_without_timings(&whole)
+    );
+
+    // Re-submitted, a shard finds its episodes finished.
+    let text = ok(
+        reproduce(&sharded, &["--shard", "1/3"]).output().unwrap(),
+        "re-submitted shard",
+    );
+    assert!(text.contains("shard 1/3: ran 0 episodes"), "{text}");
+}
+
+#[test]
+fn report_names_the_episodes_of_a_shard_not_run() {
+    let dir = temp_dir("partial");
+    // Slurm's variables stand for --shard (an array --array=4-6, task 5).
+    let text = ok(
+        reproduce(&dir, &[])
+            .env("SLURM_ARRAY_TASK_ID", "5")
+            .env("SLURM_ARRAY_TASK_MIN", "4")
+            .env("SLURM_ARRAY_TASK_MAX", "6")
+            .output()
+            .unwrap(),
+        "shard from Slurm",
+    );
+    assert!(text.contains("shard 1/3: ran 2 episodes"), "{text}");
+    let text = ok(
+        mpcvs(&["report", "--out", dir.to_str().unwrap()])
+            .output()
+            .unwrap(),
+        "report",
+    );
+    assert!(text.contains("4 episode(s)"), "{text}");
+    let md = std::fs::read_to_string(dir.join("table.md")).unwrap();
+    assert!(
+        md.contains("4 episode(s) of this directory's configuration have not finished"),
+        "{md}"
+    );
+
+    // A bad shard is refused before anything runs.
+    let out = reproduce(&temp_dir("bad"), &["--shard", "3/3"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("does not exist"));
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}
