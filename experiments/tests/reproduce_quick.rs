@@ -191,7 +191,8 @@ fn jobs_do_not_change_the_numbers() {
             let mut v: serde_json::Value =
                 serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
             if let Some(map) = v.as_object_mut() {
-                map.retain(|key, _| !key.contains("ms_per_iter"));
+                // Times and where/when the episode ran differ by nature.
+                map.retain(|key, _| !key.contains("ms_per_iter") && key != "provenance");
             }
             v
         };
