@@ -54,6 +54,10 @@ impl DepthKind {
     }
 }
 
+/// The fusion retention chosen on the image-only training episodes for
+/// `cem-mpc` and `mpc-lstm` among 0, 0.5 and 0.9 (docs/tuning.md).
+pub const TUNED_FUSION_RETENTION: f64 = 0.9;
+
 /// Settings of the depth sources.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -81,7 +85,7 @@ pub struct DepthConfig {
     /// The fraction of its information a pixel's fused inverse depth keeps
     /// from one control period to the next (`crate::depth_filter`): 0 uses
     /// each frame's flow depth alone, 1 never forgets. Default 0 (`cem-mpc`
-    /// sets 0.9).
+    /// and `mpc-lstm` set [`TUNED_FUSION_RETENTION`]).
     pub fusion_retention: f64,
     /// Standard deviation of the flow to the previous frame that
     /// `flow-depth` triangulates (px): weighs frames against each other in

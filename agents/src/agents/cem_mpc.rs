@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::agent::{Agent, AgentEntry, config_table, finite_command, parse_config};
 use crate::mpc::LossMetric;
 use crate::{AgentError, PrivilegedInputs};
+use mpcvs_perception::depth::TUNED_FUSION_RETENTION;
 use mpcvs_perception::interaction::FlowQuadraticForm;
 use mpcvs_perception::servo::{Perception, PerceptionConfig};
 
@@ -58,16 +59,9 @@ pub struct CemConfig {
     pub loss_metric: LossMetric,
     /// The flow and depth the agent perceives with (the `[perception]` table).
     /// Default [`PerceptionConfig::default`] with `flow-depth` fused over
-    /// frames (`depth.fusion_retention = 0.9`).
+    /// frames (`depth.fusion_retention` = [`TUNED_FUSION_RETENTION`]).
     pub perception: PerceptionConfig,
 }
-
-/// The information `cem-mpc`'s flow depth keeps per control period. Its
-/// sampled twists leave every frame's depth noisier than a smooth law's; over
-/// the 10 image-only test episodes fusing them halved the final error (0.037
-/// -> 0.018 m, docs/results.md), where for `dfvs` and `mpc-lstm` it moved
-/// errors and iterations within their spread.
-const CEM_FUSION_RETENTION: f64 = 0.9;
 
 impl Default for CemConfig {
     fn default() -> Self {
@@ -84,7 +78,7 @@ impl Default for CemConfig {
             loss_metric: LossMetric::Twist,
             perception: {
                 let mut p = PerceptionConfig::default();
-                p.depth.fusion_retention = CEM_FUSION_RETENTION;
+                p.depth.fusion_retention = TUNED_FUSION_RETENTION;
                 p
             },
         }

@@ -9,6 +9,7 @@ use crate::agent::{AgentEntry, config_table, parse_config};
 use crate::mpc::{MpcAgent, MpcConfig, validate_network_size};
 use crate::nn::adam::AdamConfig;
 use crate::nn::lstm::Lstm;
+use mpcvs_perception::depth::TUNED_FUSION_RETENTION;
 use mpcvs_perception::servo::PerceptionConfig;
 
 /// The registered name of this agent.
@@ -34,7 +35,8 @@ pub struct MpcLstmConfig {
     /// an Adam learning rate of 1e-3.
     pub mpc: MpcConfig,
     /// The flow and depth the agent perceives with (the `[perception]` table).
-    /// Default [`PerceptionConfig::default`].
+    /// Default [`PerceptionConfig::default`] with `flow-depth` fused over
+    /// frames (`depth.fusion_retention` = [`TUNED_FUSION_RETENTION`]).
     pub perception: PerceptionConfig,
 }
 
@@ -51,7 +53,11 @@ impl Default for MpcLstmConfig {
                 },
                 ..MpcConfig::default()
             },
-            perception: PerceptionConfig::default(),
+            perception: {
+                let mut p = PerceptionConfig::default();
+                p.depth.fusion_retention = TUNED_FUSION_RETENTION;
+                p
+            },
         }
     }
 }
