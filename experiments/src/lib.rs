@@ -23,5 +23,6 @@ pub mod resolve;
 pub mod runner;
 pub mod shard;
 mod timing;
+pub mod video;
 
 pub use error::CliError;

@@ -32,6 +32,9 @@ pub struct ReproduceArgs {
     /// `--shard I/N`.
     #[command(flatten)]
     pub shard: ShardArgs,
+    /// `--videos`: episode.gif for every episode that runs.
+    #[command(flatten)]
+    pub video: crate::video::VideoArgs,
 }
 
 /// Run every episode of the configuration not yet finished under `out`,
@@ -45,6 +48,7 @@ pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
         shard,
         first_index: 0,
     });
+    let video = args.video.every_steps();
     let ran = run_selected(
         &c,
         &args.out,
@@ -52,6 +56,7 @@ pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
         args.stop_after,
         !args.no_progress,
         selection,
+        video,
     )?;
     if let Some(s) = shard {
         println!(

@@ -168,14 +168,16 @@ pub fn job_count(c: &ExperimentConfig) -> usize {
 }
 
 /// Run every missing episode of `c` under `out`; returns how many ran.
+/// With `video_every_steps`, each writes a video too.
 pub fn run_all(
     c: &ExperimentConfig,
     out: &Path,
     jobs: usize,
     stop_after: Option<usize>,
     progress: bool,
+    video_every_steps: Option<usize>,
 ) -> Result<usize, CliError> {
-    run_selected(c, out, jobs, stop_after, progress, None)
+    run_selected(c, out, jobs, stop_after, progress, None, video_every_steps)
 }
 
 /// [`run_all`] restricted to one shard's jobs (all of them with `None`). The
@@ -188,6 +190,7 @@ pub fn run_selected(
     stop_after: Option<usize>,
     progress: bool,
     selection: Option<ShardSelection>,
+    video_every_steps: Option<usize>,
 ) -> Result<usize, CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
     let resolved = resolved(c)?;
@@ -226,6 +229,7 @@ pub fn run_selected(
         flow: c.flow.clone(),
         depth: c.depth.clone(),
         progress,
+        video_every_steps,
     };
     let make = |job: &Job| -> Result<Box<dyn Controller + Send>, CliError> {
         let run = c
