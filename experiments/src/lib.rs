@@ -13,9 +13,9 @@
 pub mod commands;
 pub mod config;
 pub mod error;
-mod font;
+pub mod font;
 pub mod paper;
-mod plot;
+pub mod plot;
 pub mod report;
 pub mod resolve;
 pub mod runner;
