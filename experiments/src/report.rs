@@ -3,14 +3,16 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use mpcvs_env::io::{abs_diff, flow_to_color, image_grid, load_png, save_png};
+use mpcvs_env::io::{abs_diff, flow_to_color, load_png};
 use mpcvs_env::{Intrinsics, Renderer, RgbImage, exact_flow};
 
 use mpcvs_scenes::builtin;
 
 use crate::error::CliError;
 use crate::paper;
-use crate::plot::{Chart, PALETTE, Series, render};
+use crate::plot::{
+    self, Chart, DPI, Figure, Legend, PALETTE, Series, TEXT_WIDTH_IN, grid_with_legend, image_panel,
+};
 use crate::resolve::resolve;
 use crate::runner::{StepRecord, Summary, read_summary, write_atomic};
 
@@ -348,11 +350,22 @@ fn write_table(out: &Path, runs: &BTreeMap<String, AgentRuns>) -> Result<(), Cli
     }
 }
 
-fn save(out: &Path, name: &str, img: &RgbImage) -> Result<(), CliError> {
-    let tmp = out.join(format!("{name}.partial.png"));
-    save_png(&tmp, img)?;
-    let dst = out.join(name);
-    std::fs::rename(&tmp, &dst).map_err(|e| CliError::io(&dst, e))
+/// Gap between the panels of a figure, pixels at [`DPI`].
+const PANEL_GAP_PX: f64 = 0.08 * DPI;
+
+/// A chart sized as one of `columns` panels across the paper's text width.
+fn panel(title: &str, x_label: &str, y_label: &str, columns: usize, aspect: f64) -> Chart {
+    let mut c = Chart::new(title, x_label, y_label);
+    let w = (TEXT_WIDTH_IN - (columns - 1) as f64 * PANEL_GAP_PX / DPI) / columns as f64;
+    c.set_size_in(w, w * aspect);
+    // The grid shares one legend.
+    c.legend = Legend::Hidden;
+    c
+}
+
+/// `<name>.png` and `<name>.svg` in `out`.
+fn save(out: &Path, name: &str, fig: &Figure) -> Result<(), CliError> {
+    plot::save_figure(&out.join(name), fig)
 }
 
 fn write_error_plot(
@@ -360,8 +373,15 @@ fn write_error_plot(
     runs: &BTreeMap<String, AgentRuns>,
     scenes: &[SceneRef],
 ) -> Result<(), CliError> {
+    const COLUMNS: usize = 3;
     let mut panels = Vec::new();
-    let mut mean_chart = Chart::new("PHOTOMETRIC ERROR, MEAN OVER SCENES", "iteration", "E");
+    let mut mean_chart = panel(
+        "mean over scenes",
+        "iteration",
+        "photometric error",
+        COLUMNS,
+        0.75,
+    );
     mean_chart.log_y = true;
     for (k, (label, r)) in runs.iter().enumerate() {
         let longest = r.steps.iter().map(Vec::len).max().unwrap_or(0);
@@ -383,10 +403,11 @@ fn write_error_plot(
             mark_ends: false,
         });
     }
-    panels.push(render(&mean_chart));
+    let entries = mean_chart.legend_entries();
+    panels.push(plot::figure(&mean_chart));
     for scene in scenes {
         let name = &scene.name;
-        let mut chart = Chart::new(name, "iteration", "E");
+        let mut chart = panel(name, "iteration", "photometric error", COLUMNS, 0.75);
         chart.log_y = true;
         for (k, (label, r)) in runs.iter().enumerate() {
             if let Some(i) = r.summaries.iter().position(|s| &s.scene == name) {
@@ -401,10 +422,10 @@ fn write_error_plot(
                 });
             }
         }
-        panels.push(render(&chart));
+        panels.push(plot::figure(&chart));
     }
-    let refs: Vec<&RgbImage> = panels.iter().collect();
-    save(out, "photometric_error.png", &image_grid(&refs, 3, 6))
+    let fig = grid_with_legend(panels, COLUMNS, PANEL_GAP_PX, entries);
+    save(out, "photometric_error", &fig)
 }
 
 fn write_trajectories(
@@ -412,22 +433,22 @@ fn write_trajectories(
     runs: &BTreeMap<String, AgentRuns>,
     scenes: &[SceneRef],
 ) -> Result<(), CliError> {
+    const COLUMNS: usize = 4;
     let mut panels = Vec::new();
+    let mut entries = Vec::new();
     for scene in scenes {
         let name = &scene.name;
         for (view, (ax, ay)) in [
-            ("FROM ABOVE", ("x (m)", "y (m)")),
-            ("FROM THE SIDE", ("x (m)", "z (m)")),
+            ("from above", ("x (m)", "y (m)")),
+            ("from the side", ("x (m)", "z (m)")),
         ] {
-            let mut chart = Chart::new(&format!("{name} {view}"), ax, ay);
+            let mut chart = panel(&format!("{name}, {view}"), ax, ay, COLUMNS, 0.9);
             chart.equal_axes = true;
-            chart.width_px = 420;
-            chart.height_px = 360;
             for (k, (label, r)) in runs.iter().enumerate() {
                 if let Some(i) = r.summaries.iter().position(|s| &s.scene == name) {
                     let pts = r.steps[i]
                         .iter()
-                        .map(|s| (s.x_m, if view == "FROM ABOVE" { s.y_m } else { s.z_m }))
+                        .map(|s| (s.x_m, if view == "from above" { s.y_m } else { s.z_m }))
                         .collect();
                     chart.series.push(Series {
                         label: label.clone(),
@@ -437,11 +458,15 @@ fn write_trajectories(
                     });
                 }
             }
-            panels.push(render(&chart));
+            let mine = chart.legend_entries();
+            if mine.len() > entries.len() {
+                entries = mine;
+            }
+            panels.push(plot::figure(&chart));
         }
     }
-    let refs: Vec<&RgbImage> = panels.iter().collect();
-    save(out, "trajectories.png", &image_grid(&refs, 4, 6))
+    let fig = grid_with_legend(panels, COLUMNS, PANEL_GAP_PX, entries);
+    save(out, "trajectories", &fig)
 }
 
 /// Box-filter an image down to at most `max_w` wide.
@@ -527,12 +552,37 @@ fn write_image_grids(
             THUMB_MAX_WIDTH_PX * 2,
         ));
     }
-    let refs: Vec<&RgbImage> = final_cells.iter().collect();
-    save(
-        out,
-        "final_error_grid.png",
-        &image_grid(&refs, runs.len() + 1, 4),
-    )?;
-    let refs: Vec<&RgbImage> = flow_cells.iter().collect();
-    save(out, "flow_examples.png", &image_grid(&refs, 3, 4))
+    let rows: Vec<String> = scenes.iter().map(|s| s.name.clone()).collect();
+    let columns = runs.len() + 1;
+    let headers: Vec<String> = std::iter::once("goal".to_string())
+        .chain(runs.keys().cloned())
+        .collect();
+    let fig = image_panel(
+        &final_cells,
+        columns,
+        cell_width(columns, f64::from(THUMB_MAX_WIDTH_PX)),
+        &headers,
+        true,
+        &rows,
+        DPI,
+    );
+    save(out, "final_error_grid", &fig)?;
+    let headers = ["initial view", "goal view", "flow, initial to goal"].map(String::from);
+    let fig = image_panel(
+        &flow_cells,
+        3,
+        cell_width(3, f64::from(THUMB_MAX_WIDTH_PX * 2)),
+        &headers,
+        false,
+        &rows,
+        DPI,
+    );
+    save(out, "flow_examples", &fig)
+}
+
+/// The width of each of `columns` image cells: the thumbnails' own, or
+/// less so that the row (and its scene names) fits the text width.
+fn cell_width(columns: usize, thumb_px: f64) -> f64 {
+    let labels_px = 0.25 * TEXT_WIDTH_IN * DPI;
+    ((TEXT_WIDTH_IN * DPI - labels_px) / columns.max(1) as f64).min(thumb_px)
 }

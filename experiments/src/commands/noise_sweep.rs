@@ -8,7 +8,7 @@ use clap::Args;
 
 use crate::commands::shared::{ConfigOverrides, resolve_config, run_all};
 use crate::error::CliError;
-use crate::plot::{Chart, PALETTE, Series, render};
+use crate::plot::{Chart, PALETTE, Series, figure};
 use crate::runner::{Job, read_summary, write_atomic};
 
 #[derive(Args)]
@@ -154,12 +154,8 @@ pub fn run(args: &NoiseSweepArgs) -> Result<(), CliError> {
             mark_ends: false,
         });
     }
-    let (a, b) = (render(&rate), render(&iters));
-    let grid = mpcvs_env::io::image_grid(&[&a, &b], 2, 6);
-    let tmp = args.out.join("noise.partial.png");
-    mpcvs_env::io::save_png(&tmp, &grid)?;
-    std::fs::rename(&tmp, args.out.join("noise.png"))
-        .map_err(|e| CliError::io(args.out.join("noise.png"), e))?;
+    let fig = crate::plot::grid(vec![figure(&rate), figure(&iters)], 2, 24.0);
+    crate::plot::save_figure(&args.out.join("noise"), &fig)?;
     println!("{md}");
     Ok(())
 }
