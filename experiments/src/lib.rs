@@ -13,10 +13,10 @@
 pub mod commands;
 pub mod config;
 pub mod error;
-mod font;
+pub mod font;
 pub mod merge;
 pub mod paper;
-mod plot;
+pub mod plot;
 pub mod provenance;
 pub mod report;
 pub mod resolve;
