@@ -442,7 +442,9 @@ fn write_trajectories(
             ("from above", ("x (m)", "y (m)")),
             ("from the side", ("x (m)", "z (m)")),
         ] {
-            let mut chart = panel(&format!("{name}, {view}"), ax, ay, COLUMNS, 0.9);
+            // The y axis (y or z) tells the view; the title keeps to the
+            // scene so that it fits a quarter of the page.
+            let mut chart = panel(name, ax, ay, COLUMNS, 0.9);
             chart.equal_axes = true;
             for (k, (label, r)) in runs.iter().enumerate() {
                 if let Some(i) = r.summaries.iter().position(|s| &s.scene == name) {

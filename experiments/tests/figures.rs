@@ -228,7 +228,7 @@ fn the_svg_is_well_formed_and_carries_its_glyphs() {
     let doc = roxmltree::Document::parse(&svg).unwrap();
     let root = doc.root_element();
     assert_eq!(root.tag_name().name(), "svg");
-    assert_eq!(root.attribute("width"), Some("6.83in"));
+    assert_eq!(root.attribute("width"), Some("6.8333in"));
     let ids: Vec<&str> = doc
         .descendants()
         .filter(|n| n.has_tag_name("path"))
@@ -410,7 +410,7 @@ fn steps_and_labels_are_round() {
     assert_eq!(axis::nice_step(120.0), 200.0);
     let t = axis::linear(0.0, 1.0, 5);
     let labels: Vec<&str> = t.iter().map(|t| t.label.as_str()).collect();
-    assert_eq!(labels, ["0", "0.2", "0.4", "0.6", "0.8", "1.0"]);
+    assert_eq!(labels, ["0.0", "0.2", "0.4", "0.6", "0.8", "1.0"]);
     let t = axis::linear(-0.1, 0.1, 4);
     assert_eq!(t[0].label, "\u{2212}0.10");
     assert_eq!(axis::linear(0.0, 1500.0, 4).last().unwrap().label, "1500");

@@ -65,10 +65,9 @@ fn scientific(v: f64) -> String {
 /// decimals as the step needs, scientific for very large or small values.
 pub fn format_value(v: f64, step: f64) -> String {
     let a = v.abs();
-    if a < step * 1e-6 {
-        return "0".into();
-    }
-    if a >= 1e5 || step < 1e-4 {
+    // Zero without a sign, with the decimals of its neighbours.
+    let v = if a < step * 1e-6 { 0.0 } else { v };
+    if v != 0.0 && (a >= 1e5 || step < 1e-4) {
         return scientific(v);
     }
     let decimals = if step >= 1.0 {
@@ -94,13 +93,21 @@ fn stepped(lo: f64, hi: f64, step: f64) -> Vec<Tick> {
         .collect()
 }
 
-/// At most `max` ticks on the linear axis `lo..hi`.
+/// At most `max` ticks on the linear axis `lo..hi`, but two if `max`
+/// round steps would leave only one in range.
 pub fn linear(lo: f64, hi: f64, max: usize) -> Vec<Tick> {
     let span = hi - lo;
     if !(span.is_finite() && span > 0.0) {
         return Vec::new();
     }
-    stepped(lo, hi, nice_step(span / max.max(1) as f64))
+    let mut ticks = Vec::new();
+    for n in max.max(1)..=max.max(1) + 8 {
+        ticks = stepped(lo, hi, nice_step(span / n as f64));
+        if ticks.len() >= 2 {
+            break;
+        }
+    }
+    ticks
 }
 
 /// At most `max` ticks on a log axis whose ends are `lo..hi` in log10

@@ -213,6 +213,9 @@ enum Placement {
     Below,
 }
 
+/// A series' first and last point, each if it is inside the frame.
+type Ends = (Option<(f64, f64)>, Option<(f64, f64)>);
+
 /// The plot's frame, axis ranges and ticks, and the series mapped to
 /// pixels and cut to the frame.
 struct Plan {
@@ -224,7 +227,7 @@ struct Plan {
     /// Per series: the pieces of its line inside the frame.
     pieces: Vec<Vec<Vec<(f64, f64)>>>,
     /// Per series: its first and last point, if inside the frame.
-    ends: Vec<(Option<(f64, f64)>, Option<(f64, f64)>)>,
+    ends: Vec<Ends>,
     legend: Option<Layout>,
 }
 

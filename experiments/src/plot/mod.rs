@@ -53,7 +53,7 @@ pub fn grid_with_legend(
     if entries.is_empty() {
         return grid(panels, columns, gap);
     }
-    if panels.len() % columns != 0 {
+    if !panels.len().is_multiple_of(columns) {
         let mut panels = panels;
         panels.push(legend_panel(entries, cell_w, cell_h, dpi));
         return grid(panels, columns, gap);

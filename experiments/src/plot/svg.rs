@@ -184,8 +184,8 @@ pub fn to_svg(fig: &Figure) -> Result<String, CliError> {
     let _ = writeln!(
         svg,
         r#"<svg xmlns="http://www.w3.org/2000/svg" xmlns:xlink="http://www.w3.org/1999/xlink" version="1.1" width="{}in" height="{}in" viewBox="0 0 {} {}">"#,
-        n(w / dpi),
-        n(h / dpi),
+        (w / dpi * 1e4).round() / 1e4,
+        (h / dpi * 1e4).round() / 1e4,
         n(w),
         n(h)
     );
