@@ -44,6 +44,25 @@ fn summaries(dir: &Path) -> Vec<(PathBuf, SystemTime)> {
     v
 }
 
+/// The figure's SVG is beside its PNG, parses, spans the same pixels and
+/// draws its text with glyph outlines it defines.
+fn assert_svg_beside(png: &Path, width_px: u32) {
+    let path = png.with_extension("svg");
+    let svg = std::fs::read_to_string(&path).expect("an SVG beside the PNG");
+    let doc = roxmltree::Document::parse(&svg).expect("well-formed XML");
+    let view_box = doc.root_element().attribute("viewBox").unwrap_or("");
+    assert!(
+        view_box.starts_with(&format!("0 0 {width_px} ")),
+        "{}: viewBox {view_box}",
+        path.display()
+    );
+    let glyphs = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("path") && n.attribute("id").is_some())
+        .count();
+    assert!(glyphs > 5, "{}: {glyphs} glyphs defined", path.display());
+}
+
 /// table.csv without the timing columns.
 fn table_without_timings(dir: &Path) -> Vec<Vec<String>> {
     let mut r = csv::Reader::from_path(dir.join("table.csv")).unwrap();
@@ -111,6 +130,7 @@ fn quick_reproduce_writes_everything_and_resumes() {
     ] {
         let img = mpcvs_env::io::load_png(&dir.join(png)).unwrap();
         assert!(img.width > 100 && img.height > 50, "{png}");
+        assert_svg_beside(&dir.join(png), img.width);
     }
     let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
     assert!(config.parse::<toml::Table>().is_ok());
@@ -226,6 +246,7 @@ fn quick_noise_sweep_writes_its_table_and_plot() {
     );
     let png = mpcvs_env::io::load_png(&dir.join("noise.png")).unwrap();
     assert!(png.width > 100);
+    assert_svg_beside(&dir.join("noise.png"), png.width);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
