@@ -22,7 +22,7 @@ use crate::font::{HEIGHT_PX, draw_text, text_width};
 /// The file an episode's video is written to, in the episode's directory.
 pub const VIDEO_FILE: &str = "episode.gif";
 /// The default `--video-every`: a 1500-step episode at 512x384 then has 76
-/// frames, about 7.6 MB (see docs/videos.md).
+/// frames, about 7.9 MB (see docs/videos.md).
 pub const DEFAULT_VIDEO_EVERY_STEPS: usize = 20;
 
 /// Panels are shrunk by the smallest integer factor that makes them at most
@@ -32,6 +32,9 @@ const MAX_PANEL_WIDTH_PX: u32 = 256;
 const TEXT_SCALE_WIDTH_PX: u32 = 128;
 const GAP_PX: u32 = 4;
 const MARGIN_PX: u32 = 4;
+/// A text line's height per unit of scale: the capitals and room for the
+/// descenders below them.
+const LINE_PX: u32 = HEIGHT_PX + 3;
 /// Labels start this far into their panel's column.
 const LABEL_INSET_PX: u32 = 2;
 const PANELS: u32 = 4;
@@ -109,7 +112,7 @@ fn text_scale(panel_width_px: u32) -> u32 {
 
 /// The header above the panels: a status line and a line of panel labels.
 fn header_height_px(scale: u32) -> u32 {
-    3 * MARGIN_PX + 2 * HEIGHT_PX * scale
+    3 * MARGIN_PX + 2 * LINE_PX * scale
 }
 
 /// Width and height of the frames of an episode whose views are
@@ -307,7 +310,7 @@ impl EpisodeVideo {
             draw_text(
                 &mut canvas,
                 i64::from(x + LABEL_INSET_PX),
-                i64::from(2 * MARGIN_PX + HEIGHT_PX * s),
+                i64::from(2 * MARGIN_PX + LINE_PX * s),
                 label,
                 fitting_scale(label, s, pw.saturating_sub(LABEL_INSET_PX)),
                 LABEL_RGB,
@@ -416,7 +419,7 @@ mod tests {
 
     #[test]
     fn views_shrink_to_panels_at_most_256_wide() {
-        assert_eq!(frame_size_px(512, 384), (4 * 256 + 12, 40 + 192));
+        assert_eq!(frame_size_px(512, 384), (4 * 256 + 12, 52 + 192));
         assert_eq!(frame_size_px(640, 480).0, 4 * 213 + 12);
     }
 

@@ -9,10 +9,11 @@ use mpcvs_experiments::video::frame_size_px;
 
 const SCENE: &str = "test-kitchen-b";
 const SIZE: (u32, u32) = (128, 96);
-/// At 128x96 the text has scale 1: a status line, a label line, then the
-/// panels (see `video.rs`).
-const HEADER_PX: u32 = 26;
-const STATUS_ROWS: std::ops::Range<u32> = 4..11;
+/// At 128x96 the text has scale 1: a status line and a label line, each
+/// 10 px with room for descenders, then the panels (see `video.rs`).
+const HEADER_PX: u32 = 32;
+const STATUS_ROWS: std::ops::Range<u32> = 4..14;
+const LABEL_ROWS: std::ops::Range<u32> = 18..28;
 const PANEL_STRIDE_PX: u32 = 128 + 4;
 
 fn mpcvs(args: &[&str]) -> Output {
@@ -153,12 +154,21 @@ fn frames_carry_the_step_and_errors_as_text() {
     run(DFVS_EXACT, 12, &dir, &["--video-every", "4"]);
     let gif = decode(&dir.join("episode.gif"));
     assert_eq!(gif.frames.len(), 4);
+    // Light text on the dark header: a status line and the panel labels.
+    let text_px = |f: usize, rows| {
+        let px = gif.region(f, 0..gif.width, rows);
+        px.iter().filter(|p| p.iter().all(|&c| c > 120)).count()
+    };
     for f in 0..gif.frames.len() {
-        let status = gif.region(f, 0..gif.width, STATUS_ROWS);
-        let lit = status.iter().filter(|p| p.iter().all(|&c| c > 200)).count();
-        assert!(lit > 150, "frame {f}: {lit} text pixels in the status line");
-        let labels = gif.region(f, 0..gif.width, 15..22);
-        assert!(labels.iter().filter(|p| p[0] > 150).count() > 100);
+        let (status, labels) = (text_px(f, STATUS_ROWS), text_px(f, LABEL_ROWS));
+        assert!(
+            status > 200,
+            "frame {f}: {status} text pixels in the status line"
+        );
+        assert!(
+            labels > 150,
+            "frame {f}: {labels} text pixels in the labels"
+        );
     }
     // The status lines differ (another step, other errors) ...
     for f in 1..gif.frames.len() {
@@ -169,9 +179,10 @@ fn frames_carry_the_step_and_errors_as_text() {
             f - 1
         );
     }
-    // ... and the margin below them stays background.
-    let gap = gif.region(1, 0..gif.width, 11..15);
-    assert!(gap.iter().all(|p| p.iter().all(|&c| c < 60)));
+    // ... and the margin between the lines, where no text reaches, stays
+    // background.
+    let gap = gif.region(1, 0..gif.width, STATUS_ROWS.end..LABEL_ROWS.start - 1);
+    assert!(gap.iter().all(|p| p.iter().all(|&c| c < 40)));
 }
 
 /// steps.csv without the timing columns (`*_ms`), which differ between any
