@@ -13,13 +13,17 @@
 pub mod commands;
 pub mod config;
 pub mod error;
-mod font;
+pub mod font;
+pub mod merge;
 pub mod paper;
-mod plot;
+pub mod plot;
+pub mod provenance;
 pub mod report;
 pub mod resolve;
 pub mod runner;
+pub mod shard;
 pub mod stats;
 mod timing;
+pub mod video;
 
 pub use error::CliError;

@@ -2,8 +2,14 @@
 //! [`Model`]), each swept over levels and seeds; every (model, level, seed)
 //! cell is a resumable benchmark run of its own under
 //! `DIR/<model>-<level>/seed-<n>/`. After every cell the report (noise.md,
-//! noise.csv, noise.png) is rebuilt from every episode finished under DIR,
-//! so an interrupted study always has its partial report.
+//! noise.csv, noise.png and noise.svg) is rebuilt from every episode
+//! finished under DIR, so an interrupted study always has its partial
+//! report.
+//!
+//! The study's job list is its cells in run order (seed, then level index,
+//! then model as given), each cell's jobs agents then scenes; `--shard I/N`
+//! runs the jobs whose index in that list is I mod N and writes no report
+//! (`mpcvs report --out DIR` merges the shards).
 
 mod models;
 mod report;
@@ -12,9 +18,14 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::commands::shared::{ConfigOverrides, resolve_config, run_all};
+use crate::commands::shared::{
+    ConfigOverrides, ShardSelection, job_count, resolve_config, run_selected,
+};
 use crate::config::ExperimentConfig;
 use crate::error::CliError;
+use crate::shard::ShardArgs;
+
+pub use report::{is_study, write as write_report};
 
 pub use models::{
     BIAS_FRAC_PER_LEVEL, BRIGHTNESS_GREY_PER_LEVEL, CONTRAST_PER_LEVEL, IMAGE_PIPELINE, Model,
@@ -72,6 +83,9 @@ pub struct NoiseSweepArgs {
     /// Hide progress bars.
     #[arg(long)]
     no_progress: bool,
+    /// `--shard I/N`.
+    #[command(flatten)]
+    shard: ShardArgs,
 }
 
 /// The models and their levels, in the order given.
@@ -156,7 +170,12 @@ pub fn run(args: &NoiseSweepArgs) -> Result<(), CliError> {
             cell_config(base_of(*model), *model, level, 0)?;
         }
     }
+    let shard = args.shard.resolve()?;
     let rounds = plan.iter().map(|(_, l)| l.len()).max().unwrap_or(0);
+    let t0 = std::time::Instant::now();
+    // The study-wide index of the next cell's first job.
+    let mut first_index = 0;
+    let mut ran_total = 0;
     // Seed by seed, and within a seed the i-th level of every model before
     // the next, so that a study stopped early covers every model.
     for seed in 0..args.seeds.max(1) {
@@ -168,13 +187,35 @@ pub fn run(args: &NoiseSweepArgs) -> Result<(), CliError> {
                 let c = cell_config(base_of(*model), *model, level, seed)?;
                 let cell = model.cell_name(level);
                 let out = args.out.join(&cell).join(format!("seed-{seed}"));
-                let ran = run_all(&c, &out, args.jobs, None, !args.no_progress)?;
-                report::write(&args.out)?;
+                let selection = shard.map(|shard| ShardSelection { shard, first_index });
+                first_index += job_count(&c);
+                let ran = run_selected(
+                    &c,
+                    &out,
+                    args.jobs,
+                    None,
+                    !args.no_progress,
+                    selection,
+                    None,
+                )?;
+                ran_total += ran;
+                if shard.is_none() {
+                    report::write(&args.out)?;
+                }
                 eprintln!("{cell}/seed-{seed}: {ran} episodes run");
             }
         }
     }
+    if let Some(s) = shard {
+        println!(
+            "shard {s}: ran {ran_total} episodes in {:.1} s into {}; `mpcvs report --out {}` merges the shards",
+            t0.elapsed().as_secs_f64(),
+            args.out.display(),
+            args.out.display()
+        );
+        return Ok(());
+    }
     let md = report::write(&args.out)?;
-    println!("{md}");
+    println!("{}", md.markdown);
     Ok(())
 }

@@ -1,12 +1,14 @@
 //! The sweep's report from every finished episode under its directory:
-//! noise.md, noise.csv and noise.png.
+//! noise.md, noise.csv and noise.png with noise.svg beside it.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use super::models::Model;
 use crate::error::CliError;
-use crate::plot::{Chart, ErrorBar, PALETTE, Series, render};
+use crate::plot::{
+    Chart, ErrorBar, Legend, PALETTE, Series, figure, grid_with_legend, save_figure,
+};
 use crate::runner::{Summary, read_summary, write_atomic};
 use crate::stats::{Interval, MeanCi, mean_ci_95, wilson_95};
 
@@ -204,11 +206,13 @@ fn csv_bytes(rows: &[Row]) -> Result<Vec<u8>, CliError> {
 /// own starts from another's (all are the same unperturbed episode).
 fn panel(model: Model, rows: &[Row], agents: &[&str]) -> Chart {
     let mut chart = Chart::new(
-        &model.name().to_uppercase(),
+        model.name(),
         &format!("level ({})", model.level_meaning()),
         "convergence rate",
     );
     chart.y_range = Some((0.0, 1.0));
+    // One legend for all panels, beside them.
+    chart.legend = Legend::Hidden;
     let borrow_baseline = model != Model::Image;
     let levels: Vec<f64> = rows
         .iter()
@@ -271,9 +275,48 @@ fn panel(model: Model, rows: &[Row], agents: &[&str]) -> Chart {
     chart
 }
 
-/// Write noise.md, noise.csv and noise.png into `dir` from every finished
-/// episode under it; returns the Markdown.
-pub fn write(dir: &Path) -> Result<String, CliError> {
+/// What [`write`] wrote and found.
+pub struct StudyReport {
+    /// noise.md.
+    pub markdown: String,
+    /// Finished episodes.
+    pub episodes: usize,
+    /// Episodes of the cells' configurations not finished, as
+    /// `<model>-<level>/seed-<n>: <agent> on <scene>`.
+    pub missing: Vec<String>,
+}
+
+/// True if `dir` holds a robustness study (cells `<model>-<level>/`) rather
+/// than one benchmark run (`runs/`).
+pub fn is_study(dir: &Path) -> bool {
+    !dir.join("runs").is_dir()
+        && read_dirs(dir)
+            .iter()
+            .any(|(name, _)| Model::parse_cell_name(name).is_some())
+}
+
+/// The episodes listed in the cells' `config.toml` files and not finished.
+fn missing(dir: &Path) -> Result<Vec<String>, CliError> {
+    let mut v = Vec::new();
+    for (name, cell) in read_dirs(dir) {
+        if Model::parse_cell_name(&name).is_none() {
+            continue;
+        }
+        for (seed_name, seed) in read_dirs(&cell) {
+            if !seed_name.starts_with("seed-") {
+                continue;
+            }
+            for (agent, scene) in crate::merge::missing_episodes(&seed)?.unwrap_or_default() {
+                v.push(format!("{name}/{seed_name}: {agent} on {scene}"));
+            }
+        }
+    }
+    Ok(v)
+}
+
+/// Write noise.md, noise.csv, noise.png and noise.svg into `dir` from every
+/// finished episode under it.
+pub fn write(dir: &Path) -> Result<StudyReport, CliError> {
     let rows = rows(dir);
     std::fs::create_dir_all(dir).map_err(|e| CliError::io(dir, e))?;
     let md = markdown(&rows);
@@ -282,16 +325,27 @@ pub fn write(dir: &Path) -> Result<String, CliError> {
     let mut agents: Vec<&str> = rows.iter().map(|r| r.agent.as_str()).collect();
     agents.sort_unstable();
     agents.dedup();
-    let panels: Vec<_> = Model::ALL
+    let charts: Vec<Chart> = Model::ALL
         .into_iter()
         .filter(|m| rows.iter().any(|r| r.model == *m))
-        .map(|m| render(&panel(m, &rows, &agents)))
+        .map(|m| panel(m, &rows, &agents))
         .collect();
-    let refs: Vec<_> = panels.iter().collect();
-    let grid = mpcvs_env::io::image_grid(&refs, panels.len().clamp(1, 3), 6);
-    let tmp = dir.join("noise.partial.png");
-    mpcvs_env::io::save_png(&tmp, &grid)?;
-    let png = dir.join("noise.png");
-    std::fs::rename(&tmp, &png).map_err(|e| CliError::io(&png, e))?;
-    Ok(md)
+    let entries = charts.iter().flat_map(Chart::legend_entries).fold(
+        Vec::new(),
+        |mut v: Vec<crate::plot::Entry>, e| {
+            if !v.iter().any(|x| x.label == e.label) {
+                v.push(e);
+            }
+            v
+        },
+    );
+    let panels: Vec<_> = charts.iter().map(figure).collect();
+    let gap = 0.1 * crate::plot::DPI;
+    let fig = grid_with_legend(panels, 3, gap, entries);
+    save_figure(&dir.join("noise"), &fig)?;
+    Ok(StudyReport {
+        episodes: rows.iter().map(|r| r.episodes).sum(),
+        missing: missing(dir)?,
+        markdown: md,
+    })
 }
