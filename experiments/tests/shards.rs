@@ -270,6 +270,77 @@ fn noise_study_shards_merge_into_the_unsharded_report() {
     );
 }
 
+/// A stand-in for Slurm's `sbatch`: runs an `--array=MIN-MAX` job's tasks
+/// one after another with the variables Slurm sets, and any other job at
+/// once; prints a job id as `--parsable` does.
+const FAKE_SBATCH: &str = r#"#!/usr/bin/env bash
+set -euo pipefail
+array=""
+while [[ $1 == --* ]]; do
+  case $1 in
+    --array=*) array=${1#--array=} ;;
+  esac
+  shift
+done
+script=$1; shift
+if [[ -n $array ]]; then
+  lo=${array%-*}; hi=${array#*-}
+  for ((id = lo; id <= hi; id++)); do
+    SLURM_ARRAY_TASK_ID=$id SLURM_ARRAY_TASK_MIN=$lo SLURM_ARRAY_TASK_MAX=$hi \
+      SLURM_ARRAY_TASK_COUNT=$((hi - lo + 1)) bash "$script" "$@" >> "$SBATCH_LOG" 2>&1
+  done
+else
+  bash "$script" "$@" >> "$SBATCH_LOG" 2>&1
+fi
+echo $RANDOM
+"#;
+
+#[test]
+fn the_slurm_scripts_run_a_noise_study_and_its_report() {
+    let dir = temp_dir("slurm");
+    let bin = dir.join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    let sbatch = bin.join("sbatch");
+    std::fs::write(&sbatch, FAKE_SBATCH).unwrap();
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&sbatch, std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
+    let scripts = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/slurm");
+    let out = dir.join("study");
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let mut c = Command::new("bash");
+    c.arg(scripts.join("submit-noise-sweep.sh"))
+        .args(["2", out.to_str().unwrap()])
+        .args([
+            "--seeds",
+            "2",
+            "--model",
+            "latency",
+            "--levels",
+            "3",
+            "--model",
+            "gain-bias",
+            "--levels",
+            "0.3",
+            "--quick",
+            "--agents",
+            "dfvs",
+            "--scenes",
+            "test-bedroom-a,test-kitchen-b",
+        ])
+        .env("PATH", path)
+        .env("MPCVS", env!("CARGO_BIN_EXE_mpcvs"))
+        .env("SBATCH_LOG", dir.join("sbatch.log"));
+    let text = ok(c.output().unwrap(), "submit-noise-sweep.sh");
+    assert!(text.contains("(2 shards)"), "{text}");
+    let log = std::fs::read_to_string(dir.join("sbatch.log")).unwrap();
+    assert!(log.contains("shard 0/2: ran 4 episodes"), "{log}");
+    assert!(log.contains("shard 1/2: ran 4 episodes"), "{log}");
+    assert!(log.contains("8 episodes of a robustness study"), "{log}");
+    assert!(out.join("noise.md").exists() && out.join("noise.svg").exists());
+}
+
 fn walk(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
     for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
