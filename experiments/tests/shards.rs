@@ -308,7 +308,11 @@ fn the_slurm_scripts_run_a_noise_study_and_its_report() {
     }
     let scripts = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/slurm");
     let out = dir.join("study");
-    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let path = format!(
+        "{}:{}",
+        bin.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
     let mut c = Command::new("bash");
     c.arg(scripts.join("submit-noise-sweep.sh"))
         .args(["2", out.to_str().unwrap()])
