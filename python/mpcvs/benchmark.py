@@ -6,6 +6,7 @@ import os
 from typing import Any, Callable, Optional, Sequence, Union
 
 from . import _core
+from .env import _perturb_json
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -25,6 +26,7 @@ def benchmark(
     seed: int = 0,
     resume: bool = False,
     progress: bool = True,
+    perturb: Optional[dict] = None,
 ) -> list:
     """Run a policy on the benchmark episodes through the benchmark's runner.
 
@@ -44,6 +46,9 @@ def benchmark(
     the 10 test scenes. Without ``resume`` every episode of ``name`` runs
     again; with it, finished ones are kept. An exception in the policy stops
     the run and is raised here; so is Ctrl-C.
+
+    ``perturb`` perturbs every episode as ``mpcvs.ServoEnv``'s argument of
+    that name does (the episode's seed draws the perturbations).
 
     Returns the summaries of the episodes (the ``summary.json`` dicts).
     """
@@ -67,6 +72,7 @@ def benchmark(
         seed=int(seed),
         resume=bool(resume),
         progress=bool(progress),
+        perturb=_perturb_json(perturb),
     )
 
 

@@ -23,8 +23,10 @@ Conventions (those of the Rust crates):
 
 from __future__ import annotations
 
+import json
 import math
 import os
+from collections.abc import Mapping
 from typing import Any, Optional
 
 import gymnasium as gym
@@ -44,6 +46,43 @@ def _check_int(name: str, value: Any, low: int) -> int:
     if value < low:
         raise ValueError(f"{name} must be >= {low}, got {value}")
     return int(value)
+
+
+PERTURB_FIELDS = (
+    "ou_sigma",
+    "ou_time_constant_s",
+    "gain_std",
+    "bias_std_frac",
+    "latency_steps",
+    "image_noise_std_grey",
+    "image_contrast_gain",
+    "image_brightness_offset_grey",
+    "calibration_error",
+)
+
+
+def _perturb_json(perturb: Any) -> Optional[str]:
+    """The perturbations as the JSON text the Rust side reads, or None."""
+    if perturb is None:
+        return None
+    if not isinstance(perturb, Mapping):
+        raise TypeError(f"perturb must be a dict, got {type(perturb).__name__}")
+    out = {}
+    for key, value in perturb.items():
+        if key not in PERTURB_FIELDS:
+            raise ValueError(
+                f"perturb: unknown field {key!r}; expected one of {', '.join(PERTURB_FIELDS)}"
+            )
+        if key == "latency_steps":
+            out[key] = _check_int("perturb['latency_steps']", value, 0)
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+            raise TypeError(f"perturb[{key!r}] must be a number, got {type(value).__name__}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f"perturb[{key!r}] must be finite, got {value}")
+        out[key] = value
+    return json.dumps(out)
 
 
 def _check_scene(scene: Any) -> str:
@@ -71,6 +110,18 @@ class ServoEnv(gym.Env):
             to each twist component before integration (m/s, rad/s).
         max_steps: the step limit (truncation).
         episode: which of the scene's sampled episodes (0 is the benchmark's).
+        perturb: perturbations of the loop, a dict of any of
+            ``PERTURB_FIELDS`` (all off by default; seeded by ``reset``):
+            ``ou_sigma`` (m/s, rad/s) and ``ou_time_constant_s`` (s, default
+            0.5), correlated actuation noise; ``gain_std`` and
+            ``bias_std_frac`` (of the actuator limit), actuator errors drawn
+            per episode; ``latency_steps``, the command flown that many
+            control periods late; ``image_noise_std_grey``,
+            ``image_contrast_gain`` (default 1) and
+            ``image_brightness_offset_grey``, what the camera sees against the
+            goal image; ``calibration_error``, the relative error of the
+            intrinsics in ``info["intrinsics"]``. Convergence is judged on the
+            clean images.
         render_mode: ``None`` or ``"rgb_array"`` (current | goal |
             |difference| side by side).
 
@@ -109,6 +160,7 @@ class ServoEnv(gym.Env):
         max_steps: int = 1500,
         episode: int = 0,
         render_mode: Optional[str] = None,
+        perturb: Optional[Mapping] = None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -127,6 +179,7 @@ class ServoEnv(gym.Env):
             max_steps=_check_int("max_steps", max_steps, 1),
             episode=_check_int("episode", episode, 0),
             render=render_mode is not None,
+            perturb=_perturb_json(perturb),
         )
         self.render_mode = render_mode
         self.privileged = bool(privileged)

@@ -132,6 +132,7 @@ impl Controller for PyPolicy {
                 py,
                 info,
                 &self.config,
+                &obs.intrinsics,
                 Some(&obs.privileged.world_from_goal),
             )?;
             let r = self.policy.bind(py).call_method1("act", (o, i))?;
@@ -179,7 +180,7 @@ fn check_scene(scene: &str) -> PyResult<()> {
 /// `out/runs/<name>/<scene>/` as `mpcvs reproduce` does; returns the
 /// episodes' summaries. Ctrl-C stops the run after the current step.
 #[pyfunction]
-#[pyo3(signature = (make_policy, name, out, scenes=None, flow="exact".to_string(), depth="exact".to_string(), width=None, height=None, noise_sigma=0.0, max_steps=mpcvs_env::env::DEFAULT_MAX_STEPS, seed=0, resume=false, progress=true))]
+#[pyo3(signature = (make_policy, name, out, scenes=None, flow="exact".to_string(), depth="exact".to_string(), width=None, height=None, noise_sigma=0.0, max_steps=mpcvs_env::env::DEFAULT_MAX_STEPS, seed=0, resume=false, progress=true, perturb=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn benchmark<'py>(
     py: Python<'py>,
@@ -196,6 +197,7 @@ pub fn benchmark<'py>(
     seed: u64,
     resume: bool,
     progress: bool,
+    perturb: Option<String>,
 ) -> PyResult<Bound<'py, PyList>> {
     if !make_policy.bind(py).is_callable() {
         return Err(PyValueError::new_err(
@@ -221,6 +223,7 @@ pub fn benchmark<'py>(
         intrinsics: k,
         noise_sigma,
         max_steps,
+        perturb: crate::errors::parse_perturb(perturb.as_deref())?,
         ..EnvConfig::default()
     };
     env.validate().map_err(env_error)?;
@@ -235,7 +238,7 @@ pub fn benchmark<'py>(
                 ..PerceptionConfig::default()
             }
         });
-    let record = serde_json::json!({
+    let mut record = serde_json::json!({
         "controller": "python",
         "flow": flow,
         "depth": depth,
@@ -245,6 +248,12 @@ pub fn benchmark<'py>(
         "max_steps": max_steps,
         "seed": seed,
     });
+    // Listed only when set, so that an unperturbed run's record is as before.
+    if !env.perturb.is_default()
+        && let Some(r) = record.as_object_mut()
+    {
+        r.insert("perturb".into(), serde_json::json!(env.perturb));
+    }
     let jobs = approach_jobs(&out, &name, &scenes, &record, resume).map_err(cli_error)?;
     let settings = RunSettings {
         env,

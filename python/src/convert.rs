@@ -162,11 +162,13 @@ fn set_pose(d: &Bound<'_, PyDict>, prefix: &str, pose: &Isometry3<f64>) -> PyRes
 }
 
 /// The info dict after a reset or a step (see the Python package's docs for
-/// each key). With `world_from_goal` (privileged) also the poses.
+/// each key); `intrinsics` are the observation's (the camera as the agent is
+/// told it is). With `world_from_goal` (privileged) also the poses.
 pub fn info_dict<'py>(
     py: Python<'py>,
     info: &Info,
     config: &EnvConfig,
+    intrinsics: &Intrinsics,
     world_from_goal: Option<&Isometry3<f64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
@@ -183,7 +185,7 @@ pub fn info_dict<'py>(
         "executed",
         PyArray1::from_slice(py, &info.limited.to_array()),
     )?;
-    d.set_item("intrinsics", intrinsics_dict(py, &config.intrinsics)?)?;
+    d.set_item("intrinsics", intrinsics_dict(py, intrinsics)?)?;
     if let Some(goal) = world_from_goal {
         set_pose(&d, "", &info.world_from_camera)?;
         set_pose(&d, "goal_", goal)?;

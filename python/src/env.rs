@@ -12,7 +12,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::convert::{PrivilegedView, info_dict, intrinsics_dict, observation_dict, rgb_array};
-use crate::errors::{cli_error, env_error, guard};
+use crate::errors::{cli_error, env_error, guard, parse_perturb};
 use crate::pool::pool;
 
 /// An episode ready to run: the environment and where it came from.
@@ -30,6 +30,9 @@ struct Outcome {
     rgb: RgbImage,
     goal_rgb: Arc<RgbImage>,
     world_from_goal: nalgebra::Isometry3<f64>,
+    /// The camera as the agent is told it is (off the true one under a
+    /// calibration error).
+    intrinsics: Intrinsics,
     executed: Option<Twist>,
     privileged: Option<PrivilegedView>,
     info: Info,
@@ -103,6 +106,7 @@ impl PyEnv {
             rgb: o.rgb,
             goal_rgb: o.goal_rgb,
             world_from_goal: o.privileged.world_from_goal,
+            intrinsics: o.intrinsics,
             executed: o.executed,
             info: s.info,
             reward: s.reward,
@@ -120,6 +124,7 @@ impl PyEnv {
             py,
             &o.info,
             &self.config,
+            &o.intrinsics,
             self.privileged.then_some(&o.world_from_goal),
         )?;
         let obs = observation_dict(py, o.rgb, &o.goal_rgb, o.executed, o.privileged)?;
@@ -130,13 +135,14 @@ impl PyEnv {
 #[pymethods]
 impl PyEnv {
     /// `Env(scene, privileged=False, width=None, height=None, noise_sigma=0.0,
-    /// max_steps=1500, episode=0, render=False)`.
+    /// max_steps=1500, episode=0, render=False, perturb=None)`; `perturb` is
+    /// the JSON text of the environment's perturbations.
     ///
     /// `scene`: a built-in scene name or an episode `.toml` file. `width` and
     /// `height` default to the file's camera, else 512x384 (90 deg). `render`
     /// keeps the last image for `render()`.
     #[new]
-    #[pyo3(signature = (scene, privileged=false, width=None, height=None, noise_sigma=0.0, max_steps=mpcvs_env::env::DEFAULT_MAX_STEPS, episode=0, render=false))]
+    #[pyo3(signature = (scene, privileged=false, width=None, height=None, noise_sigma=0.0, max_steps=mpcvs_env::env::DEFAULT_MAX_STEPS, episode=0, render=false, perturb=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -148,6 +154,7 @@ impl PyEnv {
         max_steps: usize,
         episode: u32,
         render: bool,
+        perturb: Option<String>,
     ) -> PyResult<Self> {
         let mut k = camera(width, height)?;
         if is_episode_file(&scene) && width.is_none() && height.is_none() {
@@ -160,6 +167,7 @@ impl PyEnv {
             noise_sigma,
             max_steps,
             privileged_flow: privileged,
+            perturb: parse_perturb(perturb.as_deref())?,
             ..EnvConfig::default()
         };
         config.validate().map_err(env_error)?;
@@ -218,6 +226,7 @@ impl PyEnv {
                         rgb: obs.rgb,
                         goal_rgb: obs.goal_rgb,
                         world_from_goal: obs.privileged.world_from_goal,
+                        intrinsics: obs.intrinsics,
                         executed: None,
                         info,
                         reward: 0.0,

@@ -71,3 +71,16 @@ pub fn guard<R>(f: impl FnOnce() -> R) -> Result<R, PyErr> {
         ))
     })
 }
+
+/// The perturbations from their JSON text (the Python package turns its
+/// `perturb` dict into it): unknown fields and wrong types are refused by
+/// name, then the values are checked.
+pub fn parse_perturb(json: Option<&str>) -> pyo3::PyResult<mpcvs_env::PerturbConfig> {
+    let Some(text) = json else {
+        return Ok(mpcvs_env::PerturbConfig::default());
+    };
+    let p: mpcvs_env::PerturbConfig =
+        serde_json::from_str(text).map_err(|e| PyValueError::new_err(format!("perturb: {e}")))?;
+    p.validate().map_err(env_error)?;
+    Ok(p)
+}
