@@ -138,8 +138,12 @@ pub struct Summary {
     /// The fewest control steps that cover the initial error at the actuator
     /// limits (see [`lower_bound_steps`]).
     pub lower_bound_steps: usize,
-    /// The episode's seed (the controller's randomness and the actuation noise).
+    /// The episode's seed: the controller's randomness; the environment's
+    /// noise and perturbations draw from [`env_seed`] of it and the scene.
     pub seed: u64,
+    /// The seed the environment was reset with, [`env_seed`]`(seed, scene)`.
+    #[serde(default)]
+    pub env_seed: u64,
     /// The scene as it was given: a built-in name or an episode file's path
     /// (what [`crate::resolve::resolve`] takes), so reports can render it.
     #[serde(default)]
@@ -253,6 +257,23 @@ impl Controller for Box<dyn Agent> {
     }
 }
 
+/// The seed an episode's environment is reset with (its actuation noise and
+/// perturbations): the run's `seed` mixed with the scene's label (FNV-1a,
+/// then SplitMix64's finaliser). Every agent on one scene and seed meets the
+/// same noise, a paired comparison, while the scenes of a run meet
+/// independent noise, so that pooling them does not count one noise
+/// realisation ten times. Noise-free episodes do not depend on it.
+pub fn env_seed(seed: u64, scene: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in scene.bytes() {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    let mut z = (seed ^ h).wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
 /// Run until the episode ends. A controller's [`ActError::Episode`] ends the
 /// episode with reason `agent-error` (the message goes to the summary's
 /// reason); an [`ActError::Abort`] is returned as [`CliError::Aborted`].
@@ -312,7 +333,8 @@ pub fn run_episode_with_video<C: Controller + ?Sized>(
     };
     controller.reset(seed).map_err(abort)?;
     let provenance = Provenance::here_and_now();
-    let (mut obs, info) = env.reset(seed);
+    let env_seed = env_seed(seed, scene);
+    let (mut obs, info) = env.reset(env_seed);
     let mut video = video_every_steps
         .map(|k| EpisodeVideo::new(k, obs.rgb.width, obs.rgb.height, obs.dt_s))
         .transpose()?;
@@ -441,6 +463,7 @@ pub fn run_episode_with_video<C: Controller + ?Sized>(
             final_photometric_error: last.photometric_error,
             lower_bound_steps: lower_bound_steps(env),
             seed,
+            env_seed,
             scene_source: scene.to_string(),
             flow: String::new(),
             depth: String::new(),

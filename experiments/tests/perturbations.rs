@@ -206,3 +206,39 @@ fn bad_models_and_levels_are_refused_before_anything_runs() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn scenes_of_one_run_meet_independent_noise_and_agents_the_same() {
+    use mpcvs_experiments::runner::env_seed;
+    let scenes = ["test-kitchen-b", "test-office-a", "test-bedroom-a"];
+    let seeds: Vec<u64> = scenes.iter().map(|s| env_seed(SEED, s)).collect();
+    assert!(seeds[0] != seeds[1] && seeds[1] != seeds[2] && seeds[0] != seeds[2]);
+    assert_eq!(
+        env_seed(SEED, scenes[0]),
+        seeds[0],
+        "a function of its inputs"
+    );
+    assert_ne!(env_seed(SEED + 1, scenes[0]), seeds[0]);
+    // The environment is reset with it, and the summary records it.
+    let mut c = small_config();
+    Model::Iid.apply(0.2, &mut c).unwrap();
+    let table = c.agent_table(&c.agents["dfvs"]);
+    let mut agent = mpcvs_agents::build_agent("dfvs", &table).unwrap();
+    let k = c.env.intrinsics;
+    let e = builtin_episode(SCENE, 0, &k).unwrap();
+    let config = c.env.clone().for_inputs(agent.privileged_inputs());
+    let mut env = Env::new(&e.scene, e.episode.poses, config.clone()).unwrap();
+    let r = run_episode(&mut agent, &mut env, SCENE, SEED).unwrap();
+    assert_eq!(r.summary.env_seed, env_seed(SEED, SCENE));
+    // Replaying the first commands with that seed flies the same poses.
+    let mut replay = Env::new(&e.scene, e.episode.poses, config).unwrap();
+    replay.reset(env_seed(SEED, SCENE));
+    for s in r.steps.iter().take(5) {
+        let cmd = Twist::from_array([
+            s.vx_mps, s.vy_mps, s.vz_mps, s.wx_radps, s.wy_radps, s.wz_radps,
+        ]);
+        let out = replay.step(&cmd).unwrap();
+        let p = out.info.world_from_camera.translation.vector;
+        assert_eq!([p.x, p.y, p.z], [s.x_m, s.y_m, s.z_m]);
+    }
+}
