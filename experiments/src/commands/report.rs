@@ -29,10 +29,18 @@ pub fn run(args: &ReportArgs) -> Result<(), CliError> {
             args.out.join("noise.md").display()
         );
         if !r.missing.is_empty() {
+            // A study has thousands of episodes: name the first few.
+            const SHOWN: usize = 10;
+            let more = r.missing.len().saturating_sub(SHOWN);
             println!(
-                "{} episode(s) of the cells' configurations have not finished: {}",
+                "{} episode(s) of the cells' configurations have not finished: {}{}",
                 r.missing.len(),
-                r.missing.join(", ")
+                r.missing[..r.missing.len().min(SHOWN)].join(", "),
+                if more > 0 {
+                    format!(" and {more} more")
+                } else {
+                    String::new()
+                }
             );
         }
         return Ok(());
