@@ -87,6 +87,19 @@ impl Model {
         }
     }
 
+    /// The level's axis label in the figure, short enough for a panel a
+    /// third of a paper's text wide.
+    pub fn axis_label(self) -> &'static str {
+        match self {
+            Model::Iid => "std per step (m/s, rad/s)",
+            Model::Ou => "stationary std (m/s, rad/s)",
+            Model::GainBias => "gain std (relative)",
+            Model::Latency => "delay (control periods)",
+            Model::Image => "noise std (grey levels)",
+            Model::Calibration => "intrinsics error (relative)",
+        }
+    }
+
     /// The flow and depth the agents perceive with under this model, if the
     /// model imposes them.
     pub fn pipeline(self) -> Option<(&'static str, &'static str)> {

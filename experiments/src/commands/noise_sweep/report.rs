@@ -7,7 +7,7 @@ use std::path::Path;
 use super::models::Model;
 use crate::error::CliError;
 use crate::plot::{
-    Chart, ErrorBar, Legend, PALETTE, Series, figure, grid_with_legend, save_figure,
+    Chart, ErrorBar, Legend, PALETTE, Series, TEXT_WIDTH_IN, figure, grid_with_legend, save_figure,
 };
 use crate::runner::{Summary, read_summary, write_atomic};
 use crate::stats::{Interval, MeanCi, mean_ci_95, wilson_95};
@@ -205,11 +205,9 @@ fn csv_bytes(rows: &[Row]) -> Result<Vec<u8>, CliError> {
 /// its Wilson interval. A model other than `image` without a level 0 of its
 /// own starts from another's (all are the same unperturbed episode).
 fn panel(model: Model, rows: &[Row], agents: &[&str]) -> Chart {
-    let mut chart = Chart::new(
-        model.name(),
-        &format!("level ({})", model.level_meaning()),
-        "convergence rate",
-    );
+    let mut chart = Chart::new(model.name(), model.axis_label(), "convergence rate");
+    // Three panels across a two-column paper's text.
+    chart.set_size_in(TEXT_WIDTH_IN / 3.0, 1.9);
     chart.y_range = Some((0.0, 1.0));
     // One legend for all panels, beside them.
     chart.legend = Legend::Hidden;
