@@ -291,9 +291,14 @@ impl Perception {
             &k,
         )?;
         if form.pixel_count == 0 {
-            return Err(PerceptionError::Degenerate(
-                "no pixel has both valid flow and valid depth".into(),
-            ));
+            // Say which estimate gave out: they fail for different reasons.
+            let count = |m: &[bool]| m.iter().filter(|&&v| v).count();
+            return Err(PerceptionError::Degenerate(format!(
+                "no pixel has both valid flow and valid depth (of {} pixels, {} with valid flow, {} with valid depth)",
+                depth.valid.len(),
+                count(&flow_to_goal.valid),
+                count(&depth.valid)
+            )));
         }
         self.previous = Some(PreviousFrame {
             rgb: obs.rgb.clone(),
