@@ -90,23 +90,35 @@ fn finished(dir: &Path) -> usize {
     n
 }
 
-#[test]
-fn three_shards_at_once_merge_into_the_unsharded_table() {
-    let whole = temp_dir("whole");
-    ok(reproduce(&whole, &[]).output().unwrap(), "unsharded");
-
-    let sharded = temp_dir("sharded");
-    let children: Vec<Child> = (0..3)
+/// `count` shards of one study started at once (`command(["--shard",
+/// "I/N"])`), awaited; their standard outputs, in shard order.
+fn shards_at_once(count: usize, command: impl Fn(&[&str]) -> Command) -> Vec<String> {
+    let children: Vec<Child> = (0..count)
         .map(|i| {
-            reproduce(&sharded, &["--shard", &format!("{i}/3")])
+            command(&["--shard", &format!("{i}/{count}")])
                 .stdout(Stdio::piped())
                 .stderr(Stdio::piped())
                 .spawn()
                 .unwrap()
         })
         .collect();
-    for (i, c) in children.into_iter().enumerate() {
-        let text = ok(c.wait_with_output().unwrap(), &format!("shard {i}/3"));
+    children
+        .into_iter()
+        .enumerate()
+        .map(|(i, c)| ok(c.wait_with_output().unwrap(), &format!("shard {i}/{count}")))
+        .collect()
+}
+
+#[test]
+fn three_shards_at_once_merge_into_the_unsharded_table() {
+    let whole = temp_dir("whole");
+    ok(reproduce(&whole, &[]).output().unwrap(), "unsharded");
+
+    let sharded = temp_dir("sharded");
+    for (i, text) in shards_at_once(3, |extra| reproduce(&sharded, extra))
+        .into_iter()
+        .enumerate()
+    {
         assert!(
             text.contains(&format!("shard {i}/3: ran 2 episodes")),
             "{text}"
@@ -218,18 +230,11 @@ fn noise_study_shards_merge_into_the_unsharded_report() {
     let whole = temp_dir("noise-whole");
     ok(noise_sweep(&whole, &[]).output().unwrap(), "unsharded");
     let sharded = temp_dir("noise-sharded");
-    let children: Vec<Child> = (0..3)
-        .map(|i| {
-            noise_sweep(&sharded, &["--shard", &format!("{i}/3")])
-                .stdout(Stdio::piped())
-                .stderr(Stdio::piped())
-                .spawn()
-                .unwrap()
-        })
-        .collect();
     // Jobs 0..8 in 3 shards: 3, 3 and 2 of them.
-    for (i, c) in children.into_iter().enumerate() {
-        let text = ok(c.wait_with_output().unwrap(), &format!("shard {i}/3"));
+    for (i, text) in shards_at_once(3, |extra| noise_sweep(&sharded, extra))
+        .into_iter()
+        .enumerate()
+    {
         let want = if i == 2 { 2 } else { 3 };
         assert!(
             text.contains(&format!("shard {i}/3: ran {want} episodes")),
