@@ -2,6 +2,8 @@
 //! resumes without losing or redoing episodes; `--jobs 1` and `--jobs 2` give
 //! the same numbers except timings.
 
+mod common;
+use common::table_without_timings;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::SystemTime;
@@ -61,24 +63,6 @@ fn assert_svg_beside(png: &Path, width_px: u32) {
         .filter(|n| n.has_tag_name("path") && n.attribute("id").is_some())
         .count();
     assert!(glyphs > 5, "{}: {glyphs} glyphs defined", path.display());
-}
-
-/// table.csv without the timing columns.
-fn table_without_timings(dir: &Path) -> Vec<Vec<String>> {
-    let mut r = csv::Reader::from_path(dir.join("table.csv")).unwrap();
-    let headers = r.headers().unwrap().clone();
-    let keep: Vec<usize> = headers
-        .iter()
-        .enumerate()
-        .filter(|(_, h)| !h.contains("ms_per_iter"))
-        .map(|(i, _)| i)
-        .collect();
-    r.records()
-        .map(|rec| {
-            let rec = rec.unwrap();
-            keep.iter().map(|&i| rec[i].to_string()).collect()
-        })
-        .collect()
 }
 
 #[test]

@@ -4,6 +4,8 @@
 //! what is finished; a Slurm array's variables give the shard. The same for
 //! a robustness study (`noise-sweep --shard`).
 
+mod common;
+use common::table_without_timings;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 
@@ -52,24 +54,6 @@ fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("mpcvs-shards-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
-}
-
-/// table.csv without the timing columns.
-fn table_without_timings(dir: &Path) -> Vec<Vec<String>> {
-    let mut r = csv::Reader::from_path(dir.join("table.csv")).unwrap();
-    let headers = r.headers().unwrap().clone();
-    let keep: Vec<usize> = headers
-        .iter()
-        .enumerate()
-        .filter(|(_, h)| !h.contains("ms_per_iter"))
-        .map(|(i, _)| i)
-        .collect();
-    r.records()
-        .map(|rec| {
-            let rec = rec.unwrap();
-            keep.iter().map(|&i| rec[i].to_string()).collect()
-        })
-        .collect()
 }
 
 fn finished(dir: &Path) -> usize {
