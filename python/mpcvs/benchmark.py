@@ -27,6 +27,8 @@ def benchmark(
     resume: bool = False,
     progress: bool = True,
     perturb: Optional[dict] = None,
+    video: bool = False,
+    video_every: int = 20,
 ) -> list:
     """Run a policy on the benchmark episodes through the benchmark's runner.
 
@@ -50,10 +52,22 @@ def benchmark(
     ``perturb`` perturbs every episode as ``mpcvs.ServoEnv``'s argument of
     that name does (the episode's seed draws the perturbations).
 
+    ``video=True`` also writes ``episode.gif`` beside each episode's
+    ``steps.csv``, as ``mpcvs reproduce --videos`` does: the current view,
+    the goal, their absolute difference and the flow to the goal the policy
+    was given, a frame every ``video_every`` steps and the last, with the
+    step, the photometric error and the pose error on each. The frames are
+    taken outside the timed part of a step, and the episode is the same
+    with or without them.
+
     Returns the summaries of the episodes (the ``summary.json`` dicts).
     """
     if not isinstance(name, str):
         raise TypeError(f"name must be a str, got {type(name).__name__}")
+    if not isinstance(video_every, int) or isinstance(video_every, bool):
+        raise TypeError(f"video_every must be an int, got {type(video_every).__name__}")
+    if video_every < 1:
+        raise ValueError(f"video_every must be at least 1, got {video_every}")
     if scenes is not None:
         if isinstance(scenes, (str, os.PathLike)):
             scenes = [scenes]
@@ -73,6 +87,7 @@ def benchmark(
         resume=bool(resume),
         progress=bool(progress),
         perturb=_perturb_json(perturb),
+        video_every_steps=video_every if video else None,
     )
 
 

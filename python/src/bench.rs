@@ -154,6 +154,11 @@ impl Controller for PyPolicy {
         })
         .map_err(|e| self.shared.abort(e))
     }
+
+    /// With estimated flow, the video shows the estimate the policy got.
+    fn perceived_flow_to_goal(&self) -> Option<&mpcvs_env::FlowField> {
+        self.perception.as_ref().and_then(|p| p.last_flow_to_goal())
+    }
 }
 
 /// A JSON value as a Python object.
@@ -180,7 +185,7 @@ fn check_scene(scene: &str) -> PyResult<()> {
 /// `out/runs/<name>/<scene>/` as `mpcvs reproduce` does; returns the
 /// episodes' summaries. Ctrl-C stops the run after the current step.
 #[pyfunction]
-#[pyo3(signature = (make_policy, name, out, scenes=None, flow="exact".to_string(), depth="exact".to_string(), width=None, height=None, noise_sigma=0.0, max_steps=mpcvs_env::env::DEFAULT_MAX_STEPS, seed=0, resume=false, progress=true, perturb=None))]
+#[pyo3(signature = (make_policy, name, out, scenes=None, flow="exact".to_string(), depth="exact".to_string(), width=None, height=None, noise_sigma=0.0, max_steps=mpcvs_env::env::DEFAULT_MAX_STEPS, seed=0, resume=false, progress=true, perturb=None, video_every_steps=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn benchmark<'py>(
     py: Python<'py>,
@@ -198,10 +203,16 @@ pub fn benchmark<'py>(
     resume: bool,
     progress: bool,
     perturb: Option<String>,
+    video_every_steps: Option<usize>,
 ) -> PyResult<Bound<'py, PyList>> {
     if !make_policy.bind(py).is_callable() {
         return Err(PyValueError::new_err(
             "make_policy must be callable: a class or function that returns an object with reset(seed) and act(obs, info)",
+        ));
+    }
+    if video_every_steps == Some(0) {
+        return Err(PyValueError::new_err(
+            "video_every must be at least 1 (a video frame every that many steps)",
         ));
     }
     let flow_kind = FlowKind::parse(&flow).map_err(perception_error)?;
@@ -261,7 +272,7 @@ pub fn benchmark<'py>(
         flow,
         depth,
         progress,
-        video_every_steps: None,
+        video_every_steps,
     };
     let shared = Arc::new(Shared {
         cancel: AtomicBool::new(false),

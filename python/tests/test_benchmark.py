@@ -100,3 +100,58 @@ def test_image_only_perception_for_a_python_policy(tmp_path):
                     depth="flow-depth", width=128, height=96, max_steps=2, progress=False)
     assert "goal_depth" not in seen and seen["flow_to_goal"].shape == (96, 128, 2)
     assert seen["flow_valid"].any()
+
+
+def gif_frame_count(path):
+    """Frames of a GIF, counted by walking its blocks (no image library)."""
+    data = open(path, "rb").read()
+    assert data[:6] == b"GIF89a", data[:6]
+    pos = 13
+    flags = data[10]
+    if flags & 0x80:
+        pos += 3 * (2 << (flags & 7))
+
+    def skip_sub_blocks(p):
+        while data[p]:
+            p += data[p] + 1
+        return p + 1
+
+    frames = 0
+    while data[pos] != 0x3B:
+        if data[pos] == 0x21:  # extension: label, then sub-blocks
+            pos = skip_sub_blocks(pos + 2)
+        elif data[pos] == 0x2C:  # image: descriptor, local table, LZW data
+            frames += 1
+            local = data[pos + 9]
+            pos += 10
+            if local & 0x80:
+                pos += 3 * (2 << (local & 7))
+            pos = skip_sub_blocks(pos + 1)
+        else:
+            raise AssertionError(f"unexpected GIF block {data[pos]:#x} at {pos}")
+    return frames
+
+
+def test_benchmark_writes_episode_videos_that_change_nothing(tmp_path):
+    kwargs = dict(out=str(tmp_path), scenes=SCENES[:1], flow="dis", depth="flow-depth",
+                  width=128, height=96, max_steps=25, progress=False)
+    plain = mpcvs.benchmark(NumpyDfvs, name="plain", **kwargs)
+    filmed = mpcvs.benchmark(NumpyDfvs, name="filmed", video=True, video_every=7, **kwargs)
+    episode = lambda name: tmp_path / "runs" / name / SCENES[0]  # noqa: E731
+    assert not (episode("plain") / "episode.gif").exists()
+    gif = episode("filmed") / "episode.gif"
+    iterations = filmed[0]["iterations"]
+    # A frame at every multiple of 7 before the last step, and the last view.
+    assert gif_frame_count(gif) == -(-iterations // 7) + 1
+    timing = {"render_ms", "flow_ms", "depth_ms", "controller_ms", "cpu_ms", "act_wall_ms", "total_ms"}
+
+    def steps(name):
+        with open(episode(name) / "steps.csv") as f:
+            return [{k: v for k, v in r.items() if k not in timing} for r in csv.DictReader(f)]
+
+    assert steps("plain") == steps("filmed")
+    assert plain[0]["iterations"] == iterations
+    with pytest.raises(ValueError, match="video_every"):
+        mpcvs.benchmark(NumpyDfvs, name="x", video=True, video_every=0, **kwargs)
+    with pytest.raises(TypeError, match="video_every"):
+        mpcvs.benchmark(NumpyDfvs, name="x", video=True, video_every=2.5, **kwargs)
