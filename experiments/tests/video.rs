@@ -7,6 +7,8 @@ use std::process::{Command, Output};
 
 use mpcvs_experiments::video::frame_size_px;
 
+mod common;
+
 const SCENE: &str = "test-kitchen-b";
 const SIZE: (u32, u32) = (128, 96);
 /// At 128x96 the text has scale 1: a status line and a label line, each
@@ -188,21 +190,9 @@ fn frames_carry_the_step_and_errors_as_text() {
 /// steps.csv without the timing columns (`*_ms`), which differ between any
 /// two runs.
 fn steps_without_timings(dir: &Path) -> Vec<Vec<String>> {
-    let mut r = csv::Reader::from_path(dir.join("steps.csv")).unwrap();
-    let headers = r.headers().unwrap().clone();
-    let keep: Vec<usize> = headers
-        .iter()
-        .enumerate()
-        .filter(|(_, h)| !h.ends_with("_ms"))
-        .map(|(i, _)| i)
-        .collect();
-    assert!(keep.len() > 10);
-    r.records()
-        .map(|rec| {
-            let rec = rec.unwrap();
-            keep.iter().map(|&i| rec[i].to_string()).collect()
-        })
-        .collect()
+    let rows = common::csv_without_columns(&dir.join("steps.csv"), |h| h.ends_with("_ms"));
+    assert!(rows[0].len() > 10, "kept columns: {:?}", rows[0]);
+    rows
 }
 
 #[test]

@@ -14,6 +14,7 @@ use mpcvs_experiments::resolve::is_episode_file;
 use mpcvs_experiments::runner::{
     ActError, Controller, Job, RunSettings, approach_jobs, read_summary, run_jobs,
 };
+use mpcvs_experiments::video::check_every_steps;
 use mpcvs_perception::depth::{DepthConfig, DepthKind};
 use mpcvs_perception::servo::{FlowKind, Perception, PerceptionConfig};
 use pyo3::exceptions::PyValueError;
@@ -210,10 +211,9 @@ pub fn benchmark<'py>(
             "make_policy must be callable: a class or function that returns an object with reset(seed) and act(obs, info)",
         ));
     }
-    if video_every_steps == Some(0) {
-        return Err(PyValueError::new_err(
-            "video_every must be at least 1 (a video frame every that many steps)",
-        ));
+    // The runner's own check, before anything is written.
+    if let Some(k) = video_every_steps {
+        check_every_steps(k).map_err(cli_error)?;
     }
     let flow_kind = FlowKind::parse(&flow).map_err(perception_error)?;
     let depth_kind = DepthKind::parse(&depth).map_err(perception_error)?;
