@@ -47,6 +47,7 @@ mod patch;
 mod search;
 mod seed;
 mod sgm;
+mod sor;
 mod variational;
 
 use cache::{KeypointCache, PyramidCache, PyramidKey};

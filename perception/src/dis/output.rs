@@ -144,29 +144,39 @@ fn interleaved(flow: &FlowImage) -> Vec<[f32; 2]> {
         .collect()
 }
 
-/// What a warm call's update adds to at full-resolution pixel `i`: the warm
-/// start, or in its holes the level's prior there (its normalised-convolution
-/// fill), upsampled.
-#[inline]
-fn warm_base(
-    ok: bool,
-    f: &[f32; 2],
-    prior: &FlowImage,
-    i: usize,
-    w: usize,
-    scale: f32,
-) -> [f32; 2] {
-    if ok {
-        *f
-    } else {
-        let x = ((i % w) as f32 + 0.5) / scale - 0.5;
-        let y = ((i / w) as f32 + 0.5) / scale - 0.5;
-        [scale * prior.u.sample(x, y), scale * prior.v.sample(x, y)]
+/// Add to `out` what a warm call's update adds to: the warm start, or in
+/// its holes the level's prior there (its normalised-convolution fill),
+/// upsampled from the level `scale` times coarser.
+fn add_warm_base(out: &mut FlowImage, warm: &FlowField, prior: &FlowImage, scale: f32) {
+    let (w, h) = (out.width(), out.height());
+    let cols = AxisTaps::new(w, prior.width(), |x| (x as f32 + 0.5) / scale - 0.5);
+    let rows = AxisTaps::new(h, prior.height(), |y| (y as f32 + 0.5) / scale - 0.5);
+    let (mut su, mut sv) = (
+        RowSampler::new(&prior.u, &cols),
+        RowSampler::new(&prior.v, &cols),
+    );
+    let (mut pu, mut pv) = (vec![0.0; w], vec![0.0; w]);
+    let rows_out = out.u.data.chunks_mut(w).zip(out.v.data.chunks_mut(w));
+    for (y, (ou, ov)) in rows_out.enumerate() {
+        su.row(&rows, y, &mut pu);
+        sv.row(&rows, y, &mut pv);
+        let row = y * w..(y + 1) * w;
+        let warm_row = warm.valid[row.clone()].iter().zip(&warm.flow_px[row]);
+        for (((u, v), (&ok, f)), (&pux, &pvx)) in ou
+            .iter_mut()
+            .zip(ov.iter_mut())
+            .zip(warm_row)
+            .zip(pu.iter().zip(&pv))
+        {
+            let base = if ok { *f } else { [scale * pux, scale * pvx] };
+            *u += base[0];
+            *v += base[1];
+        }
     }
 }
 
 /// The output of a warm call whose last level is 1: the update `delta`
-/// upsampled as `upsample_flow` does, plus the warm start (`warm_base`), with
+/// upsampled as `upsample_flow` does, plus the warm start (`add_warm_base`), with
 /// validity and confidence as `expand_validity` gives them; the same values,
 /// computed in one pass.
 fn warm_output(
@@ -185,6 +195,10 @@ fn warm_output(
     let conf_cols = AxisTaps::new(w, conf_level.width, |x| x as f32 * scale - offset);
     let conf_rows = AxisTaps::new(h, conf_level.height, |y| y as f32 * scale - offset);
     let prior_scale = (1u32 << LEVEL) as f32;
+    // Where the warm start has a hole, the prior there, as `add_warm_base`
+    // samples it.
+    let prior_cols = AxisTaps::new(w, prior.width(), |x| (x as f32 + 0.5) / prior_scale - 0.5);
+    let prior_rows = AxisTaps::new(h, prior.height(), |y| (y as f32 + 0.5) / prior_scale - 0.5);
     let mut flow_px = vec![[0.0f32; 2]; w * h];
     let mut valid = vec![false; w * h];
     let mut confidence = vec![0.0f32; w * h];
@@ -197,7 +211,10 @@ fn warm_output(
             let mut su = RowSampler::new(&delta.u, &up_cols);
             let mut sv = RowSampler::new(&delta.v, &up_cols);
             let mut sc = RowSampler::new(conf_level, &conf_cols);
+            let mut spu = RowSampler::new(&prior.u, &prior_cols);
+            let mut spv = RowSampler::new(&prior.v, &prior_cols);
             let (mut du, mut dv, mut dc) = (vec![0.0; w], vec![0.0; w], vec![0.0; w]);
+            let (mut pu, mut pv) = (vec![0.0; w], vec![0.0; w]);
             let rows = frows
                 .chunks_mut(w)
                 .zip(vrows.chunks_mut(w))
@@ -207,18 +224,24 @@ fn warm_output(
                 su.row(&up_rows, y, &mut du);
                 sv.row(&up_rows, y, &mut dv);
                 sc.row(&conf_rows, y, &mut dc);
+                spu.row(&prior_rows, y, &mut pu);
+                spv.row(&prior_rows, y, &mut pv);
                 // Row slices (no bounds checks) and i32 coordinates (a
                 // usize -> f32 cast takes several instructions on x86-64).
                 let row = y * w..(y + 1) * w;
                 let warm_row = warm.valid[row.clone()].iter().zip(&warm.flow_px[row]);
                 let deltas = du.iter().zip(&dv).zip(&dc);
+                let priors = pu.iter().zip(&pv);
                 let outs = frow.iter_mut().zip(vrow.iter_mut()).zip(crow.iter_mut());
                 let yf = y as i32 as f32;
-                for (x, (((&ok, f), ((&dux, &dvx), &dcx)), ((fo, vo), co))) in
-                    (0..w as i32).zip(warm_row.zip(deltas).zip(outs))
+                for (x, ((((&ok, f), ((&dux, &dvx), &dcx)), (&pux, &pvx)), ((fo, vo), co))) in
+                    (0..w as i32).zip(warm_row.zip(deltas).zip(priors).zip(outs))
                 {
-                    let i = y * w + x as usize;
-                    let base = warm_base(ok, f, prior, i, w, prior_scale);
+                    let base = if ok {
+                        *f
+                    } else {
+                        [prior_scale * pux, prior_scale * pvx]
+                    };
                     let u = 2.0 * dux + base[0];
                     let v = 2.0 * dvx + base[1];
                     *fo = [u, v];
@@ -331,12 +354,7 @@ pub(crate) fn full_resolution_output(
                 warm_output(&delta, warm, &prior, &conf, size)
             } else {
                 let mut out = upsample_to_full(delta);
-                let (w, scale) = (size.0, (1u32 << finest) as f32);
-                for (i, (&ok, f)) in warm.valid.iter().zip(&warm.flow_px).enumerate() {
-                    let base = warm_base(ok, f, &prior, i, w, scale);
-                    out.u.data[i] += base[0];
-                    out.v.data[i] += base[1];
-                }
+                add_warm_base(&mut out, warm, &prior, (1u32 << finest) as f32);
                 let (valid, confidence) = expand_validity(&conf, finest, &out);
                 (interleaved(&out), valid, confidence)
             }

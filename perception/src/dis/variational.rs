@@ -7,6 +7,7 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::sor::{DataTerms, Layout, System, sor_phase};
 use crate::pyramid::{FlowImage, GreyImage, Level, ROWS_PER_CHUNK, Tap};
 
 /// The variational refinement: the weights of its energy, its solver and
@@ -106,16 +107,6 @@ impl Hessians {
     }
 }
 
-/// Per-pixel linearised data term: `A [du dv]^T + b`.
-#[derive(Clone, Copy, Default)]
-struct DataTerm {
-    a11: f32,
-    a12: f32,
-    a22: f32,
-    b1: f32,
-    b2: f32,
-}
-
 /// Warped values needed to linearise the data term at one pixel.
 #[derive(Clone, Copy, Default)]
 struct Linearisation {
@@ -144,6 +135,9 @@ pub(crate) fn refine(
         return;
     }
     let n = w * h;
+    // The solver's arrays are in its parity-split order (sor.rs); the
+    // per-pixel data terms do not care which order the pixels come in.
+    let layout = Layout::new(w, h);
     // Linearise around the current flow.
     let mut lin = vec![Linearisation::default(); n];
     lin.par_chunks_mut(w * ROWS_PER_CHUNK)
@@ -151,7 +145,9 @@ pub(crate) fn refine(
         .for_each(|(c, out)| {
             for (ry, row) in out.chunks_mut(w).enumerate() {
                 let y = c * ROWS_PER_CHUNK + ry;
-                for (x, l) in row.iter_mut().enumerate() {
+                // Written in the solver's order (sor.rs).
+                for (j, l) in row.iter_mut().enumerate() {
+                    let x = layout.column(j);
                     let i = y * w + x;
                     let sx = x as f32 + flow.u.data[i];
                     let sy = y as f32 + flow.v.data[i];
@@ -173,23 +169,35 @@ pub(crate) fn refine(
             }
         });
 
+    let (fu, fv) = (layout.split(&flow.u.data), layout.split(&flow.v.data));
     let mut du = vec![0.0f32; n];
     let mut dv = vec![0.0f32; n];
-    let mut data = vec![DataTerm::default(); n];
+    let mut data = DataTerms::zeros(n);
     // Smoothness weights of the edges to the right and below each pixel.
     let mut wx = vec![0.0f32; n];
     let mut wy = vec![0.0f32; n];
     for _ in 0..outer_iterations {
         robust_data_terms(&lin, &du, &dv, params, &mut data, w);
-        smoothness_weights(flow, &du, &dv, &mut wx, &mut wy, w, h);
+        let (du_rows, dv_rows) = (layout.merge(&du), layout.merge(&dv));
+        smoothness_weights(flow, &du_rows, &dv_rows, &mut wx, &mut wy, w, h);
+        let (wx_split, wy_split) = (layout.split(&wx), layout.split(&wy));
+        let system = System {
+            layout,
+            fu: &fu,
+            fv: &fv,
+            data: &data,
+            wx: &wx_split,
+            wy: &wy_split,
+            alpha: params.alpha,
+            omega: params.sor_omega,
+        };
         for _ in 0..params.inner_iterations {
             for colour in 0..2 {
-                sor_phase(
-                    flow, &data, &wx, &wy, &mut du, &mut dv, params, colour, w, h,
-                );
+                sor_phase(&system, &mut du, &mut dv, colour);
             }
         }
     }
+    let (du, dv) = (layout.merge(&du), layout.merge(&dv));
     flow.u
         .data
         .par_iter_mut()
@@ -207,14 +215,26 @@ fn robust_data_terms(
     du: &[f32],
     dv: &[f32],
     params: &VariationalParams,
-    data: &mut [DataTerm],
+    data: &mut DataTerms,
     w: usize,
 ) {
-    data.par_chunks_mut(w * ROWS_PER_CHUNK)
+    let chunk = w * ROWS_PER_CHUNK;
+    let DataTerms {
+        a11,
+        a12,
+        a22,
+        b1,
+        b2,
+    } = data;
+    a11.par_chunks_mut(chunk)
+        .zip(a12.par_chunks_mut(chunk))
+        .zip(a22.par_chunks_mut(chunk))
+        .zip(b1.par_chunks_mut(chunk))
+        .zip(b2.par_chunks_mut(chunk))
         .enumerate()
-        .for_each(|(c, out)| {
-            let base = c * ROWS_PER_CHUNK * w;
-            for (k, d) in out.iter_mut().enumerate() {
+        .for_each(|(c, ((((o11, o12), o22), ob1), ob2))| {
+            let base = c * chunk;
+            for k in 0..o11.len() {
                 let i = base + k;
                 let l = &lin[i];
                 let (u, v) = (du[i], dv[i]);
@@ -231,13 +251,11 @@ fn robust_data_terms(
                     1.0 / (rgx * rgx * norm_gx + rgy * rgy * norm_gy + DATA_EPS * DATA_EPS).sqrt();
                 let gx = psi_g * norm_gx;
                 let gy = psi_g * norm_gy;
-                *d = DataTerm {
-                    a11: psi_i * l.ix * l.ix + gx * l.ixx * l.ixx + gy * l.ixy * l.ixy,
-                    a12: psi_i * l.ix * l.iy + gx * l.ixx * l.ixy + gy * l.ixy * l.iyy,
-                    a22: psi_i * l.iy * l.iy + gx * l.ixy * l.ixy + gy * l.iyy * l.iyy,
-                    b1: psi_i * l.ix * l.it + gx * l.ixx * l.ixt + gy * l.ixy * l.iyt,
-                    b2: psi_i * l.iy * l.it + gx * l.ixy * l.ixt + gy * l.iyy * l.iyt,
-                };
+                o11[k] = psi_i * l.ix * l.ix + gx * l.ixx * l.ixx + gy * l.ixy * l.ixy;
+                o12[k] = psi_i * l.ix * l.iy + gx * l.ixx * l.ixy + gy * l.ixy * l.iyy;
+                o22[k] = psi_i * l.iy * l.iy + gx * l.ixy * l.ixy + gy * l.iyy * l.iyy;
+                ob1[k] = psi_i * l.ix * l.it + gx * l.ixx * l.ixt + gy * l.ixy * l.iyt;
+                ob2[k] = psi_i * l.iy * l.it + gx * l.ixy * l.ixt + gy * l.iyy * l.iyt;
             }
         });
 }
@@ -292,155 +310,6 @@ fn smoothness_weights(
                 } else {
                     0.0
                 };
-            }
-        });
-}
-
-/// The over-relaxed Gauss-Seidel update of one pixel's increment `old`,
-/// given its neighbours' smoothness weight sum and weighted differences
-/// `[sum_w, sum_u, sum_v]`.
-#[inline(always)]
-fn relaxed(d: &DataTerm, sums: [f32; 3], old: (f32, f32), a: f32, omega: f32) -> (f32, f32) {
-    let [sum_w, sum_u, sum_v] = sums;
-    let (old_u, old_v) = old;
-    let nu = (a * sum_u - d.b1 - d.a12 * old_v) / (d.a11 + a * sum_w + f32::EPSILON);
-    let nu = (1.0 - omega) * old_u + omega * nu;
-    let nv = (a * sum_v - d.b2 - d.a12 * nu) / (d.a22 + a * sum_w + f32::EPSILON);
-    let nv = (1.0 - omega) * old_v + omega * nv;
-    (nu, nv)
-}
-
-/// One colour of a red-black SOR sweep, in place. A pixel of colour
-/// `colour` reads only its own value and its four neighbours, all of the
-/// other colour, so updating in place gives exactly what updating a copy
-/// would. Each parallel chunk of rows reads the rows just outside it from a
-/// snapshot taken before the sweep (their other-colour pixels, the only ones
-/// it reads, do not change during it).
-#[allow(clippy::too_many_arguments)]
-fn sor_phase(
-    flow: &FlowImage,
-    data: &[DataTerm],
-    wx: &[f32],
-    wy: &[f32],
-    du: &mut [f32],
-    dv: &mut [f32],
-    params: &VariationalParams,
-    colour: usize,
-    w: usize,
-    h: usize,
-) {
-    let chunk_rows = ROWS_PER_CHUNK;
-    let chunks = h.div_ceil(chunk_rows);
-    let row_of = |img: &[f32], y: Option<usize>| -> Vec<f32> {
-        y.filter(|&y| y < h)
-            .map_or_else(Vec::new, |y| img[y * w..(y + 1) * w].to_vec())
-    };
-    // (above, below) rows of each chunk, for u and for v.
-    let halo: Vec<[Vec<f32>; 4]> = (0..chunks)
-        .map(|c| {
-            let (above, below) = ((c * chunk_rows).checked_sub(1), Some((c + 1) * chunk_rows));
-            [
-                row_of(du, above),
-                row_of(du, below),
-                row_of(dv, above),
-                row_of(dv, below),
-            ]
-        })
-        .collect();
-    let (a, omega) = (params.alpha, params.sor_omega);
-    du.par_chunks_mut(w * chunk_rows)
-        .zip(dv.par_chunks_mut(w * chunk_rows))
-        .zip(halo.par_iter())
-        .enumerate()
-        .for_each(|(c, ((cu, cv), [up_u0, down_u0, up_v0, down_v0]))| {
-            let rows = cu.len() / w;
-            for ry in 0..rows {
-                let y = c * chunk_rows + ry;
-                let (before_u, rest_u) = cu.split_at_mut(ry * w);
-                let (row_u, after_u) = rest_u.split_at_mut(w);
-                let (before_v, rest_v) = cv.split_at_mut(ry * w);
-                let (row_v, after_v) = rest_v.split_at_mut(w);
-                let (up_u, up_v) = if ry == 0 {
-                    (up_u0.as_slice(), up_v0.as_slice())
-                } else {
-                    (&before_u[(ry - 1) * w..], &before_v[(ry - 1) * w..])
-                };
-                let (down_u, down_v) = if ry + 1 == rows {
-                    (down_u0.as_slice(), down_v0.as_slice())
-                } else {
-                    (&after_u[..w], &after_v[..w])
-                };
-                let i0 = y * w;
-                let (fu, fv) = (&flow.u.data, &flow.v.data);
-                let first = (y + colour) % 2;
-                // Rows with all four neighbours: the general loop below
-                // handles only their two end pixels. Same operations in the
-                // same order, without a branch per neighbour.
-                let interior_row = y > 0 && y + 1 < h && w >= 3;
-                if interior_row {
-                    fn row(img: &[f32], y: usize, w: usize) -> &[f32] {
-                        &img[y * w..(y + 1) * w]
-                    }
-                    let row = |img, y| row(img, y, w);
-                    let (fu_c, fu_u, fu_d) = (row(fu, y), row(fu, y - 1), row(fu, y + 1));
-                    let (fv_c, fv_u, fv_d) = (row(fv, y), row(fv, y - 1), row(fv, y + 1));
-                    let (wx_c, wy_c, wy_u) = (row(wx, y), row(wy, y), row(wy, y - 1));
-                    let data_c = &data[i0..i0 + w];
-                    let (up_u, up_v, down_u, down_v) =
-                        (&up_u[..w], &up_v[..w], &down_u[..w], &down_v[..w]);
-                    let start = if first == 0 { 2 } else { 1 };
-                    for x in (start..w - 1).step_by(2) {
-                        let (u0, v0) = (fu_c[x], fv_c[x]);
-                        let mut sum_w = 0.0;
-                        let mut sum_u = 0.0;
-                        let mut sum_v = 0.0;
-                        let (wr, wl, wd, wu) = (wx_c[x], wx_c[x - 1], wy_c[x], wy_u[x]);
-                        sum_w += wr;
-                        sum_u += wr * (fu_c[x + 1] + row_u[x + 1] - u0);
-                        sum_v += wr * (fv_c[x + 1] + row_v[x + 1] - v0);
-                        sum_w += wl;
-                        sum_u += wl * (fu_c[x - 1] + row_u[x - 1] - u0);
-                        sum_v += wl * (fv_c[x - 1] + row_v[x - 1] - v0);
-                        sum_w += wd;
-                        sum_u += wd * (fu_d[x] + down_u[x] - u0);
-                        sum_v += wd * (fv_d[x] + down_v[x] - v0);
-                        sum_w += wu;
-                        sum_u += wu * (fu_u[x] + up_u[x] - u0);
-                        sum_v += wu * (fv_u[x] + up_v[x] - v0);
-                        let sums = [sum_w, sum_u, sum_v];
-                        (row_u[x], row_v[x]) =
-                            relaxed(&data_c[x], sums, (row_u[x], row_v[x]), a, omega);
-                    }
-                }
-                let general = (first..w)
-                    .step_by(2)
-                    .filter(|&x| !interior_row || x == 0 || x + 1 == w);
-                for x in general {
-                    let i = i0 + x;
-                    let (u0, v0) = (fu[i], fv[i]);
-                    let mut sum_w = 0.0;
-                    let mut sum_u = 0.0;
-                    let mut sum_v = 0.0;
-                    let mut add = |j: usize, wt: f32, dj_u: f32, dj_v: f32| {
-                        sum_w += wt;
-                        sum_u += wt * (fu[j] + dj_u - u0);
-                        sum_v += wt * (fv[j] + dj_v - v0);
-                    };
-                    if x + 1 < w {
-                        add(i + 1, wx[i], row_u[x + 1], row_v[x + 1]);
-                    }
-                    if x > 0 {
-                        add(i - 1, wx[i - 1], row_u[x - 1], row_v[x - 1]);
-                    }
-                    if y + 1 < h {
-                        add(i + w, wy[i], down_u[x], down_v[x]);
-                    }
-                    if y > 0 {
-                        add(i - w, wy[i - w], up_u[x], up_v[x]);
-                    }
-                    let sums = [sum_w, sum_u, sum_v];
-                    (row_u[x], row_v[x]) = relaxed(&data[i], sums, (row_u[x], row_v[x]), a, omega);
-                }
             }
         });
 }
