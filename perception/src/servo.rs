@@ -242,7 +242,7 @@ impl Perception {
                 // estimate moved by the motion the model predicts.
                 let warm = match (&self.previous, executed, self.config.warm_start) {
                     (Some(prev), Some(v), true) => Some(compose_flows(
-                        &predicted_flow(&depth, v, -obs.dt_s, &k),
+                        predicted_flow(&depth, v, -obs.dt_s, &k),
                         &prev.flow_to_goal,
                     )),
                     _ => None,
@@ -470,14 +470,18 @@ pub fn predicted_flow(
 /// `step` is and all four taps of `previous` are. Sampling `previous` at the
 /// moved pixel matters: the flow to a far goal varies by a fraction of a
 /// pixel per pixel, and by far more at depth edges.
-fn compose_flows(step: &FlowField, previous: &FlowField) -> FlowField {
+fn compose_flows(step: FlowField, previous: &FlowField) -> FlowField {
     let (w, h) = (step.width as usize, step.height as usize);
-    let mut out = step.clone();
-    for (i, (f, valid)) in out.flow_px.iter_mut().zip(out.valid.iter_mut()).enumerate() {
+    let mut out = step;
+    // Row by row: a division per pixel to recover (x, y) cost as much as
+    // the rest of the loop.
+    let pixels = out.flow_px.iter_mut().zip(out.valid.iter_mut());
+    let coords = (0..h).flat_map(|y| (0..w).map(move |x| (x, y)));
+    for ((x, y), (f, valid)) in coords.zip(pixels) {
         if !*valid {
             continue;
         }
-        let (sx, sy) = ((i % w) as f32 + f[0], (i / w) as f32 + f[1]);
+        let (sx, sy) = (x as f32 + f[0], y as f32 + f[1]);
         let (x0, y0) = (sx.floor(), sy.floor());
         if !(x0 >= 0.0 && y0 >= 0.0 && (x0 as usize) + 1 < w && (y0 as usize) + 1 < h) {
             *valid = false;
