@@ -22,32 +22,42 @@ const MIN_WARM_WEIGHT: f32 = 1e-3;
 /// in one pass over the field, with the same arithmetic, so that no
 /// full-resolution plane is built.
 fn halve_warm_columns(warm: &FlowField) -> [GreyImage; 3] {
-    const T: [f32; 4] = DOWNSAMPLE_TAPS;
     let (fw, fh) = (warm.width as usize, warm.height as usize);
     let w = fw.div_ceil(2).max(1);
     let mut out = [0, 1, 2].map(|_| GreyImage::zeros(w, fh));
     let [ou, ov, ow] = &mut out;
+    // One row's planes (flow, weight; zero where invalid), with the border
+    // clamp as padding: padded index j holds column clamp(j - 1), so output
+    // x reads padded 2x..2x+3 (columns 2x-1..2x+2) with no branch.
+    let mut planes = [0, 1, 2].map(|_| vec![0.0f32; fw + 3]);
     for y in 0..fh {
-        let row = y * fw;
-        let at = |i: isize| {
-            let k = row + i.clamp(0, fw as isize - 1) as usize;
-            if warm.valid[k] {
-                let f = warm.flow_px[k];
-                [f[0], f[1], 1.0]
-            } else {
-                [0.0; 3]
-            }
-        };
-        for x in 0..w {
-            let x0 = 2 * x as isize - 1;
-            let (a, b, c, d) = (at(x0), at(x0 + 1), at(x0 + 2), at(x0 + 3));
-            let o = y * w + x;
-            ou.data[o] = T[0] * a[0] + T[1] * b[0] + T[2] * c[0] + T[3] * d[0];
-            ov.data[o] = T[0] * a[1] + T[1] * b[1] + T[2] * c[1] + T[3] * d[1];
-            ow.data[o] = T[0] * a[2] + T[1] * b[2] + T[2] * c[2] + T[3] * d[2];
+        let row = y * fw..(y + 1) * fw;
+        let pixels = warm.valid[row.clone()].iter().zip(&warm.flow_px[row]);
+        let [pu, pv, pw] = &mut planes;
+        for (j, (&ok, f)) in pixels.enumerate() {
+            let v = if ok { [f[0], f[1], 1.0] } else { [0.0; 3] };
+            (pu[j + 1], pv[j + 1], pw[j + 1]) = (v[0], v[1], v[2]);
         }
+        for p in [&mut *pu, &mut *pv, &mut *pw] {
+            p[0] = p[1];
+            let last = p[fw];
+            p[fw + 1] = last;
+            p[fw + 2] = last;
+        }
+        let o = y * w..(y + 1) * w;
+        halve_row(&mut ou.data[o.clone()], &planes[0]);
+        halve_row(&mut ov.data[o.clone()], &planes[1]);
+        halve_row(&mut ow.data[o], &planes[2]);
     }
     out
+}
+
+/// Output pixel x of a halved row: taps over padded indices 2x..2x+3.
+fn halve_row(out: &mut [f32], padded: &[f32]) {
+    const T: [f32; 4] = DOWNSAMPLE_TAPS;
+    for (v, q) in out.iter_mut().zip(padded.windows(4).step_by(2)) {
+        *v = T[0] * q[0] + T[1] * q[1] + T[2] * q[2] + T[3] * q[3];
+    }
 }
 
 /// Bring a full-resolution warm start down to `level` by normalised
