@@ -24,9 +24,10 @@
 //! The stages, one file each: [`seed`] (features and densification, or the
 //! warm prior), [`sgm`], [`search`] (line and candidate searches),
 //! [`epiplane`], [`patch`] (the patch grid, its sampler and blend, and the
-//! Gauss-Newton stage), [`variational`], and [`output`] (validity,
-//! confidence, the full-resolution field). [`config`] holds the parameters,
-//! [`cache`] the goal's pyramid and keypoints. This file runs the levels.
+//! Gauss-Newton stage), [`variational`] (its solver in [`sor`]), and
+//! [`output`] (validity, confidence, the full-resolution field). [`config`]
+//! holds the parameters, [`cache`] the goal's pyramid and keypoints. This
+//! file runs the levels.
 
 use std::sync::Arc;
 use std::time::Instant;
