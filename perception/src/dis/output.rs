@@ -144,13 +144,23 @@ fn interleaved(flow: &FlowImage) -> Vec<[f32; 2]> {
         .collect()
 }
 
+/// The grid on which the prior of a level `scale` times coarser is
+/// sampled at each full-resolution pixel of a `size` image: pixel centres
+/// mapped onto the level's, (x + 0.5) / scale - 0.5.
+fn prior_taps(prior: &FlowImage, (w, h): (usize, usize), scale: f32) -> (AxisTaps, AxisTaps) {
+    let at = |i: usize| (i as f32 + 0.5) / scale - 0.5;
+    (
+        AxisTaps::new(w, prior.width(), at),
+        AxisTaps::new(h, prior.height(), at),
+    )
+}
+
 /// Add to `out` what a warm call's update adds to: the warm start, or in
 /// its holes the level's prior there (its normalised-convolution fill),
 /// upsampled from the level `scale` times coarser.
 fn add_warm_base(out: &mut FlowImage, warm: &FlowField, prior: &FlowImage, scale: f32) {
     let (w, h) = (out.width(), out.height());
-    let cols = AxisTaps::new(w, prior.width(), |x| (x as f32 + 0.5) / scale - 0.5);
-    let rows = AxisTaps::new(h, prior.height(), |y| (y as f32 + 0.5) / scale - 0.5);
+    let (cols, rows) = prior_taps(prior, (w, h), scale);
     let (mut su, mut sv) = (
         RowSampler::new(&prior.u, &cols),
         RowSampler::new(&prior.v, &cols),
@@ -195,10 +205,8 @@ fn warm_output(
     let conf_cols = AxisTaps::new(w, conf_level.width, |x| x as f32 * scale - offset);
     let conf_rows = AxisTaps::new(h, conf_level.height, |y| y as f32 * scale - offset);
     let prior_scale = (1u32 << LEVEL) as f32;
-    // Where the warm start has a hole, the prior there, as `add_warm_base`
-    // samples it.
-    let prior_cols = AxisTaps::new(w, prior.width(), |x| (x as f32 + 0.5) / prior_scale - 0.5);
-    let prior_rows = AxisTaps::new(h, prior.height(), |y| (y as f32 + 0.5) / prior_scale - 0.5);
+    // Where the warm start has a hole, the prior there.
+    let (prior_cols, prior_rows) = prior_taps(prior, (w, h), prior_scale);
     let mut flow_px = vec![[0.0f32; 2]; w * h];
     let mut valid = vec![false; w * h];
     let mut confidence = vec![0.0f32; w * h];
