@@ -32,6 +32,41 @@ use crate::depth::{DepthConfig, DepthEstimate};
 /// deviations start the pixel afresh from the measurement.
 const GATE_SIGMAS: f64 = 3.0;
 
+/// The parts of the measurement model that depend on the column alone.
+struct ColumnTerms {
+    /// `fx (-u_x + x u_z)`.
+    ax: f64,
+    /// `(1 + x^2) u_wy`.
+    bx_wy: f64,
+    /// `x u_wz`.
+    by_wz: f64,
+}
+
+/// The parts of the measurement model that depend on the row alone.
+struct RowTerms {
+    /// `fy (-u_y + y u_z)`.
+    ay: f64,
+    /// `y u_wz`.
+    bx_wz: f64,
+    /// `(1 + y^2) u_wx`.
+    by_wx: f64,
+}
+
+/// The pixel index nearest to the coordinate `c` (rounded half away from
+/// zero, as `f32::round`) when it lies in `0..len`; `None` otherwise and
+/// for NaN. Without the libm call `round` makes on baseline x86-64.
+#[inline]
+fn nearest_index(c: f32, len: usize) -> Option<usize> {
+    // Below -0.5 rounds to -1 or less; at or beyond `len` to `len` or more.
+    if !(c > -0.5 && c < len as f32) {
+        return None;
+    }
+    // |c| < len, far below 2^23: truncation is exact and so is `c - t`.
+    let t = c as i32;
+    let i = t + i32::from(c - t as f32 >= 0.5);
+    usize::try_from(i).ok().filter(|&i| i < len)
+}
+
 /// A fused inverse-depth map and its per-pixel variance.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FusedDepth {
@@ -95,40 +130,61 @@ pub fn fuse_flow_depth(
     // Normalized coordinates per column and row: no division per pixel.
     let xs: Vec<f64> = (0..w).map(|i| k.normalized_from_pixel(i, 0).0).collect();
     let ys: Vec<f64> = (0..h).map(|j| k.normalized_from_pixel(0, j).1).collect();
-    for (py, &y) in ys.iter().enumerate() {
-        for (px, &x) in xs.iter().enumerate() {
+    // The terms of the measurement that depend on the column or the row
+    // alone, each evaluated as the per-pixel formula would (same operations,
+    // same order), so hoisting them changes no bit.
+    let columns: Vec<ColumnTerms> = xs
+        .iter()
+        .map(|&x| ColumnTerms {
+            ax: k.fx * (-u_lin.x + x * u_lin.z),
+            bx_wy: (1.0 + x * x) * u_ang.y,
+            by_wz: x * u_ang.z,
+        })
+        .collect();
+    let rows: Vec<RowTerms> = ys
+        .iter()
+        .map(|&y| RowTerms {
+            ay: k.fy * (-u_lin.y + y * u_lin.z),
+            bx_wz: y * u_ang.z,
+            by_wx: (1.0 + y * y) * u_ang.x,
+        })
+        .collect();
+    for (py, (&y, row)) in ys.iter().zip(&rows).enumerate() {
+        for (px, (&x, col)) in xs.iter().zip(&columns).enumerate() {
             let idx = py * w + px;
             let flow_ok = flow_to_previous.valid[idx];
             let f = flow_to_previous.flow_px[idx];
             // Prediction from frame t-1, moved into frame t.
             let predicted = match previous {
                 Some(p) if flow_ok && retention > 0.0 => {
-                    let (sx, sy) = ((px as f32 + f[0]).round(), (py as f32 + f[1]).round());
-                    if sx >= 0.0 && sy >= 0.0 && (sx as usize) < w && (sy as usize) < h {
-                        let (sx, sy) = (sx as usize, sy as usize);
-                        let j = sy * w + sx;
-                        let rho = f64::from(p.estimate.inverse_depth_per_m[j]);
-                        let v = f64::from(p.variance_per_m2[j]);
-                        let z = if p.estimate.valid[j] && rho > 0.0 && v.is_finite() {
-                            (1.0 + u_ang.x * ys[sy] - u_ang.y * xs[sx]) / rho + u_lin.z
-                        } else {
-                            0.0
-                        };
-                        (z > 0.0).then(|| (1.0 / z, v / retention))
-                    } else {
-                        None
+                    match (
+                        nearest_index(px as f32 + f[0], w),
+                        nearest_index(py as f32 + f[1], h),
+                    ) {
+                        (Some(sx), Some(sy)) => {
+                            let j = sy * w + sx;
+                            let rho = f64::from(p.estimate.inverse_depth_per_m[j]);
+                            let v = f64::from(p.variance_per_m2[j]);
+                            let z = if p.estimate.valid[j] && rho > 0.0 && v.is_finite() {
+                                (1.0 + u_ang.x * ys[sy] - u_ang.y * xs[sx]) / rho + u_lin.z
+                            } else {
+                                0.0
+                            };
+                            (z > 0.0).then(|| (1.0 / z, v / retention))
+                        }
+                        _ => None,
                     }
                 }
                 _ => None,
             };
             // This frame's measurement.
-            let ax = k.fx * (-u_lin.x + x * u_lin.z);
-            let ay = k.fy * (-u_lin.y + y * u_lin.z);
+            let (ax, ay) = (col.ax, row.ay);
             let aa = ax * ax + ay * ay;
             let observable = any_parallax && aa.sqrt() * nominal_rho >= config.min_parallax_px;
             let measured = (flow_ok && observable).then(|| {
-                let bx = k.fx * (x * y * u_ang.x - (1.0 + x * x) * u_ang.y + y * u_ang.z);
-                let by = k.fy * ((1.0 + y * y) * u_ang.x - x * y * u_ang.y - x * u_ang.z);
+                let xy = x * y;
+                let bx = k.fx * (xy * u_ang.x - col.bx_wy + row.bx_wz);
+                let by = k.fy * (row.by_wx - xy * u_ang.y - col.by_wz);
                 let (rx, ry) = (f64::from(f[0]) - bx, f64::from(f[1]) - by);
                 ((ax * rx + ay * ry) / aa, noise_var / aa)
             });
@@ -167,4 +223,42 @@ pub fn fuse_flow_depth(
         },
         variance_per_m2: var,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::nearest_index;
+
+    /// The reference: round, then keep what lies in `0..len`.
+    fn by_round(c: f32, len: usize) -> Option<usize> {
+        let r = c.round();
+        (r >= 0.0 && (r as usize) < len).then_some(r as usize)
+    }
+
+    #[test]
+    fn nearest_index_agrees_with_round() {
+        let len = 256;
+        let mut cases = vec![
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            -0.5,
+            -0.0,
+            0.49999997,
+            0.5,
+            255.49998,
+            255.5,
+            256.0,
+            1e30,
+            -1e30,
+        ];
+        // Every half and its neighbours over the range and beyond it.
+        for k in -4..=(2 * len as i32 + 4) {
+            let c = k as f32 * 0.5;
+            cases.extend([c, c.next_down(), c.next_up()]);
+        }
+        for c in cases {
+            assert_eq!(nearest_index(c, len), by_round(c, len), "at {c}");
+        }
+    }
 }

@@ -211,7 +211,7 @@ fn convolve_row(row: &[f32], out: &mut [f32], kernel: &[f32], r: usize) {
 
 /// Precomputed bilinear interpolation at one position, reusable across
 /// images of the same size (clamped at the border like [`GreyImage::sample`]).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct Tap {
     i00: usize,
     step_x: usize,
@@ -237,6 +237,34 @@ impl Tap {
             step_y: if yi + 1 < height { width } else { 0 },
             fx: xc - xt as f32,
             fy: yc - yt as f32,
+        }
+    }
+
+    /// One coordinate of [`Tap::new`] for code that runs in vector lanes:
+    /// the position clamped to `0..=len - 1`, as its floor and fraction.
+    /// The floor is kept as `f32` (exact: the sides are far below 2^24),
+    /// because a float-to-integer cast does not vectorise; the fraction is
+    /// the one `Tap::new` computes. Meant for `wide_on_avx2!` bodies, where
+    /// `floor` is one instruction rather than a libm call.
+    #[inline(always)]
+    pub(crate) fn split_axis(len: usize, c: f32) -> (f32, f32) {
+        let cc = c.clamp(0.0, (len - 1) as f32);
+        let cell = cc.floor();
+        (cell, cc - cell)
+    }
+
+    /// The tap of [`Tap::new`] from the two [`Tap::split_axis`] results of
+    /// its position, `(floor, fraction)` in x and in y.
+    #[inline]
+    pub(crate) fn from_split(width: usize, height: usize, x: (f32, f32), y: (f32, f32)) -> Tap {
+        // NaN casts to 0, as in `Tap::new`.
+        let (xi, yi) = (x.0 as i32 as usize, y.0 as i32 as usize);
+        Tap {
+            i00: yi * width + xi,
+            step_x: usize::from(xi + 1 < width),
+            step_y: if yi + 1 < height { width } else { 0 },
+            fx: x.1,
+            fy: y.1,
         }
     }
 

@@ -482,13 +482,16 @@ fn compose_flows(step: FlowField, previous: &FlowField) -> FlowField {
             continue;
         }
         let (sx, sy) = (x as f32 + f[0], y as f32 + f[1]);
-        let (x0, y0) = (sx.floor(), sy.floor());
-        if !(x0 >= 0.0 && y0 >= 0.0 && (x0 as usize) + 1 < w && (y0 as usize) + 1 < h) {
+        // All four taps inside: `0 <= floor(s) <= len - 2`, that is
+        // `0 <= s < len - 1` (false for NaN). Tested before flooring, the
+        // floor is a truncation: no libm call, no float-to-u64 casts.
+        if !(sx >= 0.0 && sy >= 0.0 && sx < (w - 1) as f32 && sy < (h - 1) as f32) {
             *valid = false;
             continue;
         }
-        let (ax, ay) = (sx - x0, sy - y0);
-        let j = y0 as usize * w + x0 as usize;
+        let (xi, yi) = (sx as i32, sy as i32);
+        let (ax, ay) = (sx - xi as f32, sy - yi as f32);
+        let j = yi as usize * w + xi as usize;
         let taps = [
             (j, (1.0 - ax) * (1.0 - ay)),
             (j + 1, ax * (1.0 - ay)),

@@ -163,27 +163,34 @@ impl Family {
     }
 }
 
-/// Per-pixel geometry of one level: normalised coordinates and `H p`.
+/// Per-pixel geometry of one level: normalised coordinates and `H p`, one
+/// array per coordinate so that a run of pixels projects in vector lanes.
 struct LevelGeometry {
     w: usize,
     scale: f32,
     offset: f32,
-    pn: Vec<[f32; 2]>,
-    hp: Vec<[f32; 3]>,
+    /// Normalised coordinates `(x, y)` of each pixel.
+    pn: [Vec<f32>; 2],
+    /// `H p` of each pixel, homogeneous.
+    hp: [Vec<f32>; 3],
 }
 
 impl LevelGeometry {
     fn of(fam: &Family, w: usize, h: usize, level: usize) -> Self {
         let scale = (1u32 << level) as f32;
         let offset = 0.5 * (scale - 1.0);
-        let mut pn = Vec::with_capacity(w * h);
-        let mut hp = Vec::with_capacity(w * h);
+        let mut pn = [(); 2].map(|_| Vec::with_capacity(w * h));
+        let mut hp = [(); 3].map(|_| Vec::with_capacity(w * h));
         for y in 0..h {
             for x in 0..w {
                 let p = fam.normalised([scale * x as f32 + offset, scale * y as f32 + offset]);
                 let q = fam.h * p;
-                pn.push([p[0], p[1]]);
-                hp.push([q[0], q[1], q[2]]);
+                for (c, &value) in pn.iter_mut().zip(p.iter()) {
+                    c.push(value);
+                }
+                for (c, &value) in hp.iter_mut().zip(q.iter()) {
+                    c.push(value);
+                }
             }
         }
         LevelGeometry {
@@ -195,13 +202,25 @@ impl LevelGeometry {
         }
     }
 
+    /// Normalised coordinates of pixel `i`.
+    #[inline]
+    fn pn(&self, i: usize) -> [f32; 2] {
+        [self.pn[0][i], self.pn[1][i]]
+    }
+
+    /// `H p` of pixel `i`.
+    #[inline]
+    fn hp(&self, i: usize) -> [f32; 3] {
+        [self.hp[0][i], self.hp[1][i], self.hp[2][i]]
+    }
+
     /// Level b-position of pixel `i` under plane `v`, and its derivative
     /// w.r.t. the parallax (px of the level).
     #[inline]
     fn target(&self, fam: &Family, i: usize, v: &[f32; 3]) -> Option<([f32; 2], [f32; 2])> {
-        let p = self.pn[i];
+        let p = self.pn(i);
         let rho = v[0] * p[0] + v[1] * p[1] + v[2];
-        let (q, dq) = fam.project(&self.hp[i], rho)?;
+        let (q, dq) = fam.project(&self.hp(i), rho)?;
         Some((
             [
                 (q[0] - self.offset) / self.scale,
@@ -235,7 +254,7 @@ fn fit_plane(geo: &LevelGeometry, rho: &[f32], blk: &Block) -> Option<[f32; 3]> 
     for y in blk.y0..blk.y1 {
         for x in blk.x0..blk.x1 {
             let i = y * geo.w + x;
-            let p = geo.pn[i];
+            let p = geo.pn(i);
             let r = Vector3::new(p[0], p[1], 1.0);
             ata += r * r.transpose();
             atb += r * rho[i];
@@ -262,6 +281,7 @@ struct Scene<'a> {
 }
 
 /// One pixel of a block that plane `v` maps inside b.
+#[derive(Clone, Copy, Debug, Default)]
 struct BlockSample {
     /// Pixel index of the level.
     i: usize,
@@ -275,47 +295,128 @@ struct BlockSample {
     diff: f32,
 }
 
-/// The block's in-view samples under plane `v`, into `out` (cleared), and
-/// their mean difference (the shading offset the residuals remove), or
-/// `None` when too little of the block lands in b.
-fn sample_block(cx: &Scene, blk: &Block, v: &[f32; 3], out: &mut Vec<BlockSample>) -> Option<f32> {
-    let Scene { a, b, fam, geo } = *cx;
-    out.clear();
-    let (mut n, mut sa, mut sb) = (0.0f32, 0.0f32, 0.0f32);
-    for y in blk.y0..blk.y1 {
-        for x in blk.x0..blk.x1 {
-            let i = y * geo.w + x;
-            let Some((q, dq)) = geo.target(fam, i, v) else {
-                continue;
+/// Pixels of a block row projected together (rows are 12 px by default).
+const RUN_LANES: usize = 16;
+
+/// A run of up to [`RUN_LANES`] pixels of one row under a plane: each one's
+/// level b-position as the integer parts and fractions of its bilinear tap
+/// ([`Tap::split_axis`]), its derivative in the parallax, and whether it lands in
+/// b.
+struct RunTargets {
+    cell: [[f32; RUN_LANES]; 2],
+    frac: [[f32; RUN_LANES]; 2],
+    dq: [[f32; RUN_LANES]; 2],
+    inside: [bool; RUN_LANES],
+}
+
+crate::simd::wide_on_avx2! {
+    /// [`LevelGeometry::target`] and [`in_view`] of the `n <= RUN_LANES`
+    /// pixels from `i0` under plane `v`: the same operations in the same
+    /// order, lane by lane.
+    fn project_run(cx: &Scene, i0: usize, n: usize, v: &[f32; 3], out: &mut RunTargets) {
+        let Scene { b, fam, geo, .. } = *cx;
+        let (bw, bh) = ((b.image.width - 1) as f32, (b.image.height - 1) as f32);
+        let (e0, e1, e2) = (fam.e[0], fam.e[1], fam.e[2]);
+        let (norm, c0, c1) = (fam.norm, fam.centre[0], fam.centre[1]);
+        let (offset, scale) = (geo.offset, geo.scale);
+        // The run's inputs, padded to whole lanes: every lane computes, and
+        // the caller reads the first `n`.
+        let mut inputs = [[0.0f32; RUN_LANES]; 5];
+        let run = i0..i0 + n.min(RUN_LANES);
+        let columns = [&geo.pn[0], &geo.pn[1], &geo.hp[0], &geo.hp[1], &geo.hp[2]];
+        for (lanes, column) in inputs.iter_mut().zip(columns) {
+            let Some(src) = column.get(run.clone()) else {
+                out.inside = [false; RUN_LANES];
+                return;
             };
-            if !in_view(b, q) {
-                continue;
-            }
-            let va = a.image.data[i];
-            let tap = Tap::new(b.image.width, b.image.height, q[0], q[1]);
-            let vb = tap.apply(&b.image);
-            n += 1.0;
-            sa += va;
-            sb += vb;
-            out.push(BlockSample {
-                i,
-                dq,
-                tap,
-                diff: vb - va,
-            });
+            lanes[..src.len()].copy_from_slice(src);
+        }
+        let [px, py, h0, h1, h2] = &inputs;
+        let (width, height) = (b.image.width, b.image.height);
+        for l in 0..RUN_LANES {
+            let rho = v[0] * px[l] + v[1] * py[l] + v[2];
+            let x = h0[l] + rho * e0;
+            let y = h1[l] + rho * e1;
+            let w = h2[l] + rho * e2;
+            let iw = 1.0 / w;
+            let q = [(x * iw * norm + c0 - offset) / scale, (y * iw * norm + c1 - offset) / scale];
+            (out.cell[0][l], out.frac[0][l]) = Tap::split_axis(width, q[0]);
+            (out.cell[1][l], out.frac[1][l]) = Tap::split_axis(height, q[1]);
+            out.dq[0][l] = (e0 * w - x * e2) * iw * iw * norm / scale;
+            out.dq[1][l] = (e1 * w - y * e2) * iw * iw * norm / scale;
+            out.inside[l] =
+                w.abs() >= MIN_W && q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= bw && q[1] <= bh;
         }
     }
-    let total = ((blk.x1 - blk.x0) * (blk.y1 - blk.y0)) as f32;
-    (n >= MIN_INSIDE_FRACTION * total).then(|| (sb - sa) / n)
+}
+
+/// The block's in-view samples under plane `v`, into `out` (reused, its
+/// length is no concern of the caller), and their count and mean difference
+/// (the shading offset the residuals remove), or `None` when too little of
+/// the block lands in b.
+fn sample_block(
+    cx: &Scene,
+    blk: &Block,
+    v: &[f32; 3],
+    out: &mut Vec<BlockSample>,
+) -> Option<(usize, f32)> {
+    let Scene { a, b, geo, .. } = *cx;
+    let total = (blk.x1 - blk.x0) * (blk.y1 - blk.y0);
+    if out.len() < total {
+        out.resize(total, BlockSample::default());
+    }
+    let mut run = RunTargets {
+        cell: [[0.0; RUN_LANES]; 2],
+        frac: [[0.0; RUN_LANES]; 2],
+        dq: [[0.0; RUN_LANES]; 2],
+        inside: [false; RUN_LANES],
+    };
+    let mut m = 0;
+    let (mut n, mut sa, mut sb) = (0.0f32, 0.0f32, 0.0f32);
+    for y in blk.y0..blk.y1 {
+        for x0 in (blk.x0..blk.x1).step_by(RUN_LANES) {
+            let i0 = y * geo.w + x0;
+            let lanes = RUN_LANES.min(blk.x1 - x0);
+            project_run(cx, i0, lanes, v, &mut run);
+            for l in 0..lanes {
+                if !run.inside[l] {
+                    continue;
+                }
+                let i = i0 + l;
+                let va = a.image.data[i];
+                let tap = Tap::from_split(
+                    b.image.width,
+                    b.image.height,
+                    (run.cell[0][l], run.frac[0][l]),
+                    (run.cell[1][l], run.frac[1][l]),
+                );
+                let vb = tap.apply(&b.image);
+                n += 1.0;
+                sa += va;
+                sb += vb;
+                if let Some(slot) = out.get_mut(m) {
+                    *slot = BlockSample {
+                        i,
+                        dq: [run.dq[0][l], run.dq[1][l]],
+                        tap,
+                        diff: vb - va,
+                    };
+                    m += 1;
+                }
+            }
+        }
+    }
+    (n >= MIN_INSIDE_FRACTION * total as f32).then(|| (m, (sb - sa) / n))
 }
 
 /// Robust mean absolute residual of a block under plane `v` (block means
 /// removed), or `None` when too little of it lands in b.
 fn block_cost(cx: &Scene, blk: &Block, v: &[f32; 3], buf: &mut Vec<BlockSample>) -> Option<f32> {
-    let bias = sample_block(cx, blk, v, buf)?;
-    let n = buf.len() as f32;
+    let (count, bias) = sample_block(cx, blk, v, buf)?;
+    let n = count as f32;
     Some(
-        buf.iter()
+        buf[..count]
+            .iter()
             .map(|s| (s.diff - bias).abs().min(2.0 * HUBER_GREY))
             .sum::<f32>()
             / n,
@@ -333,17 +434,17 @@ fn align_block(
     let (b, geo) = (cx.b, cx.geo);
     for _ in 0..iterations {
         // Residuals with the block's mean difference removed (shading).
-        let Some(bias) = sample_block(cx, blk, &v, buf) else {
+        let Some((count, bias)) = sample_block(cx, blk, &v, buf) else {
             break;
         };
         let mut ata = Matrix3::<f32>::zeros();
         let mut atb = Vector3::<f32>::zeros();
         let mut max_dq = 0.0f32;
-        for smp in buf.iter() {
+        for smp in &buf[..count] {
             let dq = smp.dq;
             // d(residual)/d(rho), then d(rho)/dv = (px, py, 1).
             let g = smp.tap.apply(&b.grad.x) * dq[0] + smp.tap.apply(&b.grad.y) * dq[1];
-            let p = geo.pn[smp.i];
+            let p = geo.pn(smp.i);
             let r = smp.diff - bias;
             let wgt = if r.abs() <= HUBER_GREY {
                 1.0
@@ -400,7 +501,7 @@ pub(crate) fn refine(
                 geo.scale * ((i % w) as f32 + flow.u.data[i]) + geo.offset,
                 geo.scale * ((i / w) as f32 + flow.v.data[i]) + geo.offset,
             ];
-            fam.rho_of(&geo.hp[i], q).unwrap_or(0.0)
+            fam.rho_of(&geo.hp(i), q).unwrap_or(0.0)
         })
         .collect();
     let stride = (size / 2).max(1);
@@ -620,6 +721,128 @@ mod tests {
                 "{back:?} vs {q:?}"
             );
         }
+    }
+
+    /// `sample_block`'s lanes give each sample exactly what the per-pixel
+    /// `LevelGeometry::target`, `in_view` and `Tap::new` give, bit for bit,
+    /// for blocks inside the image, across its border and with rows longer
+    /// than one run of lanes.
+    #[test]
+    fn lane_samples_equal_the_per_pixel_projection() {
+        use crate::pyramid::Pyramid;
+        use nalgebra::Rotation3;
+        let (w, h) = (40usize, 30usize);
+        let grey = |seed: usize| GreyImage {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .map(|i| ((i * 7919 + seed * 104_729) % 251) as f32 * 0.9)
+                .collect(),
+        };
+        let (pa, pb) = (
+            Pyramid::build(&grey(1), 1, 8),
+            Pyramid::build(&grey(2), 1, 8),
+        );
+        let (a, b) = (&pa.levels[0], &pb.levels[0]);
+        let r = Rotation3::from_euler_angles(0.02, -0.05, 0.03);
+        let t = Vector3::new(0.2f64, -0.05, 0.1);
+        let tx = Matrix3::new(0.0, -t[2], t[1], t[2], 0.0, -t[0], -t[1], t[0], 0.0);
+        let ep = Epipolar::from_matrix(tx * r.matrix(), [20.0, 15.0]);
+        let fam = Family::of(&ep).expect("geometry");
+        let geo = LevelGeometry::of(&fam, w, h, 0);
+        let cx = Scene {
+            a,
+            b,
+            fam: &fam,
+            geo: &geo,
+        };
+        let blocks = [
+            Block {
+                x0: 4,
+                y0: 3,
+                x1: 16,
+                y1: 15,
+            },
+            Block {
+                x0: 0,
+                y0: 0,
+                x1: 12,
+                y1: 12,
+            },
+            Block {
+                x0: 28,
+                y0: 18,
+                x1: 40,
+                y1: 30,
+            },
+            Block {
+                x0: 1,
+                y0: 2,
+                x1: 39,
+                y1: 6,
+            },
+        ];
+        // Planes fitted to small shifts, so that most of a block lands in b.
+        let planes: Vec<[f32; 3]> = [[1.5f32, -0.7], [-3.2, 2.1], [0.4, 0.9]]
+            .iter()
+            .filter_map(|d| {
+                let rho: Vec<f32> = (0..w * h)
+                    .map(|i| {
+                        let q = [(i % w) as f32 + d[0], (i / w) as f32 + d[1]];
+                        fam.rho_of(&geo.hp(i), q).unwrap_or(0.0)
+                    })
+                    .collect();
+                fit_plane(
+                    &geo,
+                    &rho,
+                    &Block {
+                        x0: 0,
+                        y0: 0,
+                        x1: w,
+                        y1: h,
+                    },
+                )
+            })
+            .collect();
+        assert_eq!(planes.len(), 3);
+        let mut buf = Vec::new();
+        let mut compared = 0;
+        for blk in &blocks {
+            for v in &planes {
+                let mut expected = Vec::new();
+                for y in blk.y0..blk.y1 {
+                    for x in blk.x0..blk.x1 {
+                        let i = y * w + x;
+                        let Some((q, dq)) = geo.target(&fam, i, v) else {
+                            continue;
+                        };
+                        if in_view(b, q) {
+                            let tap = Tap::new(w, h, q[0], q[1]);
+                            expected.push((i, dq, tap.apply(&b.image) - a.image.data[i]));
+                        }
+                    }
+                }
+                let got = sample_block(&cx, blk, v, &mut buf);
+                let total = (blk.x1 - blk.x0) * (blk.y1 - blk.y0);
+                if (expected.len() as f32) < MIN_INSIDE_FRACTION * total as f32 {
+                    assert!(got.is_none());
+                    continue;
+                }
+                let (count, _) = got.expect("enough of the block lands in b");
+                assert_eq!(count, expected.len());
+                for (s, &(i, dq, diff)) in buf[..count].iter().zip(&expected) {
+                    assert_eq!(s.i, i);
+                    assert_eq!(s.dq.map(f32::to_bits), dq.map(f32::to_bits));
+                    assert_eq!(s.diff.to_bits(), diff.to_bits());
+                    assert_eq!(s.tap.apply(&b.grad.x).to_bits(), {
+                        let q = geo.target(&fam, i, v).expect("target").0;
+                        Tap::new(w, h, q[0], q[1]).apply(&b.grad.x).to_bits()
+                    });
+                }
+                compared += count;
+            }
+        }
+        assert!(compared > 300, "only {compared} samples compared");
     }
 
     #[test]
