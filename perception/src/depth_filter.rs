@@ -41,8 +41,8 @@ struct StepModel {
     fy: f64,
     nominal_rho: f64,
     min_parallax_px: f64,
-    /// 1 when some pixel sees enough parallax, else 0.
-    any_parallax: f64,
+    /// Some pixel sees enough parallax.
+    any_parallax: bool,
     noise_var: f64,
     retention: f64,
     rho_min: f64,
@@ -143,7 +143,7 @@ crate::simd::wide_on_avx2! {
             let (ax, ay) = (c_ax[i], row.ay);
             let aa = ax * ax + ay * ay;
             let observable =
-                m.any_parallax > 0.5 && aa.sqrt() * m.nominal_rho >= m.min_parallax_px;
+                m.any_parallax && aa.sqrt() * m.nominal_rho >= m.min_parallax_px;
             let has_m = flow_ok[i] > 0.5 && observable;
             let xy = cx[i] * row.y;
             let bx = m.fx * (xy * u_ang[0] - c_bx_wy[i] + row.bx_wz);
@@ -242,7 +242,7 @@ pub fn fuse_flow_depth(
         fy: k.fy,
         nominal_rho,
         min_parallax_px: config.min_parallax_px,
-        any_parallax: if any_parallax { 1.0 } else { 0.0 },
+        any_parallax,
         noise_var: config.flow_noise_px * config.flow_noise_px,
         retention: config.fusion_retention,
         rho_min: 1.0 / config.max_depth_m,
@@ -262,7 +262,7 @@ pub fn fuse_flow_depth(
             .collect(),
         bx_wy: xs.iter().map(|&x| (1.0 + x * x) * u_ang.y).collect(),
         by_wz: xs.iter().map(|&x| x * u_ang.z).collect(),
-        x: xs.clone(),
+        x: xs,
     };
     let mut lanes = RowLanes::new(w);
     let predict = previous.filter(|_| model.retention > 0.0);
@@ -293,7 +293,7 @@ pub fn fuse_flow_depth(
                 lanes.look_ok[px] = 1.0;
                 lanes.look_rho[px] = rho;
                 lanes.look_var[px] = v;
-                lanes.look_x[px] = xs[sx];
+                lanes.look_x[px] = columns.x[sx];
                 lanes.look_y[px] = ys[sy];
             }
         }

@@ -140,16 +140,15 @@ impl Family {
         (den > MIN_W).then(|| -a.dot(&b) / den)
     }
 
-    /// Full-resolution b-position of parallax `rho` given `hp = H p`, and its
-    /// derivative w.r.t. `rho`.
-    #[inline]
-    fn project(&self, hp: &[f32; 3], rho: f32) -> Option<([f32; 2], [f32; 2])> {
+    /// Full-resolution b-position of parallax `rho` given `hp = H p`, its
+    /// derivative w.r.t. `rho`, and the homogeneous `w` they were divided by
+    /// (neither is finite where [`at_infinity`]). No test, so a loop of them
+    /// runs in vector lanes.
+    #[inline(always)]
+    fn project_homogeneous(&self, hp: &[f32; 3], rho: f32) -> ([f32; 2], [f32; 2], f32) {
         let x = hp[0] + rho * self.e[0];
         let y = hp[1] + rho * self.e[1];
         let w = hp[2] + rho * self.e[2];
-        if w.abs() < MIN_W {
-            return None;
-        }
         let iw = 1.0 / w;
         let q = [
             x * iw * self.norm + self.centre[0],
@@ -159,8 +158,15 @@ impl Family {
             (self.e[0] * w - x * self.e[2]) * iw * iw * self.norm,
             (self.e[1] * w - y * self.e[2]) * iw * iw * self.norm,
         ];
-        Some((q, dq))
+        (q, dq, w)
     }
+}
+
+/// A homogeneous coordinate this close to zero puts the point at infinity
+/// (false for NaN, whose position then fails [`in_view`]).
+#[inline(always)]
+fn at_infinity(w: f32) -> bool {
+    w.abs() < MIN_W
 }
 
 /// Per-pixel geometry of one level: normalised coordinates and `H p`, one
@@ -218,16 +224,30 @@ impl LevelGeometry {
     /// w.r.t. the parallax (px of the level).
     #[inline]
     fn target(&self, fam: &Family, i: usize, v: &[f32; 3]) -> Option<([f32; 2], [f32; 2])> {
-        let p = self.pn(i);
+        let (q, dq, w) = self.target_homogeneous(fam, self.pn(i), &self.hp(i), v);
+        (!at_infinity(w)).then_some((q, dq))
+    }
+
+    /// [`LevelGeometry::target`] of the pixel with normalised coordinates
+    /// `p` and `hp = H p`, without its test at infinity.
+    #[inline(always)]
+    fn target_homogeneous(
+        &self,
+        fam: &Family,
+        p: [f32; 2],
+        hp: &[f32; 3],
+        v: &[f32; 3],
+    ) -> ([f32; 2], [f32; 2], f32) {
         let rho = v[0] * p[0] + v[1] * p[1] + v[2];
-        let (q, dq) = fam.project(&self.hp(i), rho)?;
-        Some((
+        let (q, dq, w) = fam.project_homogeneous(hp, rho);
+        (
             [
                 (q[0] - self.offset) / self.scale,
                 (q[1] - self.offset) / self.scale,
             ],
             [dq[0] / self.scale, dq[1] / self.scale],
-        ))
+            w,
+        )
     }
 }
 
@@ -265,7 +285,7 @@ fn fit_plane(geo: &LevelGeometry, rho: &[f32], blk: &Block) -> Option<[f32; 3]> 
 }
 
 /// Whether a level b-position lies inside b.
-#[inline]
+#[inline(always)]
 fn in_view(b: &Level, q: [f32; 2]) -> bool {
     let (bw, bh) = ((b.image.width - 1) as f32, (b.image.height - 1) as f32);
     q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= bw && q[1] <= bh
@@ -315,10 +335,6 @@ crate::simd::wide_on_avx2! {
     /// order, lane by lane.
     fn project_run(cx: &Scene, i0: usize, n: usize, v: &[f32; 3], out: &mut RunTargets) {
         let Scene { b, fam, geo, .. } = *cx;
-        let (bw, bh) = ((b.image.width - 1) as f32, (b.image.height - 1) as f32);
-        let (e0, e1, e2) = (fam.e[0], fam.e[1], fam.e[2]);
-        let (norm, c0, c1) = (fam.norm, fam.centre[0], fam.centre[1]);
-        let (offset, scale) = (geo.offset, geo.scale);
         // The run's inputs, padded to whole lanes: every lane computes, and
         // the caller reads the first `n`.
         let mut inputs = [[0.0f32; RUN_LANES]; 5];
@@ -334,18 +350,12 @@ crate::simd::wide_on_avx2! {
         let [px, py, h0, h1, h2] = &inputs;
         let (width, height) = (b.image.width, b.image.height);
         for l in 0..RUN_LANES {
-            let rho = v[0] * px[l] + v[1] * py[l] + v[2];
-            let x = h0[l] + rho * e0;
-            let y = h1[l] + rho * e1;
-            let w = h2[l] + rho * e2;
-            let iw = 1.0 / w;
-            let q = [(x * iw * norm + c0 - offset) / scale, (y * iw * norm + c1 - offset) / scale];
+            let (q, dq, w) = geo.target_homogeneous(fam, [px[l], py[l]], &[h0[l], h1[l], h2[l]], v);
             (out.cell[0][l], out.frac[0][l]) = Tap::split_axis(width, q[0]);
             (out.cell[1][l], out.frac[1][l]) = Tap::split_axis(height, q[1]);
-            out.dq[0][l] = (e0 * w - x * e2) * iw * iw * norm / scale;
-            out.dq[1][l] = (e1 * w - y * e2) * iw * iw * norm / scale;
-            out.inside[l] =
-                w.abs() >= MIN_W && q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= bw && q[1] <= bh;
+            out.dq[0][l] = dq[0];
+            out.dq[1][l] = dq[1];
+            out.inside[l] = !at_infinity(w) && in_view(b, q);
         }
     }
 }
@@ -714,7 +724,8 @@ mod tests {
             let hp = fam.h * fam.normalised([p[0] as f32, p[1] as f32]);
             let hp = [hp[0], hp[1], hp[2]];
             let rho = fam.rho_of(&hp, [q[0] as f32, q[1] as f32]).expect("rho");
-            let (back, _) = fam.project(&hp, rho).expect("finite");
+            let (back, _, w) = fam.project_homogeneous(&hp, rho);
+            assert!(!at_infinity(w));
             assert!(
                 (f64::from(back[0]) - q[0]).abs() < 0.05
                     && (f64::from(back[1]) - q[1]).abs() < 0.05,
